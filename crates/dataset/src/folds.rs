@@ -1,0 +1,112 @@
+//! k-fold splits that never shuffle rows: by whole episodes, or by contiguous blocks of one run.
+//! Rows of one episode are correlated in time, so a row-level shuffle would leak the test set into
+//! training.
+
+use crate::error::{DatasetError, Result};
+
+/// One fold of a k-fold split, as sorted transition indices (into a [`crate::Transitions`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Fold {
+    /// The fold's number, `0..k`.
+    pub index: usize,
+    /// Indices to train on.
+    pub train: Vec<usize>,
+    /// Indices to test on.
+    pub test: Vec<usize>,
+}
+
+/// One fold of an episode split: which episode ids are held out.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct EpisodeFold {
+    /// The fold's number, `0..k`.
+    pub index: usize,
+    /// Episode ids to train on, sorted.
+    pub train: Vec<u64>,
+    /// Episode ids to test on, sorted.
+    pub test: Vec<u64>,
+}
+
+/// Splits episodes into `k` folds: the distinct ids are shuffled with `seed` (SplitMix64 and
+/// Fisher-Yates, so the split depends on nothing but the ids and the seed), then cut into `k`
+/// groups whose sizes differ by at most one. Each episode is tested in exactly one fold.
+pub fn episode_folds(episodes: &[u64], k: usize, seed: u64) -> Result<Vec<EpisodeFold>> {
+    let mut ids = episodes.to_vec();
+    ids.sort_unstable();
+    ids.dedup();
+    if k < 2 || k > ids.len() {
+        return Err(DatasetError::InvalidArgument(format!("{k} folds over {} episodes: need 2 <= k <= episodes", ids.len())));
+    }
+    let mut rng = SplitMix64(seed);
+    for i in (1..ids.len()).rev() {
+        let j = (rng.next() % (i as u64 + 1)) as usize;
+        ids.swap(i, j);
+    }
+    let n = ids.len();
+    Ok((0..k)
+        .map(|f| {
+            let (lo, hi) = (f * n / k, (f + 1) * n / k);
+            let mut test = ids[lo..hi].to_vec();
+            let mut train: Vec<u64> = ids[..lo].iter().chain(&ids[hi..]).copied().collect();
+            test.sort_unstable();
+            train.sort_unstable();
+            EpisodeFold { index: f, train, test }
+        })
+        .collect())
+}
+
+/// [`episode_folds`] mapped onto transitions, given each transition's episode id.
+pub(crate) fn transition_episode_folds(episode_of: &[u64], k: usize, seed: u64) -> Result<Vec<Fold>> {
+    let folds = episode_folds(episode_of, k, seed)?;
+    Ok(folds
+        .into_iter()
+        .map(|f| {
+            let (mut train, mut test) = (Vec::new(), Vec::new());
+            for (i, e) in episode_of.iter().enumerate() {
+                if f.test.binary_search(e).is_ok() { test.push(i) } else { train.push(i) }
+            }
+            Fold { index: f.index, train, test }
+        })
+        .collect())
+}
+
+/// Splits `n` consecutive transitions (e.g. one long babbling episode) into `k` contiguous test
+/// blocks, in order; each fold trains on the rest minus `gap` transitions on either side of its
+/// test block, so that neighbours of test rows (nearly the same state) are not trained on.
+pub fn block_folds(n: usize, k: usize, gap: usize) -> Result<Vec<Fold>> {
+    if k < 2 || k > n {
+        return Err(DatasetError::InvalidArgument(format!("{k} block folds over {n} transitions: need 2 <= k <= n")));
+    }
+    Ok((0..k)
+        .map(|f| {
+            let (lo, hi) = (f * n / k, (f + 1) * n / k);
+            let train = (0..lo.saturating_sub(gap)).chain((hi + gap).min(n)..n).collect();
+            Fold { index: f, train, test: (lo..hi).collect() }
+        })
+        .collect())
+}
+
+/// SplitMix64: tiny, well-mixed, and fixed forever, so folds do not change with a dependency.
+struct SplitMix64(u64);
+
+impl SplitMix64 {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn splitmix_matches_reference_values() {
+        // First outputs for seed 0 from the reference implementation (Vigna).
+        let mut r = SplitMix64(0);
+        assert_eq!(r.next(), 0xE220_A839_7B1D_CDAF);
+        assert_eq!(r.next(), 0x6E78_9E6A_A1B9_65F4);
+    }
+}

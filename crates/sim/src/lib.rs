@@ -1,0 +1,48 @@
+//! The causarm simulator: a randomizable MuJoCo scene of a robot arm, a table and cubes.
+//!
+//! A [`Scene`] is built from a validated [`SceneConfig`]: a Franka Panda (7 joints and a gripper,
+//! experiment 1) or a KUKA LBR iiwa 14 with a switchable magnet (experiments 2 and 3), and 0, 1 or
+//! 2 cubes. Its life is explicit: [`Scene::reset`] draws a start state from a seed,
+//! [`Scene::step`] applies one [`Command`] (servo targets and a magnet switch) over N physics
+//! substeps and returns the new [`Observation`] with the action achieved, and
+//! [`Observation::state`] lays the observation out as the named feature groups of a
+//! [`causarm_layout::Layout`]. Kinematics queries ([`Scene::effector_position`],
+//! [`Scene::effector_jacobian`], [`Scene::solve_ik`]) never disturb the simulation.
+//!
+//! Conventions: world z = 0 is the table top and the robot base stands at the origin; lengths in
+//! m, angles in rad; orientations are extrinsic XYZ Euler angles `[rx, ry, rz]` (see
+//! [`rotation`]). The same seed and the same commands give bit-identical observations. This crate
+//! spawns no threads: build one scene per worker.
+//!
+//! The magnet (iiwa only) is one weld equality per cube, inactive in the MJCF. Switching it on
+//! attaches the nearest cube whose centre is within `magnet_reach_m` (0.05 m) of the magnet
+//! face, now or at the first substep one comes within reach; the weld is first given the cube's
+//! current pose relative to the magnet, so the cube does not jump. Switching it off releases the
+//! cube, which falls. The state `mgt` is 1 while the magnet is switched on, held cube or not.
+//!
+//! ```
+//! use causarm_layout::Layout;
+//! use causarm_sim::{Command, JointTarget, MagnetSwitch, Scene, SceneConfig};
+//!
+//! let mut scene = Scene::new(SceneConfig::iiwa(1))?;
+//! let start = scene.reset(7)?;
+//! let delta = [0.05, 0.0, 0.0, -0.05, 0.0, 0.0, 0.0];
+//! let out = scene.step(&Command { joints: JointTarget::Delta(&delta), magnet: MagnetSwitch::Keep })?;
+//! assert!((out.achieved[0] - 0.05).abs() < 0.02);
+//! let state = out.observation.state(&Layout::experiment_2())?;
+//! assert_eq!(state.len(), 23);
+//! assert_eq!(start.cubes[0].colour, out.observation.cubes[0].colour);
+//! # Ok::<(), causarm_sim::SimError>(())
+//! ```
+#![deny(missing_docs)]
+
+mod config;
+mod error;
+mod ik;
+pub mod rotation;
+mod scene;
+
+pub use config::{Robot, SceneConfig};
+pub use error::SimError;
+pub use ik::{IkOptions, IkSolution, IkTarget};
+pub use scene::{Command, CubeState, JointTarget, MagnetSwitch, Observation, Scene, StepOutcome};

@@ -1,0 +1,133 @@
+//! `cargo xtask`: the causarm launcher.
+//!
+//! It is deliberately small and free of MuJoCo, so that it compiles on a fresh clone before the
+//! MuJoCo library exists. Every command first makes sure MuJoCo 3.17.0 is installed (see
+//! [`mujoco`]), then hands the real work to cargo: `cargo test --workspace`, `cargo run --release
+//! -p causarm -- experiment-N ...`, or `cargo bench -p causarm-<crate>`.
+
+mod mujoco;
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+#[derive(Parser)]
+#[command(name = "cargo xtask", about = "causarm tasks: setup, test, experiments, benchmarks")]
+struct Cli {
+    #[command(subcommand)]
+    command: Task,
+}
+
+#[derive(Subcommand)]
+enum Task {
+    /// Install the pinned MuJoCo 3.17.0 library into target/mujoco/lib (idempotent).
+    Setup,
+    /// Set-up, then `cargo test --workspace` (extra arguments go to cargo test).
+    Test {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
+    /// Experiment 1: learning kinematics (Franka Panda, motor babbling).
+    #[command(name = "experiment-1", disable_help_flag = true)]
+    Experiment1 {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
+    /// Experiment 2: simple intuitive physics (KUKA iiwa, magnet, one cube).
+    #[command(name = "experiment-2", disable_help_flag = true)]
+    Experiment2 {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
+    /// Experiment 3: planning (KUKA iiwa, magnet, two cubes).
+    #[command(name = "experiment-3", disable_help_flag = true)]
+    Experiment3 {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
+    /// Benchmarks: `sim`, `datagen`, `train`, `explain` (all of them when none is named).
+    Bench {
+        /// Which benchmarks to run.
+        which: Vec<String>,
+    },
+}
+
+/// Benchmark name -> the package that holds it (each as `benches/<name>.rs`, harness = false).
+const BENCHES: &[(&str, &str)] = &[
+    ("sim", "causarm-sim"),
+    ("datagen", "causarm-datagen"),
+    ("train", "causarm-models"),
+    ("explain", "causarm-explain"),
+];
+
+fn main() {
+    if let Err(err) = run() {
+        eprintln!("error: {err:#}");
+        std::process::exit(1);
+    }
+}
+
+fn run() -> Result<()> {
+    let cli = Cli::parse();
+    let root = workspace_root();
+    match cli.command {
+        Task::Setup => {
+            let lib = mujoco::ensure_installed(&root)?;
+            println!("MuJoCo 3.17.0 ready in {}", lib.display());
+            Ok(())
+        }
+        Task::Test { args } => {
+            mujoco::ensure_installed(&root)?;
+            cargo(&root, ["test", "--workspace"].into_iter().map(String::from).chain(args))
+        }
+        Task::Experiment1 { args } => experiment(&root, 1, args),
+        Task::Experiment2 { args } => experiment(&root, 2, args),
+        Task::Experiment3 { args } => experiment(&root, 3, args),
+        Task::Bench { which } => {
+            mujoco::ensure_installed(&root)?;
+            let names: Vec<&str> = if which.is_empty() {
+                BENCHES.iter().map(|(n, _)| *n).collect()
+            } else {
+                which.iter().map(String::as_str).collect()
+            };
+            for name in names {
+                let Some((_, package)) = BENCHES.iter().find(|(n, _)| *n == name) else {
+                    let known: Vec<_> = BENCHES.iter().map(|(n, _)| *n).collect();
+                    bail!("unknown benchmark `{name}`; known: {}", known.join(", "));
+                };
+                let package_dir = root.join("crates").join(package.trim_start_matches("causarm-"));
+                if !package_dir.join("benches").join(format!("{name}.rs")).exists() {
+                    bail!("benchmark `{name}` is not built yet (no {}/benches/{name}.rs)", package_dir.display());
+                }
+                cargo(&root, ["bench", "-p", package, "--bench", name].map(String::from))?;
+            }
+            Ok(())
+        }
+    }
+}
+
+fn experiment(root: &Path, n: u8, args: Vec<String>) -> Result<()> {
+    mujoco::ensure_installed(root)?;
+    let head = ["run", "--release", "--quiet", "-p", "causarm", "--"].map(String::from);
+    cargo(root, head.into_iter().chain([format!("experiment-{n}")]).chain(args))
+}
+
+fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("xtask lives in the workspace root").to_owned()
+}
+
+/// Runs cargo in the workspace root; a failure of the child is this command's failure.
+fn cargo(root: &Path, args: impl IntoIterator<Item = String>) -> Result<()> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let args: Vec<String> = args.into_iter().collect();
+    let status = Command::new(&cargo)
+        .args(&args)
+        .current_dir(root)
+        .status()
+        .with_context(|| format!("could not start `{cargo}`"))?;
+    if !status.success() {
+        bail!("`cargo {}` failed ({status})", args.join(" "));
+    }
+    Ok(())
+}
