@@ -1,7 +1,40 @@
-//! causarm-datagen: not yet built.
+//! Exploration routines that make the arm explore and record what it sees: state, action, next
+//! state (Algorithm 4.1 of the thesis).
 //!
-//! This crate will hold: Exploration routines that make the arm explore and record state, action and next state (Algorithm 4.1 of the thesis): motor babbling, magnet pick / manoeuvre / drop, two-cube pick-and-place.
+//! A [`Routine`] builds the scene, names the data layout and hands out one [`Policy`] per
+//! episode; a policy is closed-loop: it sees each [`causarm_sim::Observation`] and answers with
+//! the next [`Action`]. The three routines of the thesis:
+//! - [`MotorBabbling`] (experiment 1): the Panda, a random target configuration every step;
+//! - [`MagnetPlay`] (experiment 2): the iiwa approaches the cube with the magnet on, picks it up,
+//!   manoeuvres with it for 10-100 steps, releases it, babbles empty-handed for 5-20 steps, and so
+//!   on for 500 steps;
+//! - [`PickAndPlace`] (experiment 3): pick one of two cubes, put it on a free spot or on the other
+//!   cube; one placement per episode.
 //!
-//! It is a placeholder in the workspace so that the crate boundaries of `ARCHITECTURE.md` hold from
-//! the start; its issue fills it.
+//! [`generate`] runs episodes in parallel with rayon and writes them as a
+//! [`causarm_dataset`] directory, shard by shard, resumably. Episode `i` draws everything from
+//! [`episode_seed`]`(seed, i)`, so the thread count never changes a byte of output.
+//!
+//! ```no_run
+//! use causarm_datagen::{generate, MotorBabbling, RunConfig};
+//!
+//! let routine = MotorBabbling { steps_per_episode: 200, ..MotorBabbling::default() };
+//! let run = RunConfig { episodes: 4, episodes_per_shard: 2, seed: 1 };
+//! let summary = generate(&routine, "runs/babbling".as_ref(), &run, &|_done| {})?;
+//! assert_eq!(summary.steps, 800);
+//! # Ok::<(), causarm_datagen::DatagenError>(())
+//! ```
 #![deny(missing_docs)]
+
+mod babbling;
+mod magnet_play;
+mod motion;
+mod pick_place;
+mod routine;
+mod runner;
+
+pub use babbling::{MotorBabbling, TABLE_5_1_MAX_RAD, TABLE_5_1_MIN_RAD};
+pub use magnet_play::MagnetPlay;
+pub use pick_place::PickAndPlace;
+pub use routine::{Action, EpisodeStats, Policy, Routine};
+pub use runner::{DatagenError, Recorded, RunConfig, Summary, episode_seed, generate, run_episode};

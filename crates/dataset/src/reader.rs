@@ -323,7 +323,7 @@ impl ShardReader {
                             step: p.step,
                         });
                     }
-                    let expected = p.step.checked_add(1).unwrap_or(u32::MAX);
+                    let expected = p.step.saturating_add(1);
                     if st != expected {
                         return Err(DatasetError::BadStep { file: file(), row, episode: ep, expected, found: st });
                     }

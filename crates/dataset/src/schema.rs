@@ -66,13 +66,18 @@ pub(crate) fn arrow_schema(layout: &Layout) -> Arc<Schema> {
 pub(crate) fn writer_properties(meta: &DatasetMeta) -> WriterProperties {
     let mut b = WriterProperties::builder()
         .set_writer_version(WriterVersion::PARQUET_1_0)
-        .set_compression(Compression::ZSTD(ZstdLevel::try_new(3).expect("3 is a valid zstd level")))
+        // Level 1: simulated f64 mantissas are close to incompressible, and level 3 measured the
+        // same size (212 bytes/row on an experiment-2 run) for a slower write.
+        .set_compression(Compression::ZSTD(ZstdLevel::try_new(1).expect("1 is a valid zstd level")))
         // parquet-rs's own string (no timestamp): readers such as Arrow C++ and DuckDB consult
         // `created_by` to decide whether to trust statistics, so a known writer name is kept.
         .set_created_by(DEFAULT_CREATED_BY.to_owned())
         .set_max_row_group_row_count(Some(ROW_GROUP_ROWS))
+        .set_max_row_group_bytes(None)
         .set_write_batch_size(1024)
         .set_data_page_size_limit(1024 * 1024)
+        .set_data_page_row_count_limit(20_000)
+        .set_dictionary_page_size_limit(1024 * 1024)
         .set_statistics_enabled(EnabledStatistics::Page)
         .set_bloom_filter_enabled(false)
         .set_key_value_metadata(Some(meta.to_key_values()));
@@ -93,7 +98,8 @@ pub(crate) fn writer_properties(meta: &DatasetMeta) -> WriterProperties {
     b.build()
 }
 
-/// Encoding of the continuous float columns.
+/// Encoding of the continuous float columns. BYTE_STREAM_SPLIT measured 8% smaller files, but
+/// PLAIN is the one every Parquet reader (older DuckDB, polars, pyarrow builds) decodes.
 const FLOAT_ENCODING: Encoding = Encoding::PLAIN;
 
 fn kind_of(groups: &[causarm_layout::Group], column: &str) -> Option<FeatureKind> {

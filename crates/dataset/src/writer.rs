@@ -200,7 +200,7 @@ impl ShardWriter {
         let file = File::create(&tmp).map_err(|e| DatasetError::io(&tmp, e))?;
         let schema = arrow_schema(&meta.layout);
         let writer = ArrowWriter::try_new(HashingWriter::new(file), schema.clone(), Some(writer_properties(meta)))
-            .map_err(|e| DatasetError::Corrupt { file: tmp.clone(), row: None, reason: e.to_string() })?;
+            .map_err(|e| DatasetError::io(&tmp, std::io::Error::other(e)))?;
         let l = &meta.layout;
         let dims = (l.state_dim(), l.action_dim(), l.command_dim());
         let buf = Buffers {
@@ -242,7 +242,7 @@ impl ShardWriter {
         {
             return Err(bad(format!("episodes must be pushed in increasing id order (last was {last})")));
         }
-        if states.is_empty() || states.len() % sd != 0 {
+        if states.is_empty() || !states.len().is_multiple_of(sd) {
             return Err(bad(format!("{} state values is not a positive multiple of state_dim {sd}", states.len())));
         }
         let rows = states.len() / sd;
@@ -320,7 +320,7 @@ impl ShardWriter {
             .as_mut()
             .expect("writer is present until finish")
             .write(&batch)
-            .map_err(|e| DatasetError::Corrupt { file: tmp.clone(), row: None, reason: format!("writing failed: {e}") })
+            .map_err(|e| DatasetError::io(tmp, std::io::Error::other(e)))
     }
 
     /// Writes the footer, syncs, and renames the file into place; returns the manifest entry.
@@ -330,7 +330,7 @@ impl ShardWriter {
         let tmp = self.tmp.clone();
         let hashing = writer
             .into_inner()
-            .map_err(|e| DatasetError::Corrupt { file: tmp.clone(), row: None, reason: format!("closing failed: {e}") })?;
+            .map_err(|e| DatasetError::io(&tmp, std::io::Error::other(e)))?;
         let (file, sha256, bytes) = hashing.finish();
         file.sync_all().map_err(|e| DatasetError::io(&tmp, e))?;
         drop(file);

@@ -194,11 +194,11 @@ fn read_error(tag: &str, layout: &Layout, columns: Vec<(String, ArrayRef)>) -> D
     let tmp = TempDir::new(tag);
     let path = tmp.path().join("bad.parquet");
     write_raw(&path, &meta(layout.clone()), columns);
-    let r = match ShardReader::open(&path) {
+    let mut r = match ShardReader::open(&path) {
         Ok(r) => r,
         Err(e) => return e,
     };
-    r.map(|b| b.map(|_| ())).collect::<Result<()>>().unwrap_err()
+    r.try_for_each(|b| b.map(|_| ())).unwrap_err()
 }
 
 fn replace(columns: &mut [(String, ArrayRef)], name: &str, f: impl FnOnce(&ArrayRef) -> ArrayRef) {
@@ -322,8 +322,7 @@ fn bad_values_and_sequences_are_rejected_naming_column_and_row() {
     let err = read_error("lastaction", &layout, cols);
     assert!(err.to_string().contains("row 16 (episode 1, step 11): the episode's last row has an action"), "{err}");
 
-    let mut cols = raw_columns(&layout, &[eps[1].clone(), eps[0].clone()]);
-    cols.truncate(cols.len()); // episodes out of order
+    let cols = raw_columns(&layout, &[eps[1].clone(), eps[0].clone()]); // episodes out of order
     let err = read_error("order", &layout, cols);
     assert!(err.to_string().contains("episode 0 follows episode 1"), "{err}");
 }
@@ -518,4 +517,14 @@ fn plain_parquet_reader_sees_names_and_layout() {
     let batch = builder.build().unwrap().next().unwrap().unwrap();
     let a = batch.column_by_name("a_mgt").unwrap();
     assert_eq!(a.null_count(), 3, "one null per episode, on its last row");
+}
+
+#[test]
+fn writers_and_readers_can_move_to_worker_threads() {
+    // The data generator builds shards on rayon workers.
+    fn send<T: Send>() {}
+    send::<ShardWriter>();
+    send::<ShardReader>();
+    send::<Dataset>();
+    send::<DatasetError>();
 }

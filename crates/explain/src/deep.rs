@@ -170,6 +170,8 @@ struct Scratch {
     delta: Vec<f64>,
     /// Gathered columns when a support is not contiguous.
     gather: Vec<f64>,
+    /// `T = (R^1 (.) M^1)^T (x - b)`, `(|S1| * |J|) x |S0|` column-major.
+    t: Vec<f64>,
 }
 
 /// DeepSHAP for a [`DenseChain`] against a fixed background sample.
@@ -366,9 +368,13 @@ impl<'a> DeepExplainer<'a> {
             return phi;
         }
 
-        // Stacked backward buffers for levels 0..depth-2.
+        // Stacked backward buffers for levels 0..depth-2 (level 0 only with two layers: deeper
+        // chains contract level 1 with the inputs directly).
         s.back.resize_with(depth - 1, Vec::new);
         for (l, groups) in levels[..depth - 1].iter().enumerate() {
+            if l == 0 && depth > 2 {
+                continue;
+            }
             s.back[l].resize_with(groups.len(), Vec::new);
             for (g, grp) in groups.iter().enumerate() {
                 s.back[l][g].resize(n * grp.outputs.len() * grp.support.len(), 0.0);
@@ -398,35 +404,25 @@ impl<'a> DeepExplainer<'a> {
             let mut pmat = MatMut::from_column_major_slice_mut(pbuf, n * parent.outputs.len(), pw);
             for (k, &j) in grp.outputs.iter().enumerate() {
                 let row0 = (grp.parent_offset + k) * n;
-                let mut dst = pmat.rb_mut().submatrix_mut(row0, 0, n, pw);
-                matmul(dst.rb_mut(), Accum::Replace, lhs, grp.top[k].as_ref(), 1.0, Par::Seq);
+                let mut dst = pmat.as_mut().submatrix_mut(row0, 0, n, pw);
+                matmul(dst.as_mut(), Accum::Replace, lhs, grp.top[k].as_ref(), 1.0, Par::Seq);
                 if out_act != Activation::Identity {
                     let mj = &s.mult[depth - 1][j * n..(j + 1) * n];
                     for c in 0..pw {
-                        let col = dst.rb_mut().col_mut(c).try_as_col_major_mut().expect("contiguous column");
+                        let col = dst.as_mut().col_mut(c).try_as_col_major_mut().expect("contiguous column");
                         col.as_slice_mut().iter_mut().zip(mj).for_each(|(v, m)| *v *= m);
                     }
                 }
             }
         }
 
-        // Middle levels: R^{l-1} = (R^l (.) M^l[:, S]) W_l[S, S'].
-        for l in (1..top_level).rev() {
-            let act = layers[l - 1].activation();
+        // Middle levels: R^{l-1} = (R^l (.) M^l[:, S]) W_l[S, S'], for l = L-2 down to 2.
+        for l in (2..top_level).rev() {
             let (below, here) = s.back.split_at_mut(l);
             for (g, grp) in levels[l].iter().enumerate() {
                 let rows_here = n * grp.outputs.len();
                 let buf = &mut here[0][g];
-                if act != Activation::Identity {
-                    let mult = &s.mult[l - 1];
-                    for (k, &u) in grp.support.iter().enumerate() {
-                        let m = &mult[u * n..(u + 1) * n];
-                        let col = &mut buf[k * rows_here..(k + 1) * rows_here];
-                        for blk in col.chunks_exact_mut(n) {
-                            blk.iter_mut().zip(m).for_each(|(v, m)| *v *= m);
-                        }
-                    }
-                }
+                apply_multipliers(layers[l - 1].activation(), &s.mult[l - 1], &grp.support, n, buf);
                 let lhs = MatRef::from_column_major_slice(buf, rows_here, grp.support.len());
                 let parent = &levels[l - 1][grp.parent];
                 let mut pmat = MatMut::from_column_major_slice_mut(
@@ -434,24 +430,90 @@ impl<'a> DeepExplainer<'a> {
                     n * parent.outputs.len(),
                     parent.support.len(),
                 );
-                let dst = pmat.rb_mut().submatrix_mut(grp.parent_offset * n, 0, rows_here, parent.support.len());
+                let dst = pmat.as_mut().submatrix_mut(grp.parent_offset * n, 0, rows_here, parent.support.len());
                 matmul(dst, Accum::Replace, lhs, grp.w_sub.as_ref(), 1.0, Par::Seq);
             }
         }
 
-        // Level 0: phi_j[i] += sum_b (x_i - b_i) R^0_j[b, i].
-        for (g, grp) in levels[0].iter().enumerate() {
-            let buf = &s.back[0][g];
-            let rows_here = n * grp.outputs.len();
-            for (k, &i) in grp.support.iter().enumerate() {
-                let di = &s.delta[i * n..(i + 1) * n];
-                let col = &buf[k * rows_here..(k + 1) * rows_here];
-                for (p, &j) in grp.outputs.iter().enumerate() {
-                    phi[j * d + i] += dot(&col[p * n..(p + 1) * n], di);
+        if top_level == 1 {
+            // Two layers: the top step wrote R^0; phi_j[i] += sum_b (x_i - b_i) R^0_j[b, i].
+            for (g, grp) in levels[0].iter().enumerate() {
+                let buf = &s.back[0][g];
+                let rows_here = n * grp.outputs.len();
+                for (k, &i) in grp.support.iter().enumerate() {
+                    let di = &s.delta[i * n..(i + 1) * n];
+                    let col = &buf[k * rows_here..(k + 1) * rows_here];
+                    for (p, &j) in grp.outputs.iter().enumerate() {
+                        phi[j * d + i] += dot(&col[p * n..(p + 1) * n], di);
+                    }
+                }
+            }
+            return phi;
+        }
+
+        // Level 1 to the inputs, contracted over the block first:
+        //   phi_j[i] += sum_h W_1[h, i] T_j[h, i],  T_j = (R^1_j (.) M^1)^T (x - b).
+        // T is one product with the block's background rows as the inner dimension, and the stacked
+        // buffer, read row-major, is exactly the (unit, output) x row matrix it needs.
+        for (g, grp) in levels[1].iter().enumerate() {
+            let nj = grp.outputs.len();
+            let buf = &mut s.back[1][g];
+            apply_multipliers(layers[0].activation(), &s.mult[0], &grp.support, n, buf);
+            let x_mat = MatRef::from_row_major_slice(buf, grp.support.len() * nj, n);
+            let parent = &levels[0][grp.parent];
+            let s0 = &parent.support;
+            let delta = match parent.contiguous {
+                Some(c) => MatRef::from_column_major_slice(&s.delta[c * n..(c + s0.len()) * n], n, s0.len()),
+                None => {
+                    s.gather.resize(n * s0.len(), 0.0);
+                    for (k, &u) in s0.iter().enumerate() {
+                        s.gather[k * n..(k + 1) * n].copy_from_slice(&s.delta[u * n..(u + 1) * n]);
+                    }
+                    MatRef::from_column_major_slice(&s.gather, n, s0.len())
+                }
+            };
+            let t_rows = grp.support.len() * nj;
+            s.t.resize(t_rows * s0.len(), 0.0);
+            let mut t = MatMut::from_column_major_slice_mut(&mut s.t, t_rows, s0.len());
+            matmul(t.as_mut(), Accum::Replace, x_mat, delta, 1.0, Par::Seq);
+            for (c, &i) in s0.iter().enumerate() {
+                let tc = &s.t[c * t_rows..(c + 1) * t_rows];
+                for h in 0..grp.support.len() {
+                    let w = grp.w_sub[(h, c)];
+                    for (p, &j) in grp.outputs.iter().enumerate() {
+                        phi[j * d + i] += w * tc[h * nj + p];
+                    }
                 }
             }
         }
         phi
+    }
+}
+
+/// `R (.) M[:, S]` in place, for every output's row block of the stacked buffer.
+fn apply_multipliers(act: Activation, mult: &[f64], support: &[usize], n: usize, buf: &mut [f64]) {
+    if act != Activation::Identity {
+        scale_blocks(mult, support, n, buf);
+    }
+}
+
+simd::multiversion! {
+    fn scale_blocks(mult: &[f64], support: &[usize], n: usize, buf: &mut [f64]) {
+        let rows = buf.len() / support.len().max(1);
+        for (k, &u) in support.iter().enumerate() {
+            let m = &mult[u * n..(u + 1) * n];
+            for blk in buf[k * rows..(k + 1) * rows].chunks_exact_mut(n) {
+                blk.iter_mut().zip(m).for_each(|(v, m)| *v *= m);
+            }
+        }
+    }
+}
+
+simd::multiversion! {
+    fn quotients(ax: f64, zx: f64, zb: &[f64], ab: &[f64], out: &mut [f64]) {
+        for ((m, &z), &a) in out.iter_mut().zip(zb).zip(ab) {
+            *m = (ax - a) / (zx - z);
+        }
     }
 }
 
@@ -479,9 +541,7 @@ fn rescale_column(act: Activation, zx: f64, ax: f64, zb: &[f64], ab: &[f64], out
         out.fill(1.0);
         return;
     }
-    for ((m, &z), &a) in out.iter_mut().zip(zb).zip(ab) {
-        *m = (ax - a) / (zx - z);
-    }
+    quotients(ax, zx, zb, ab, out);
     // Rare near-equal pre-activations: the quotient lost its digits (or is 0/0); use f' there.
     for ((m, &z), &a) in out.iter_mut().zip(zb).zip(ab) {
         if (zx - z).abs() <= RESCALE_EPS {

@@ -492,11 +492,11 @@ impl DenseChain {
         }
         let w = layer.w();
         match self.blocks(k) {
-            None => matmul(z.rb_mut(), Accum::Add, a, w.transpose(), 1.0, Par::Seq),
+            None => matmul(z.as_mut(), Accum::Add, a, w.transpose(), 1.0, Par::Seq),
             Some(blocks) => {
                 for b in blocks.iter().filter(|b| !b.inputs.is_empty()) {
                     matmul(
-                        z.rb_mut().subcols_mut(b.outputs.start, b.outputs.len()),
+                        z.as_mut().subcols_mut(b.outputs.start, b.outputs.len()),
                         Accum::Add,
                         a.subcols(b.inputs.start, b.inputs.len()),
                         w.submatrix(b.outputs.start, b.inputs.start, b.outputs.len(), b.inputs.len())

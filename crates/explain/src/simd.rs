@@ -68,20 +68,8 @@ fn apply_body(act: Activation, xs: &mut [f64]) {
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512dq")]
-fn apply_v4(act: Activation, xs: &mut [f64]) {
-    apply_body(act, xs)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn apply_v3(act: Activation, xs: &mut [f64]) {
-    apply_body(act, xs)
-}
-
 #[derive(Clone, Copy, PartialEq, Eq)]
-enum Level {
+pub(crate) enum Level {
     Generic,
     #[cfg(target_arch = "x86_64")]
     V3,
@@ -89,7 +77,7 @@ enum Level {
     V4,
 }
 
-fn level() -> Level {
+pub(crate) fn level() -> Level {
     static LEVEL: std::sync::OnceLock<Level> = std::sync::OnceLock::new();
     *LEVEL.get_or_init(|| {
         #[cfg(target_arch = "x86_64")]
@@ -109,16 +97,42 @@ fn level() -> Level {
     })
 }
 
-/// Applies `act` to every element of `xs`, with the widest vector instructions the CPU has.
-pub(crate) fn apply_in_place(act: Activation, xs: &mut [f64]) {
-    match level() {
-        Level::Generic => apply_body(act, xs),
-        // SAFETY: `level()` returned V4 only after detecting AVX-512F and AVX-512DQ on this CPU.
-        #[cfg(target_arch = "x86_64")]
-        Level::V4 => unsafe { apply_v4(act, xs) },
-        // SAFETY: `level()` returned V3 only after detecting AVX2 and FMA on this CPU.
-        #[cfg(target_arch = "x86_64")]
-        Level::V3 => unsafe { apply_v3(act, xs) },
+/// Defines `fn name(args)` whose body is compiled three times (AVX-512, AVX2, baseline) and
+/// picked at run time. Only for IEEE-exact elementwise work (no reassociation, no fused
+/// multiply-add), so every version gives the same bits.
+macro_rules! multiversion {
+    ($(#[$m:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $body:block) => {
+        $(#[$m])* $vis fn $name($($arg: $ty),*) {
+            #[inline(always)]
+            fn body($($arg: $ty),*) $body
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx512f,avx512dq")]
+            fn v4($($arg: $ty),*) {
+                body($($arg),*)
+            }
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx2,fma")]
+            fn v3($($arg: $ty),*) {
+                body($($arg),*)
+            }
+            match $crate::simd::level() {
+                $crate::simd::Level::Generic => body($($arg),*),
+                // SAFETY: `level()` returns V4 only after detecting AVX-512F and AVX-512DQ.
+                #[cfg(target_arch = "x86_64")]
+                $crate::simd::Level::V4 => unsafe { v4($($arg),*) },
+                // SAFETY: `level()` returns V3 only after detecting AVX2 and FMA.
+                #[cfg(target_arch = "x86_64")]
+                $crate::simd::Level::V3 => unsafe { v3($($arg),*) },
+            }
+        }
+    };
+}
+pub(crate) use multiversion;
+
+multiversion! {
+    /// Applies `act` to every element of `xs`, with the widest vector instructions the CPU has.
+    pub(crate) fn apply_in_place(act: Activation, xs: &mut [f64]) {
+        apply_body(act, xs)
     }
 }
 

@@ -110,14 +110,14 @@ pub fn raw_columns(layout: &Layout, episodes: &[Episode]) -> Vec<(String, ArrayR
         for t in 0..rows {
             ep.push(e.id);
             step.push(t as u32);
-            for c in 0..sd {
-                states[c].push(e.states[t * sd + c]);
+            for (c, col) in states.iter_mut().enumerate() {
+                col.push(e.states[t * sd + c]);
             }
-            for c in 0..ad {
-                actions[c].push((t + 1 < rows).then(|| e.actions[t * ad + c]));
+            for (c, col) in actions.iter_mut().enumerate() {
+                col.push((t + 1 < rows).then(|| e.actions[t * ad + c]));
             }
-            for c in 0..cd {
-                commands[c].push((t + 1 < rows).then(|| e.commands[t * cd + c]));
+            for (c, col) in commands.iter_mut().enumerate() {
+                col.push((t + 1 < rows).then(|| e.commands[t * cd + c]));
             }
         }
     }

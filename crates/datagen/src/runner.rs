@@ -1,0 +1,231 @@
+//! The runner: episodes in parallel with rayon, written shard by shard, resumable.
+
+use crate::{EpisodeStats, Routine};
+use causarm_dataset::{DatasetMeta, DatasetWriter, Episode, ShardPlan};
+use causarm_sim::{Scene, SimError};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::fs;
+use std::path::{Path, PathBuf};
+
+/// How much data to make.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfig {
+    /// Episodes to run (unstable ones are dropped, so fewer may be written).
+    pub episodes: u64,
+    /// Episodes per Parquet shard.
+    pub episodes_per_shard: u64,
+    /// The run seed; episode i uses [`episode_seed`]`(seed, i)`.
+    pub seed: u64,
+}
+
+/// Errors of a data-generation run.
+#[derive(Debug, thiserror::Error)]
+pub enum DatagenError {
+    /// The scene could not be built.
+    #[error("cannot build the scene: {0}")]
+    Scene(#[from] SimError),
+    /// The dataset could not be written.
+    #[error(transparent)]
+    Dataset(#[from] causarm_dataset::DatasetError),
+    /// A summary file could not be written or read.
+    #[error("{path}: {reason}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        reason: String,
+    },
+    /// Every episode of a shard was unstable: something is wrong with the scene, not with luck.
+    #[error("all {0} episodes of shard {1} were unstable; the scene or routine is broken")]
+    AllUnstable(u64, u64),
+}
+
+/// What a run made, written as `summary.json` beside the data.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    /// Episodes run.
+    pub episodes: u64,
+    /// Episodes written.
+    pub episodes_written: u64,
+    /// Episodes dropped because the simulation went unstable.
+    pub episodes_dropped: u64,
+    /// Recorded transitions (steps) written.
+    pub steps: u64,
+    /// Counts of the routine.
+    pub stats: EpisodeStats,
+    /// Share of pick attempts that held the cube.
+    pub pick_success_rate: Option<f64>,
+    /// Share of written episodes whose placement succeeded (pick-and-place).
+    pub place_success_rate: Option<f64>,
+}
+
+/// One shard's share of the summary (kept on disk so a resumed run still sums everything).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+struct ShardSummary {
+    episodes: u64,
+    episodes_written: u64,
+    episodes_dropped: u64,
+    steps: u64,
+    stats: EpisodeStats,
+}
+
+/// The seed of episode `index` of a run: SplitMix64 of the pair, so neighbouring episodes get
+/// unrelated streams and no thread count or order changes them.
+pub fn episode_seed(run_seed: u64, index: u64) -> u64 {
+    let mut z = run_seed ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(0xD1B5_4A32_D192_ED03);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// One recorded episode with its counts.
+#[derive(Debug, Clone)]
+pub struct Recorded {
+    /// The data (Algorithm 4.1: s(0), then a(t) and s(t+1) for each step).
+    pub episode: Episode,
+    /// The routine's counts.
+    pub stats: EpisodeStats,
+}
+
+/// Runs episode `index` of a run with `seed` on `scene`.
+pub fn run_episode(routine: &dyn Routine, scene: &mut Scene, index: u64, seed: u64) -> Result<Recorded, SimError> {
+    let layout = routine.layout();
+    let episode_seed = episode_seed(seed, index);
+    let mut obs = scene.reset(episode_seed)?;
+    // The policy's stream is separate from the scene's, so changing one never shifts the other.
+    let mut policy = routine.policy(ChaCha8Rng::seed_from_u64(episode_seed ^ 0x5EED_0F_A11CE));
+    let mut states = obs.state(&layout)?;
+    let mut actions = Vec::new();
+    let mut commands = Vec::new();
+    let has_magnet = layout.action_group("magnet").is_some();
+    for _ in 0..routine.max_steps() {
+        let Some(action) = policy.act(scene, &obs) else { break };
+        let out = scene.step(&action.command())?;
+        actions.extend_from_slice(&out.achieved);
+        if has_magnet {
+            actions.push(out.magnet_switch);
+        }
+        commands.extend_from_slice(&out.commanded);
+        states.extend(out.observation.state(&layout)?);
+        policy.observe_step(&out.observation);
+        obs = out.observation;
+    }
+    let stats = policy.stats();
+    Ok(Recorded { episode: Episode { id: index, states, actions, commands }, stats })
+}
+
+/// Generates a run into `dir`: the shards not yet complete are made (episodes in parallel on the
+/// current rayon pool), written atomically and recorded in the manifest; `progress` is called
+/// with the number of episodes finished. Returns the summary of the whole run, also written to
+/// `dir/summary.json`.
+pub fn generate(
+    routine: &dyn Routine,
+    dir: &Path,
+    run: &RunConfig,
+    progress: &(dyn Fn(u64) + Sync),
+) -> Result<Summary, DatagenError> {
+    let scene_config = routine.scene_config();
+    // Fail early, on this thread, if the scene cannot be built.
+    Scene::new(scene_config.clone())?;
+    let meta = DatasetMeta {
+        experiment: routine.experiment().into(),
+        robot: scene_config.robot.name().into(),
+        routine: routine.name().into(),
+        seed: run.seed,
+        config: format!(
+            "{{\"run\":{},\"routine\":{}}}",
+            serde_json::to_string(run).expect("serialises"),
+            routine.config_json()
+        ),
+        ..DatasetMeta::new(routine.layout())
+    };
+    let plan = ShardPlan::new(run.episodes, run.episodes_per_shard)?;
+    let mut writer = DatasetWriter::open(dir, meta, plan)?;
+    let stats_dir = dir.join("stats");
+    fs::create_dir_all(&stats_dir).map_err(|e| io(&stats_dir, e))?;
+
+    let done: u64 =
+        (0..plan.num_shards()).filter(|&s| writer.is_complete(s)).map(|s| plan.episodes(s).count() as u64).sum();
+    progress(done);
+    let finished = std::sync::atomic::AtomicU64::new(done);
+    for shard in writer.pending_shards() {
+        let range = plan.episodes(shard);
+        let results: Vec<Result<Recorded, SimError>> = range
+            .clone()
+            .into_par_iter()
+            .map_init(
+                || Scene::new(scene_config.clone()).expect("built once above"),
+                |scene, index| {
+                    let r = run_episode(routine, scene, index, run.seed);
+                    progress(finished.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
+                    r
+                },
+            )
+            .collect();
+        let mut summary = ShardSummary { episodes: range.end - range.start, ..ShardSummary::default() };
+        let mut written = Vec::new();
+        for (index, r) in range.clone().zip(results) {
+            match r {
+                Ok(rec) => {
+                    summary.episodes_written += 1;
+                    summary.steps += (rec.episode.states.len() / routine.layout().state_dim()).saturating_sub(1) as u64;
+                    summary.stats += rec.stats;
+                    written.push(rec.episode);
+                }
+                Err(e) => {
+                    tracing::warn!(episode = index, error = %e, "episode dropped");
+                    summary.episodes_dropped += 1;
+                }
+            }
+        }
+        if written.is_empty() {
+            return Err(DatagenError::AllUnstable(summary.episodes, shard));
+        }
+        // The shard's counts go first: a shard without its counts is redone, never the reverse.
+        write_json(&stats_dir.join(format!("shard-{shard:05}.json")), &summary)?;
+        writer.write_shard(shard, written.iter())?;
+        tracing::debug!(shard, episodes = summary.episodes_written, "shard written");
+    }
+
+    let mut total = ShardSummary::default();
+    for shard in 0..plan.num_shards() {
+        let path = stats_dir.join(format!("shard-{shard:05}.json"));
+        let text = fs::read_to_string(&path).map_err(|e| io(&path, e))?;
+        let s: ShardSummary =
+            serde_json::from_str(&text).map_err(|e| DatagenError::Io { path: path.clone(), reason: e.to_string() })?;
+        total.episodes += s.episodes;
+        total.episodes_written += s.episodes_written;
+        total.episodes_dropped += s.episodes_dropped;
+        total.steps += s.steps;
+        total.stats += s.stats;
+    }
+    let st = total.stats;
+    let summary = Summary {
+        episodes: total.episodes,
+        episodes_written: total.episodes_written,
+        episodes_dropped: total.episodes_dropped,
+        steps: total.steps,
+        stats: st,
+        pick_success_rate: (st.pick_attempts > 0).then(|| st.pick_successes as f64 / st.pick_attempts as f64),
+        place_success_rate: (st.place_attempts > 0 || routine.name() == "pick_and_place")
+            .then(|| st.place_successes as f64 / total.episodes_written.max(1) as f64),
+    };
+    write_json(&dir.join("summary.json"), &summary)?;
+    Ok(summary)
+}
+
+fn io(path: &Path, e: std::io::Error) -> DatagenError {
+    DatagenError::Io { path: path.to_owned(), reason: e.to_string() }
+}
+
+/// Writes JSON through a temporary file and a rename, so a reader never sees half a file.
+fn write_json(path: &Path, value: &impl Serialize) -> Result<(), DatagenError> {
+    let tmp = path.with_extension("json.tmp");
+    let text = serde_json::to_string_pretty(value).expect("serialises");
+    fs::write(&tmp, text).map_err(|e| io(&tmp, e))?;
+    fs::rename(&tmp, path).map_err(|e| io(path, e))
+}
