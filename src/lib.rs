@@ -1,1 +1,171 @@
-//! placeholder
+//! The causarm experiments, end to end: each is a sequence of resumable stages writing into a run
+//! directory `runs/<experiment>/<preset>-seed<seed>/` (`config.toml`, `data/`, and, as the later
+//! stages land, `models/`, `figures/`, `metrics.json`, `report.md`).
+//!
+//! The binary (`src/main.rs`, run through `cargo xtask experiment-N`) parses the command line into
+//! an [`ExperimentPlan`] and calls [`run`].
+
+use anyhow::{Context, Result, bail};
+use causarm_datagen::{MagnetPlay, MotorBabbling, PickAndPlace, Routine, RunConfig, Summary, generate};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// How big a run is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Preset {
+    /// Seconds: for tests.
+    Smoke,
+    /// Minutes on a 2-core laptop (the default).
+    Quick,
+    /// The thesis's scale.
+    Thesis,
+}
+
+impl Preset {
+    /// The preset's name in paths.
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Smoke => "smoke",
+            Preset::Quick => "quick",
+            Preset::Thesis => "thesis",
+        }
+    }
+}
+
+/// The stages of an experiment, in order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Stage {
+    /// Every stage built so far.
+    All,
+    /// Data generation only.
+    Datagen,
+}
+
+/// The routine of a run, with its parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum RoutineConfig {
+    /// Experiment 1.
+    MotorBabbling(MotorBabbling),
+    /// Experiment 2.
+    MagnetPlay(MagnetPlay),
+    /// Experiment 3.
+    PickAndPlace(PickAndPlace),
+}
+
+impl RoutineConfig {
+    fn routine(&self) -> &dyn Routine {
+        match self {
+            RoutineConfig::MotorBabbling(r) => r,
+            RoutineConfig::MagnetPlay(r) => r,
+            RoutineConfig::PickAndPlace(r) => r,
+        }
+    }
+}
+
+/// The full config of a run, saved as `config.toml` in its directory.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExperimentConfig {
+    /// 1, 2 or 3.
+    pub experiment: u8,
+    /// The preset it was made from.
+    pub preset: Preset,
+    /// The run seed.
+    pub seed: u64,
+    /// Data generation.
+    pub datagen: RunConfig,
+    /// The routine.
+    pub routine: RoutineConfig,
+}
+
+impl ExperimentConfig {
+    /// The config of experiment `n` at `preset` with `seed`.
+    pub fn new(n: u8, preset: Preset, seed: u64) -> Result<Self> {
+        let (episodes, per_shard, routine) = match (n, preset) {
+            (1, p) => {
+                let (episodes, steps) = match p {
+                    Preset::Smoke => (2, 200),
+                    Preset::Quick => (50, 1000),
+                    Preset::Thesis => (500, 1000),
+                };
+                (
+                    episodes,
+                    10,
+                    RoutineConfig::MotorBabbling(MotorBabbling { steps_per_episode: steps, ..Default::default() }),
+                )
+            }
+            (2, p) => {
+                let (episodes, steps) = match p {
+                    Preset::Smoke => (2, 100),
+                    Preset::Quick => (40, 500),
+                    Preset::Thesis => (4000, 500),
+                };
+                (episodes, 20, RoutineConfig::MagnetPlay(MagnetPlay { steps_per_episode: steps, ..Default::default() }))
+            }
+            (3, p) => {
+                let episodes = match p {
+                    Preset::Smoke => 4,
+                    Preset::Quick => 1000,
+                    Preset::Thesis => 12_000,
+                };
+                (episodes, 500, RoutineConfig::PickAndPlace(PickAndPlace::default()))
+            }
+            (other, _) => bail!("there is no experiment {other}; the thesis has experiments 1, 2 and 3"),
+        };
+        Ok(ExperimentConfig {
+            experiment: n,
+            preset,
+            seed,
+            datagen: RunConfig { episodes, episodes_per_shard: per_shard.min(episodes), seed },
+            routine,
+        })
+    }
+}
+
+/// A validated plan: what to run and where.
+#[derive(Debug, Clone)]
+pub struct ExperimentPlan {
+    /// The config.
+    pub config: ExperimentConfig,
+    /// Which stages.
+    pub stage: Stage,
+    /// The run directory.
+    pub dir: PathBuf,
+}
+
+impl ExperimentPlan {
+    /// The plan for experiment `n` under `out`.
+    pub fn new(n: u8, preset: Preset, seed: u64, stage: Stage, out: &Path) -> Result<Self> {
+        let config = ExperimentConfig::new(n, preset, seed)?;
+        let dir = out.join(format!("experiment-{n}")).join(format!("{}-seed{seed}", preset.name()));
+        Ok(ExperimentPlan { config, stage, dir })
+    }
+}
+
+/// Runs the plan's stages; a stage whose output exists for the same config is not redone.
+pub fn run(plan: &ExperimentPlan, progress: &dyn Fn(&str, u64) -> Box<dyn Fn(u64) + Sync>) -> Result<Summary> {
+    std::fs::create_dir_all(&plan.dir).with_context(|| format!("cannot create {}", plan.dir.display()))?;
+    let config_path = plan.dir.join("config.toml");
+    let text = toml::to_string_pretty(&plan.config).context("config serialises")?;
+    if config_path.exists() {
+        let old =
+            std::fs::read_to_string(&config_path).with_context(|| format!("cannot read {}", config_path.display()))?;
+        if old != text {
+            bail!(
+                "{} holds another config than this run's (an older version or edited by hand); remove the directory or pass another --out",
+                config_path.display()
+            );
+        }
+    } else {
+        let tmp = config_path.with_extension("toml.tmp");
+        std::fs::write(&tmp, &text).with_context(|| format!("cannot write {}", tmp.display()))?;
+        std::fs::rename(&tmp, &config_path)?;
+    }
+    let routine = plan.config.routine.routine();
+    let bar = progress("datagen", plan.config.datagen.episodes);
+    let summary = generate(routine, &plan.dir.join("data"), &plan.config.datagen, &*bar)
+        .with_context(|| format!("data generation into {}", plan.dir.join("data").display()))?;
+    Ok(summary)
+}

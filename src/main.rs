@@ -1,1 +1,99 @@
-fn main() {}
+//! `causarm experiment-N [--preset smoke|quick|thesis] [--seed S] [--out DIR] [--stage ...]`.
+//! Usually started through `cargo xtask experiment-N`, which installs MuJoCo first.
+
+use anyhow::Result;
+use causarm::{ExperimentPlan, Preset, Stage, run};
+use clap::{Args, Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::PathBuf;
+
+#[derive(Parser)]
+#[command(name = "causarm", about = "causarm experiments")]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Args)]
+struct ExperimentArgs {
+    /// Run size.
+    #[arg(long, value_enum, default_value = "quick")]
+    preset: Preset,
+    /// Run seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Where run directories go.
+    #[arg(long, default_value = "runs")]
+    out: PathBuf,
+    /// Which stages to run.
+    #[arg(long, value_enum, default_value = "all")]
+    stage: Stage,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Experiment 1: learning kinematics (Franka Panda, motor babbling).
+    #[command(name = "experiment-1")]
+    Experiment1(ExperimentArgs),
+    /// Experiment 2: simple intuitive physics (KUKA iiwa, magnet, one cube).
+    #[command(name = "experiment-2")]
+    Experiment2(ExperimentArgs),
+    /// Experiment 3: planning (KUKA iiwa, magnet, two cubes).
+    #[command(name = "experiment-3")]
+    Experiment3(ExperimentArgs),
+}
+
+fn main() {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn,mujoco=error".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    if let Err(e) = real_main() {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn real_main() -> Result<()> {
+    let cli = Cli::parse();
+    let (n, args) = match cli.command {
+        Cmd::Experiment1(a) => (1, a),
+        Cmd::Experiment2(a) => (2, a),
+        Cmd::Experiment3(a) => (3, a),
+    };
+    let plan = ExperimentPlan::new(n, args.preset, args.seed, args.stage, &args.out)?;
+    let progress = |name: &str, total: u64| -> Box<dyn Fn(u64) + Sync> {
+        let bar = ProgressBar::new(total).with_style(
+            ProgressStyle::with_template("{prefix:>8} [{bar:40}] {pos}/{len} episodes {elapsed_precise} eta {eta}")
+                .expect("valid template")
+                .progress_chars("=> "),
+        );
+        bar.set_prefix(name.to_owned());
+        Box::new(move |done| {
+            bar.set_position(done);
+            if done >= total {
+                bar.finish();
+            }
+        })
+    };
+    let t = std::time::Instant::now();
+    let summary = run(&plan, &progress)?;
+    println!(
+        "experiment {n} ({}): {} episodes written ({} dropped), {} steps in {:.1} s",
+        args.preset.name(),
+        summary.episodes_written,
+        summary.episodes_dropped,
+        summary.steps,
+        t.elapsed().as_secs_f64()
+    );
+    if let Some(r) = summary.pick_success_rate {
+        println!("  picks held: {:.1}% of {}", 100.0 * r, summary.stats.pick_attempts);
+    }
+    if let Some(r) = summary.place_success_rate {
+        println!("  placements within tolerance: {:.1}%", 100.0 * r);
+    }
+    println!("data in {}", plan.dir.join("data").display());
+    Ok(())
+}

@@ -1,0 +1,46 @@
+//! End to end across crates: each experiment's smoke preset makes a readable, self-describing
+//! dataset in its run directory, and a rerun resumes instead of redoing or clobbering it.
+
+use causarm::{ExperimentPlan, Preset, Stage, run};
+use causarm_dataset::Dataset;
+use std::path::PathBuf;
+
+fn out(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("causarm-e2e-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+#[test]
+fn smoke_datagen_of_each_experiment_writes_a_checked_dataset() {
+    let root = out("smoke");
+    for n in 1..=3 {
+        let plan = ExperimentPlan::new(n, Preset::Smoke, 4, Stage::Datagen, &root).unwrap();
+        let summary = run(&plan, &|_, _| Box::new(|_| {})).unwrap();
+        assert!(summary.steps > 0, "experiment {n}: no steps");
+        assert!(plan.dir.join("config.toml").exists());
+        let ds = Dataset::open(plan.dir.join("data")).unwrap();
+        assert!(ds.is_complete());
+        assert_eq!(ds.meta().experiment, format!("experiment_{n}"));
+        assert_eq!(ds.meta().seed, 4);
+        assert_eq!(ds.num_transitions(), summary.steps);
+        ds.verify().unwrap();
+        // A second run finds everything done and changes nothing.
+        let again = run(&plan, &|_, _| Box::new(|_| {})).unwrap();
+        assert_eq!(again, summary);
+    }
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+#[test]
+fn a_run_directory_with_another_config_is_refused() {
+    let root = out("clash");
+    let plan = ExperimentPlan::new(1, Preset::Smoke, 0, Stage::Datagen, &root).unwrap();
+    std::fs::create_dir_all(&plan.dir).unwrap();
+    std::fs::write(plan.dir.join("config.toml"), "experiment = 1\nseed = 99\n").unwrap();
+    let err = run(&plan, &|_, _| Box::new(|_| {})).unwrap_err();
+    assert!(format!("{err:#}").contains("another config"), "{err:#}");
+    assert!(!plan.dir.join("data").exists(), "nothing may be written next to a foreign config");
+    assert!(ExperimentPlan::new(4, Preset::Smoke, 0, Stage::Datagen, &root).is_err());
+    std::fs::remove_dir_all(&root).unwrap();
+}
