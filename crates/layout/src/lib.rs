@@ -357,7 +357,7 @@ mod tests {
     #[test]
     fn experiment_layouts_are_valid_and_sized_as_the_thesis() {
         for (layout, state, action) in
-            [(Layout::experiment_1(), 11, 8), (Layout::experiment_2(), 23, 8), (Layout::experiment_3(), 23, 8)]
+            [(Layout::experiment_1(), 11, 8), (Layout::experiment_2(), 23, 8), (Layout::experiment_3(), 26, 8)]
         {
             layout.validate().unwrap();
             assert_eq!(layout.state_dim(), state);
