@@ -78,8 +78,23 @@ fn run() -> Result<()> {
             Ok(())
         }
         Task::Test { args } => {
-            mujoco::ensure_installed(&root)?;
-            cargo(&root, ["test", "--workspace"].into_iter().map(String::from).chain(args))
+            let lib = mujoco::ensure_installed(&root)?;
+            // rustdoc links and runs doctests from a temporary folder, where the rpath of
+            // .cargo/config.toml cannot reach target/mujoco/lib: give them the loader path.
+            let path = match std::env::var_os("LD_LIBRARY_PATH") {
+                Some(old) if !old.is_empty() => {
+                    let mut p = lib.into_os_string();
+                    p.push(":");
+                    p.push(old);
+                    p
+                }
+                _ => lib.into_os_string(),
+            };
+            cargo_with_env(
+                &root,
+                ["test", "--workspace"].into_iter().map(String::from).chain(args),
+                &[("LD_LIBRARY_PATH", path)],
+            )
         }
         Task::Experiment1 { args } => experiment(&root, 1, args),
         Task::Experiment2 { args } => experiment(&root, 2, args),
@@ -119,10 +134,19 @@ fn workspace_root() -> PathBuf {
 
 /// Runs cargo in the workspace root; a failure of the child is this command's failure.
 fn cargo(root: &Path, args: impl IntoIterator<Item = String>) -> Result<()> {
+    cargo_with_env(root, args, &[])
+}
+
+fn cargo_with_env(
+    root: &Path,
+    args: impl IntoIterator<Item = String>,
+    env: &[(&str, std::ffi::OsString)],
+) -> Result<()> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let args: Vec<String> = args.into_iter().collect();
     let status = Command::new(&cargo)
         .args(&args)
+        .envs(env.iter().map(|(k, v)| (k, v)))
         .current_dir(root)
         .status()
         .with_context(|| format!("could not start `{cargo}`"))?;

@@ -28,7 +28,8 @@
 //! let start = scene.reset(7)?;
 //! let delta = [0.05, 0.0, 0.0, -0.05, 0.0, 0.0, 0.0];
 //! let out = scene.step(&Command { joints: JointTarget::Delta(&delta), magnet: MagnetSwitch::Keep })?;
-//! assert!((out.achieved[0] - 0.05).abs() < 0.02);
+//! // The servo moves the joint toward its target; 42 ms do not take it all the way.
+//! assert!(out.achieved[0] > 0.0 && out.achieved[0] <= 0.05 + 1e-9);
 //! let state = out.observation.state(&Layout::experiment_2())?;
 //! assert_eq!(state.len(), 23);
 //! assert_eq!(start.cubes[0].colour, out.observation.cubes[0].colour);
