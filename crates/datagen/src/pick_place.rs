@@ -35,8 +35,8 @@ impl Default for PickAndPlace {
     fn default() -> Self {
         PickAndPlace {
             stack_probability: 0.5,
-            travel_speed_m: 0.09,
-            fine_speed_m: 0.02,
+            travel_speed_m: 0.2,
+            fine_speed_m: 0.04,
             carry_clearance_m: 0.06,
             tolerance_m: 0.02,
             settle_steps: 2,
