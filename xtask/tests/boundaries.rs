@@ -11,10 +11,12 @@ const RULES: &[(&str, &[&str], &str)] = &[
         &["causarm-", "mujoco", "burn", "arrow", "parquet", "faer", "rayon"],
         "the shared vocabulary stays light",
     ),
+    // Not rayon: it can appear under sim through faer's features, which cargo unifies across the
+    // workspace; sim itself spawns no threads.
     (
         "causarm-sim",
-        &["burn", "arrow", "parquet", "causarm-dataset", "causarm-models", "rayon"],
-        "sim knows nothing of ML or Parquet, and spawns no threads",
+        &["burn", "arrow", "parquet", "causarm-dataset", "causarm-models"],
+        "sim knows nothing of ML or Parquet",
     ),
     (
         "causarm-dataset",

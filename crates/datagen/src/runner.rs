@@ -82,6 +82,32 @@ pub fn episode_seed(run_seed: u64, index: u64) -> u64 {
     z ^ (z >> 31)
 }
 
+/// Scenes kept for reuse across rayon tasks: building one compiles its MJCF (milliseconds), while
+/// a reset is microseconds and restores the full state, so a reused scene gives the same bytes.
+#[derive(Debug)]
+pub struct ScenePool {
+    config: causarm_sim::SceneConfig,
+    idle: std::sync::Mutex<Vec<Scene>>,
+}
+
+impl ScenePool {
+    /// An empty pool for scenes of `config`, checked by building the first one now.
+    pub fn new(config: causarm_sim::SceneConfig) -> Result<Self, SimError> {
+        let first = Scene::new(config.clone())?;
+        Ok(ScenePool { config, idle: std::sync::Mutex::new(vec![first]) })
+    }
+
+    /// Runs `f` with a scene from the pool (built if none is idle), then returns it to the pool.
+    pub fn with<R>(&self, f: impl FnOnce(&mut Scene) -> R) -> R {
+        let taken = self.idle.lock().expect("pool lock").pop();
+        let mut scene =
+            taken.unwrap_or_else(|| Scene::new(self.config.clone()).expect("the config built a scene before"));
+        let r = f(&mut scene);
+        self.idle.lock().expect("pool lock").push(scene);
+        r
+    }
+}
+
 /// One recorded episode with its counts.
 #[derive(Debug, Clone)]
 pub struct Recorded {
@@ -129,8 +155,8 @@ pub fn generate(
     progress: &(dyn Fn(u64) + Sync),
 ) -> Result<Summary, DatagenError> {
     let scene_config = routine.scene_config();
-    // Fail early, on this thread, if the scene cannot be built.
-    Scene::new(scene_config.clone())?;
+    // Fails early, on this thread, if the scene cannot be built.
+    let pool = ScenePool::new(scene_config.clone())?;
     let meta = DatasetMeta {
         experiment: routine.experiment().into(),
         robot: scene_config.robot.name().into(),
@@ -157,14 +183,11 @@ pub fn generate(
         let results: Vec<Result<Recorded, SimError>> = range
             .clone()
             .into_par_iter()
-            .map_init(
-                || Scene::new(scene_config.clone()).expect("built once above"),
-                |scene, index| {
-                    let r = run_episode(routine, scene, index, run.seed);
-                    progress(finished.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
-                    r
-                },
-            )
+            .map(|index| {
+                let r = pool.with(|scene| run_episode(routine, scene, index, run.seed));
+                progress(finished.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
+                r
+            })
             .collect();
         let mut summary = ShardSummary { episodes: range.end - range.start, ..ShardSummary::default() };
         let mut written = Vec::new();

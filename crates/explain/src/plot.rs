@@ -1,0 +1,488 @@
+//! Figures: the mean-|phi| heat map (Figs. 5.2 and 5.4) and value-vs-contribution grids (Fig. 5.5),
+//! as PNG or SVG chosen by the file extension, written atomically (a temporary file in the same
+//! folder, then a rename), so a reader never sees half a figure.
+//!
+//! Every figure is drawn once, with plotters, as SVG; a PNG is that SVG rasterised by resvg with the
+//! embedded DejaVu Sans, so both formats look the same and need no system fonts.
+
+use crate::attributions::{Attributions, DependenceStats, FeatureNames, HeatMap};
+use crate::error::{ExplainError, Result};
+use crate::matrix::Matrix;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use plotters::style::FontDesc;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// DejaVu Sans (see `assets/DejaVuSans.LICENSE.txt`), embedded so that figures need no system fonts.
+static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+const FAMILY: &str = "sans-serif";
+
+fn ensure_font() -> Result<()> {
+    static REGISTERED: OnceLock<bool> = OnceLock::new();
+    let ok = *REGISTERED.get_or_init(|| plotters::style::register_font(FAMILY, FontStyle::Normal, FONT).is_ok());
+    if ok {
+        Ok(())
+    } else {
+        Err(ExplainError::Plot { path: PathBuf::new(), message: "the embedded DejaVu Sans font did not load".into() })
+    }
+}
+
+/// A font of `px` pixels as rendered. (plotters' SVG backend writes `font-size = size / 1.24`.)
+fn font(px: f64) -> FontDesc<'static> {
+    FontDesc::new(FontFamily::Name(FAMILY), px * 1.24, FontStyle::Normal)
+}
+
+/// resvg's options with the embedded font as the only (and the sans-serif) family.
+fn svg_options() -> &'static resvg::usvg::Options<'static> {
+    static OPTIONS: OnceLock<resvg::usvg::Options<'static>> = OnceLock::new();
+    OPTIONS.get_or_init(|| {
+        let mut opt = resvg::usvg::Options::default();
+        let db = opt.fontdb_mut();
+        db.load_font_data(FONT.to_vec());
+        db.set_sans_serif_family("DejaVu Sans");
+        opt.font_family = "DejaVu Sans".into();
+        opt
+    })
+}
+
+/// Rasterises an SVG document to PNG bytes on a white background.
+fn rasterise(svg: &str) -> std::result::Result<Vec<u8>, String> {
+    let tree = resvg::usvg::Tree::from_str(svg, svg_options()).map_err(|e| e.to_string())?;
+    let size = tree.size().to_int_size();
+    let mut pixmap = resvg::tiny_skia::Pixmap::new(size.width(), size.height()).ok_or("empty figure")?;
+    pixmap.fill(resvg::tiny_skia::Color::WHITE);
+    resvg::render(&tree, resvg::tiny_skia::Transform::default(), &mut pixmap.as_mut());
+    pixmap.encode_png().map_err(|e| e.to_string())
+}
+
+/// Matplotlib's viridis at nine stops; perceptually uniform and readable in grey print.
+const VIRIDIS: [(u8, u8, u8); 9] = [
+    (68, 1, 84),
+    (71, 44, 122),
+    (59, 81, 139),
+    (44, 113, 142),
+    (33, 144, 141),
+    (39, 173, 129),
+    (92, 200, 99),
+    (170, 220, 50),
+    (253, 231, 37),
+];
+
+/// The viridis colour of `t` in `[0, 1]`.
+pub fn viridis(t: f64) -> RGBColor {
+    let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.0 };
+    let x = t * (VIRIDIS.len() - 1) as f64;
+    let i = (x.floor() as usize).min(VIRIDIS.len() - 2);
+    let f = x - i as f64;
+    let lerp = |a: u8, b: u8| (f64::from(a) + (f64::from(b) - f64::from(a)) * f).round() as u8;
+    let (a, b) = (VIRIDIS[i], VIRIDIS[i + 1]);
+    RGBColor(lerp(a.0, b.0), lerp(a.1, b.1), lerp(a.2, b.2))
+}
+
+/// Labels of a heat map figure.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HeatMapStyle {
+    /// Title above the map (empty for none).
+    pub title: String,
+    /// Title of the vertical axis (the inputs).
+    pub input_axis: String,
+    /// Title of the horizontal axis (the outputs).
+    pub output_axis: String,
+    /// Label of the colour bar.
+    pub colour_bar_label: String,
+    /// Side of one cell in pixels.
+    pub cell_size: u32,
+}
+
+impl Default for HeatMapStyle {
+    fn default() -> Self {
+        Self {
+            title: String::new(),
+            input_axis: "input feature (t)".into(),
+            output_axis: "output feature (t + 1)".into(),
+            colour_bar_label: "mean |SHAP value|".into(),
+            cell_size: 26,
+        }
+    }
+}
+
+/// Labels and layout of a dependence-plot grid.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DependenceStyle {
+    /// Title above the grid (empty for none).
+    pub title: String,
+    /// Panels per row.
+    pub columns: usize,
+    /// Size of one panel in pixels.
+    pub panel_size: (u32, u32),
+}
+
+impl Default for DependenceStyle {
+    fn default() -> Self {
+        Self { title: String::new(), columns: 3, panel_size: (420, 330) }
+    }
+}
+
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Format {
+    Png,
+    Svg,
+}
+
+fn format_of(path: &Path) -> Result<Format> {
+    match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
+        Some("png") => Ok(Format::Png),
+        Some("svg") => Ok(Format::Svg),
+        _ => Err(ExplainError::InvalidArgument(format!("{}: figures are written as .png or .svg", path.display()))),
+    }
+}
+
+/// Something drawable on any plotters backend.
+trait Figure {
+    fn size(&self) -> (u32, u32);
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> std::result::Result<(), String>;
+}
+
+fn plot_err<E: std::fmt::Debug>(e: E) -> String {
+    format!("{e:?}")
+}
+
+/// Draws `fig` and writes it to a temporary file next to `path`, then renames it over `path`.
+fn write_figure<F: Figure>(fig: &F, path: &Path) -> Result<()> {
+    static COUNTER: AtomicU64 = AtomicU64::new(0);
+    ensure_font()?;
+    let format = format_of(path)?;
+    let plot_error = |message: String| ExplainError::Plot { path: path.to_path_buf(), message };
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, fig.size()).into_drawing_area();
+        fig.draw(&root).map_err(plot_error)?;
+        root.present().map_err(|e| plot_error(plot_err(e)))?;
+    }
+    let bytes = match format {
+        Format::Svg => svg.into_bytes(),
+        Format::Png => rasterise(&svg).map_err(plot_error)?,
+    };
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).map_err(|source| ExplainError::Io { path: dir.to_path_buf(), source })?;
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("figure");
+    let tmp = dir.join(format!(".{name}.{}.{}.tmp", std::process::id(), COUNTER.fetch_add(1, Ordering::Relaxed)));
+    let io = |p: &Path| {
+        let p = p.to_path_buf();
+        move |source| ExplainError::Io { path: p, source }
+    };
+    let result =
+        std::fs::write(&tmp, &bytes).map_err(io(&tmp)).and_then(|()| std::fs::rename(&tmp, path).map_err(io(path)));
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+/// Width in pixels of `text` rendered at `size` pixels.
+fn text_width(text: &str, size: f64) -> u32 {
+    FontDesc::new(FontFamily::Name(FAMILY), size, FontStyle::Normal).box_size(text).map_or(
+        // Fallback estimate if the font cannot measure: 0.6 em per character.
+        (text.chars().count() as f64 * size * 0.6) as u32,
+        |(w, _)| w,
+    )
+}
+
+/// "Nice" tick values (1, 2 or 5 times a power of ten) from 0 to at least `max`.
+fn nice_ticks(max: f64) -> (Vec<f64>, usize) {
+    if max <= 0.0 || !max.is_finite() {
+        return (vec![0.0], 1);
+    }
+    let raw = max / 6.0;
+    let mag = 10f64.powf(raw.log10().floor());
+    let step = [1.0, 2.0, 2.5, 5.0, 10.0].iter().map(|m| m * mag).find(|s| *s >= raw).unwrap_or(10.0 * mag);
+    // Enough decimals for the step (2.5e-2 needs three).
+    let decimals =
+        (0..10).find(|&d| ((step * 10f64.powi(d)).round() - step * 10f64.powi(d)).abs() < 1e-6).unwrap_or(10) as usize;
+    let n = (max / step).floor() as usize;
+    ((0..=n).map(|k| k as f64 * step).collect(), decimals)
+}
+
+fn format_tick(v: f64, decimals: usize) -> String {
+    if v != 0.0 && (v.abs() < 1e-3 || v.abs() >= 1e5) { format!("{v:.1e}") } else { format!("{v:.decimals$}") }
+}
+
+struct HeatMapFigure<'a> {
+    map: &'a HeatMap,
+    style: &'a HeatMapStyle,
+    layout: HeatLayout,
+}
+
+struct HeatLayout {
+    width: u32,
+    height: u32,
+    left: i32,
+    top: i32,
+    cell: i32,
+    label_font: f64,
+    bar_x: i32,
+    bar_h: i32,
+    ticks: Vec<f64>,
+    decimals: usize,
+}
+
+const PAD: i32 = 18;
+const AXIS_FONT: f64 = 19.0;
+const TITLE_FONT: f64 = 24.0;
+const BAR_W: i32 = 22;
+
+impl<'a> HeatMapFigure<'a> {
+    fn new(map: &'a HeatMap, style: &'a HeatMapStyle) -> Self {
+        let cell = style.cell_size.clamp(8, 200) as i32;
+        let label_font = (f64::from(cell) * 0.62).clamp(11.0, 18.0);
+        let names = map.names();
+        let ylab = names.inputs().iter().map(|n| text_width(n, label_font)).max().unwrap_or(0) as i32;
+        let xlab = names.outputs().iter().map(|n| text_width(n, label_font)).max().unwrap_or(0) as i32;
+        let (ticks, decimals) = nice_ticks(map.max());
+        let tick_w = ticks.iter().map(|t| text_width(&format_tick(*t, decimals), label_font)).max().unwrap_or(0) as i32;
+        let title_h = if style.title.is_empty() { 0 } else { TITLE_FONT as i32 + 16 };
+        let grid_w = cell * map.outputs() as i32;
+        let grid_h = cell * map.inputs() as i32;
+        let left = PAD + AXIS_FONT as i32 + 10 + ylab + 8;
+        let top = PAD + title_h;
+        let bar_h = grid_h.max(180);
+        let bar_x = left + grid_w + 28;
+        let width = bar_x + BAR_W + 8 + tick_w + 12 + AXIS_FONT as i32 + PAD;
+        let grid_bottom = top + grid_h + 6 + xlab + 14 + AXIS_FONT as i32 + PAD;
+        let height = grid_bottom.max(top + bar_h + PAD);
+        let width = width.max(left + text_width(&style.title, TITLE_FONT) as i32 + PAD);
+        let layout = HeatLayout {
+            width: width as u32,
+            height: height as u32,
+            left,
+            top,
+            cell,
+            label_font,
+            bar_x,
+            bar_h,
+            ticks,
+            decimals,
+        };
+        Self { map, style, layout }
+    }
+}
+
+impl Figure for HeatMapFigure<'_> {
+    fn size(&self) -> (u32, u32) {
+        (self.layout.width, self.layout.height)
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> std::result::Result<(), String> {
+        let (map, style, l) = (self.map, self.style, &self.layout);
+        root.fill(&WHITE).map_err(plot_err)?;
+        let label = font(l.label_font).color(&BLACK);
+        let max = map.max();
+        let (rows, cols) = (map.inputs() as i32, map.outputs() as i32);
+        let grid_right = l.left + cols * l.cell;
+        let grid_bottom = l.top + rows * l.cell;
+        if !style.title.is_empty() {
+            let t = font(TITLE_FONT).color(&BLACK).pos(Pos::new(HPos::Center, VPos::Top));
+            root.draw_text(&style.title, &t, ((l.left + grid_right) / 2, PAD)).map_err(plot_err)?;
+        }
+        // Cells: row i (input i) from the top, column j (output j) from the left.
+        for i in 0..rows {
+            for j in 0..cols {
+                let v = map.get(i as usize, j as usize);
+                let c = viridis(if max > 0.0 { v / max } else { 0.0 });
+                let (x0, y0) = (l.left + j * l.cell, l.top + i * l.cell);
+                root.draw(&Rectangle::new([(x0, y0), (x0 + l.cell, y0 + l.cell)], c.filled())).map_err(plot_err)?;
+            }
+        }
+        root.draw(&Rectangle::new([(l.left, l.top), (grid_right, grid_bottom)], BLACK.stroke_width(1)))
+            .map_err(plot_err)?;
+        // Input names on the left, output names below (reading upwards).
+        let ystyle = label.clone().pos(Pos::new(HPos::Right, VPos::Center));
+        for (i, n) in map.names().inputs().iter().enumerate() {
+            let y = l.top + i as i32 * l.cell + l.cell / 2;
+            root.draw_text(n, &ystyle, (l.left - 6, y)).map_err(plot_err)?;
+        }
+        let xstyle = font(l.label_font)
+            .transform(FontTransform::Rotate270)
+            .color(&BLACK)
+            .pos(Pos::new(HPos::Right, VPos::Center));
+        let mut xlab_h = 0;
+        for (j, n) in map.names().outputs().iter().enumerate() {
+            let x = l.left + j as i32 * l.cell + l.cell / 2;
+            root.draw_text(n, &xstyle, (x, grid_bottom + 6)).map_err(plot_err)?;
+            xlab_h = xlab_h.max(text_width(n, l.label_font) as i32);
+        }
+        // Axis titles.
+        let axis = font(AXIS_FONT).color(&BLACK).pos(Pos::new(HPos::Center, VPos::Top));
+        root.draw_text(&style.output_axis, &axis, ((l.left + grid_right) / 2, grid_bottom + 6 + xlab_h + 14))
+            .map_err(plot_err)?;
+        let vaxis =
+            font(AXIS_FONT).transform(FontTransform::Rotate270).color(&BLACK).pos(Pos::new(HPos::Center, VPos::Top));
+        root.draw_text(&style.input_axis, &vaxis, (PAD, (l.top + grid_bottom) / 2)).map_err(plot_err)?;
+        // Colour bar: a gradient from 0 (bottom) to the map's maximum (top), with ticks.
+        let (bx, by, bh) = (l.bar_x, l.top, l.bar_h);
+        for k in 0..bh {
+            let t = 1.0 - f64::from(k) / f64::from((bh - 1).max(1));
+            root.draw(&Rectangle::new([(bx, by + k), (bx + BAR_W, by + k + 1)], viridis(t).filled()))
+                .map_err(plot_err)?;
+        }
+        root.draw(&Rectangle::new([(bx, by), (bx + BAR_W, by + bh)], BLACK.stroke_width(1))).map_err(plot_err)?;
+        let tick_style = label.clone().pos(Pos::new(HPos::Left, VPos::Center));
+        let mut tick_w = 0;
+        for &t in &l.ticks {
+            let y = by + bh - 1 - if max > 0.0 { ((t / max) * f64::from(bh - 1)).round() as i32 } else { 0 };
+            root.draw(&PathElement::new(vec![(bx + BAR_W, y), (bx + BAR_W + 5, y)], BLACK.stroke_width(1)))
+                .map_err(plot_err)?;
+            let s = format_tick(t, l.decimals);
+            tick_w = tick_w.max(text_width(&s, l.label_font) as i32);
+            root.draw_text(&s, &tick_style, (bx + BAR_W + 8, y)).map_err(plot_err)?;
+        }
+        let bar_axis =
+            font(AXIS_FONT).transform(FontTransform::Rotate270).color(&BLACK).pos(Pos::new(HPos::Center, VPos::Top));
+        root.draw_text(&style.colour_bar_label, &bar_axis, (bx + BAR_W + 8 + tick_w + 12, by + bh / 2))
+            .map_err(plot_err)?;
+        Ok(())
+    }
+}
+
+/// Writes `map` as a heat map (PNG or SVG by the extension of `path`): inputs down, outputs
+/// across, viridis from 0 to the map's own maximum, with a colour bar. A crop made with
+/// [`HeatMap::crop_inputs`] therefore gets its own colour scale, as Fig. 5.2 does.
+pub fn write_heat_map(map: &HeatMap, path: impl AsRef<Path>, style: &HeatMapStyle) -> Result<()> {
+    if map.inputs() == 0 || map.outputs() == 0 {
+        return Err(ExplainError::Empty("the heat map"));
+    }
+    write_figure(&HeatMapFigure::new(map, style), path.as_ref())
+}
+
+struct Panel {
+    title: String,
+    x_name: String,
+    y_name: String,
+    points: Vec<(f64, f64)>,
+    stats: DependenceStats,
+}
+
+struct GridFigure<'a> {
+    panels: Vec<Panel>,
+    style: &'a DependenceStyle,
+}
+
+fn padded_range(v: impl Iterator<Item = f64> + Clone, include_zero: bool) -> (f64, f64) {
+    let (mut lo, mut hi) = v.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
+    if include_zero {
+        lo = lo.min(0.0);
+        hi = hi.max(0.0);
+    }
+    if !lo.is_finite() || !hi.is_finite() {
+        return (-1.0, 1.0);
+    }
+    let span = hi - lo;
+    let pad = if span > 0.0 { span * 0.06 } else { lo.abs().max(1.0) * 0.1 };
+    (lo - pad, hi + pad)
+}
+
+impl GridFigure<'_> {
+    fn grid(&self) -> (u32, u32) {
+        let cols = self.style.columns.clamp(1, self.panels.len().max(1));
+        let rows = self.panels.len().div_ceil(cols);
+        (rows as u32, cols as u32)
+    }
+    fn title_h(&self) -> u32 {
+        if self.style.title.is_empty() { 0 } else { 44 }
+    }
+}
+
+impl Figure for GridFigure<'_> {
+    fn size(&self) -> (u32, u32) {
+        let (rows, cols) = self.grid();
+        let (w, h) = self.style.panel_size;
+        (cols * w.max(200), rows * h.max(160) + self.title_h())
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> std::result::Result<(), String> {
+        root.fill(&WHITE).map_err(plot_err)?;
+        let body = if self.style.title.is_empty() {
+            root.clone()
+        } else {
+            let (w, _) = root.dim_in_pixel();
+            let t = font(TITLE_FONT).color(&BLACK).pos(Pos::new(HPos::Center, VPos::Top));
+            root.draw_text(&self.style.title, &t, (w as i32 / 2, 12)).map_err(plot_err)?;
+            root.split_vertically(self.title_h()).1
+        };
+        let (rows, cols) = self.grid();
+        for (panel, area) in self.panels.iter().zip(body.split_evenly((rows as usize, cols as usize))) {
+            // Title and statistics above the plot, where they cannot hide points.
+            let (w, _) = area.dim_in_pixel();
+            let centre = Pos::new(HPos::Center, VPos::Top);
+            area.draw_text(&panel.title, &font(17.0).color(&BLACK).pos(centre), (w as i32 / 2, 6)).map_err(plot_err)?;
+            let s = panel.stats;
+            let stats = format!("Pearson r = {:.3},  Spearman \u{3c1} = {:.3}", s.pearson, s.spearman);
+            area.draw_text(&stats, &font(13.0).color(&RGBColor(60, 60, 60)).pos(centre), (w as i32 / 2, 30))
+                .map_err(plot_err)?;
+            let (x0, x1) = padded_range(panel.points.iter().map(|p| p.0), false);
+            let (y0, y1) = padded_range(panel.points.iter().map(|p| p.1), true);
+            let mut chart = ChartBuilder::on(&area)
+                .margin(10)
+                .margin_top(52)
+                .x_label_area_size(44)
+                .y_label_area_size(64)
+                .build_cartesian_2d(x0..x1, y0..y1)
+                .map_err(plot_err)?;
+            chart
+                .configure_mesh()
+                .light_line_style(RGBColor(238, 238, 238))
+                .bold_line_style(RGBColor(215, 215, 215))
+                .x_labels(6)
+                .y_labels(6)
+                .x_desc(panel.x_name.as_str())
+                .y_desc(panel.y_name.as_str())
+                .label_style(font(13.0))
+                .axis_desc_style(font(15.0))
+                .draw()
+                .map_err(plot_err)?;
+            chart
+                .draw_series(LineSeries::new([(x0, 0.0), (x1, 0.0)], RGBColor(150, 150, 150).stroke_width(1)))
+                .map_err(plot_err)?;
+            let dot = RGBColor(31, 119, 180).mix(0.55).filled();
+            chart.draw_series(panel.points.iter().map(|&(x, y)| Circle::new((x, y), 3, dot))).map_err(plot_err)?;
+        }
+        Ok(())
+    }
+}
+
+/// Writes value-vs-contribution plots (Fig. 5.5) for the chosen `(input, output)` pairs as a grid,
+/// each panel annotated with Pearson's r and Spearman's rho, and returns those statistics.
+/// `values` are the explained rows (the attributions' rows, in order).
+pub fn write_dependence_grid(
+    attributions: &Attributions,
+    values: &Matrix,
+    pairs: &[(usize, usize)],
+    names: &FeatureNames,
+    path: impl AsRef<Path>,
+    style: &DependenceStyle,
+) -> Result<Vec<DependenceStats>> {
+    if pairs.is_empty() {
+        return Err(ExplainError::Empty("the list of dependence pairs"));
+    }
+    names.check(attributions.inputs(), attributions.outputs())?;
+    let mut panels = Vec::with_capacity(pairs.len());
+    for &(i, j) in pairs {
+        let stats = attributions.dependence(values, i, j)?;
+        let x = values.column(i);
+        let y = attributions.contributions(i, j)?;
+        let (xi, yj) = (&names.inputs()[i], &names.outputs()[j]);
+        panels.push(Panel {
+            title: format!("{xi} \u{2192} {yj}"),
+            x_name: format!("value of {xi}"),
+            y_name: format!("contribution to {yj}"),
+            points: x.into_iter().zip(y).collect(),
+            stats,
+        });
+    }
+    let fig = GridFigure { panels, style };
+    write_figure(&fig, path.as_ref())?;
+    Ok(fig.panels.iter().map(|p| p.stats).collect())
+}
