@@ -1,6 +1,7 @@
 //! `cargo xtask bench datagen`: steps/s of each routine on 1 and 2 threads, beside a bare
-//! `mj_step` loop of the same scene on one thread in the same run, and the ratio; then the wall time
-//! of experiment 1's 500,000 babbling steps (written to a temporary dataset).
+//! `mj_step` loop of the same scene on one thread in the same run, replaying the servo targets the
+//! routine commanded (the same motion, without the routine, IK, observation and recording), and
+//! the ratio; then the wall time of experiment 1's 500,000 babbling steps (a temporary dataset).
 
 use causarm_datagen::{MagnetPlay, MotorBabbling, PickAndPlace, Routine, RunConfig, ScenePool, generate, run_episode};
 use causarm_sim::Scene;
@@ -9,22 +10,68 @@ use rayon::prelude::*;
 use std::hint::black_box;
 use std::time::Instant;
 
-/// Physics steps/s of a bare mj_step loop on the routine's scene, ctrl held at the start pose.
-fn bare_rate(routine: &dyn Routine, physics_steps: usize) -> f64 {
+/// Environment steps/s of a bare mj_step loop on the routine's scene, replaying the servo targets
+/// the routine commanded in `episodes` episodes (so both sides simulate the same motion), one thread.
+fn bare_rate(routine: &dyn Routine, episodes: u64) -> f64 {
+    let layout = routine.layout();
+    let (sd, cd) = (layout.state_dim(), layout.command_dim());
+    let joints = layout.state_range("joints").unwrap();
     let mut scene = Scene::new(routine.scene_config()).unwrap();
-    scene.reset(1).unwrap();
+    let mut runs = Vec::new();
+    for i in 0..episodes {
+        let Ok(rec) = run_episode(routine, &mut scene, i, 7) else { continue };
+        let ep = rec.episode;
+        let steps = ep.commands.len() / cd;
+        let targets: Vec<Vec<f64>> = (0..steps)
+            .map(|t| (0..cd).map(|k| ep.states[t * sd + joints.start + k] + ep.commands[t * cd + k]).collect())
+            .collect();
+        runs.push((i, targets));
+    }
+    let substeps = routine.scene_config().substeps;
     let mut data = MjData::new(Box::new(scene.model().try_clone().unwrap()));
-    let start = routine.scene_config().start_joints();
-    let n = data.model().ffi().nu as usize;
-    for (i, q) in start.iter().take(n).enumerate() {
-        data.ctrl_mut()[i] = *q;
+    let nu = data.model().ffi().nu as usize;
+    let mut total = 0usize;
+    let mut elapsed = 0.0;
+    for (i, targets) in &runs {
+        // Start from the episode's own reset state (the scene's qpos after reset).
+        scene.reset(causarm_datagen::episode_seed(7, *i)).unwrap();
+        data.reset();
+        let qpos = scene_qpos(&scene);
+        data.qpos_mut().copy_from_slice(&qpos);
+        let t = Instant::now();
+        for q in targets {
+            let n = q.len().min(nu);
+            data.ctrl_mut()[..n].copy_from_slice(&q[..n]);
+            if nu > n {
+                data.ctrl_mut()[n] = q[n - 1];
+            }
+            for _ in 0..substeps {
+                data.step();
+            }
+        }
+        black_box(data.qpos()[0]);
+        elapsed += t.elapsed().as_secs_f64();
+        total += targets.len();
     }
-    let t = Instant::now();
-    for _ in 0..physics_steps {
-        data.step();
+    total as f64 / elapsed
+}
+
+fn scene_qpos(scene: &Scene) -> Vec<f64> {
+    let model = scene.model();
+    let mut qpos = model.qpos0().to_vec();
+    let obs = scene.observe();
+    for (j, q) in obs.joints.iter().enumerate() {
+        let name = if j < 7 { format!("joint{}", j + 1) } else { "finger_left".into() };
+        let id = model.name_to_id(MjtObjBase::mjOBJ_JOINT, &name).unwrap();
+        qpos[model.jnt_qposadr()[id] as usize] = *q;
     }
-    black_box(data.qpos()[0]);
-    physics_steps as f64 / t.elapsed().as_secs_f64()
+    for (i, c) in obs.cubes.iter().enumerate() {
+        let id = model.name_to_id(MjtObjBase::mjOBJ_JOINT, &format!("cube{i}_free")).unwrap();
+        let a = model.jnt_qposadr()[id] as usize;
+        qpos[a..a + 3].copy_from_slice(&c.position_m);
+        qpos[a + 3..a + 7].copy_from_slice(&c.quat);
+    }
+    qpos
 }
 
 /// Environment steps/s of a routine's episodes, on a pool of `threads`.
@@ -55,12 +102,11 @@ fn main() {
         (Box::new(PickAndPlace::default()), if quick { 40 } else { 400 }),
     ];
     for (routine, episodes) in &routines {
-        let substeps = f64::from(routine.scene_config().substeps);
-        let bare = bare_rate(routine.as_ref(), 200_000) / substeps;
+        let bare = bare_rate(routine.as_ref(), *episodes);
         let one = routine_rate(routine.as_ref(), *episodes, 1);
         let two = routine_rate(routine.as_ref(), *episodes, 2);
         println!(
-            "{:<15} 1 thread {one:>8.0} steps/s | 2 threads {two:>8.0} steps/s | bare mj_step (1 thread) {bare:>8.0} env steps/s | ratio {:.2} / {:.2}",
+            "{:<15} 1 thread {one:>8.0} steps/s | 2 threads {two:>8.0} steps/s | bare mj_step replay (1 thread) {bare:>8.0} env steps/s | ratio {:.2} / {:.2}",
             routine.name(),
             one / bare,
             two / bare
