@@ -83,5 +83,7 @@ pub use matrix::Matrix;
 pub use model::{
     Activation, BatchModel, DenseChain, DenseChainF32, DenseLayer, FnModel, RESCALE_EPS, synthetic_coalition_means,
 };
-pub use plot::{DependenceStyle, HeatMapStyle, viridis, write_dependence_grid, write_heat_map};
+pub use plot::{
+    DependenceStyle, HeatMapStyle, LinePanel, Series, viridis, write_dependence_grid, write_heat_map, write_line_panels,
+};
 pub use stats::{pearson, ranks, spearman};

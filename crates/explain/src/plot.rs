@@ -486,3 +486,114 @@ pub fn write_dependence_grid(
     write_figure(&fig, path.as_ref())?;
     Ok(fig.panels.iter().map(|p| p.stats).collect())
 }
+
+/// One curve of a [`LinePanel`]: points `(x, mean, spread)`; the spread (e.g. one standard
+/// deviation) is drawn as a shaded band around the mean.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Series {
+    /// Legend label.
+    pub name: String,
+    /// `(x, mean, spread)` triples, in x order.
+    pub points: Vec<(f64, f64, f64)>,
+}
+
+/// One panel of [`write_line_panels`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct LinePanel {
+    /// Title above the panel.
+    pub title: String,
+    /// x-axis label.
+    pub x_label: String,
+    /// y-axis label.
+    pub y_label: String,
+    /// The curves.
+    pub series: Vec<Series>,
+}
+
+struct LineFigure<'a> {
+    panels: &'a [LinePanel],
+    panel_size: (u32, u32),
+}
+
+const PALETTE: [RGBColor; 4] =
+    [RGBColor(31, 119, 180), RGBColor(214, 39, 40), RGBColor(44, 160, 44), RGBColor(148, 103, 189)];
+
+impl Figure for LineFigure<'_> {
+    fn size(&self) -> (u32, u32) {
+        (self.panel_size.0 * self.panels.len() as u32, self.panel_size.1)
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> std::result::Result<(), String> {
+        root.fill(&WHITE).map_err(plot_err)?;
+        let areas = root.split_evenly((1, self.panels.len()));
+        for (panel, area) in self.panels.iter().zip(&areas) {
+            let pts = panel.series.iter().flat_map(|s| s.points.iter());
+            let x0 = pts.clone().map(|p| p.0).fold(f64::INFINITY, f64::min);
+            let x1 = pts.clone().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
+            let y1 = pts.clone().map(|p| p.1 + p.2).fold(0.0, f64::max);
+            let (x0, x1) = if x0.is_finite() && x1 > x0 { (x0, x1) } else { (0.0, 1.0) };
+            let y1 = if y1 > 0.0 && y1.is_finite() { y1 * 1.08 } else { 1.0 };
+            let mut chart = ChartBuilder::on(area)
+                .caption(panel.title.as_str(), font(17.0))
+                .margin(12)
+                .x_label_area_size(44)
+                .y_label_area_size(78)
+                .build_cartesian_2d(x0..x1, 0.0..y1)
+                .map_err(plot_err)?;
+            chart
+                .configure_mesh()
+                .x_desc(panel.x_label.as_str())
+                .y_desc(panel.y_label.as_str())
+                .label_style(font(13.0))
+                .axis_desc_style(font(15.0))
+                .y_label_formatter(&|v| format!("{v:.2e}"))
+                .draw()
+                .map_err(plot_err)?;
+            for (k, s) in panel.series.iter().enumerate() {
+                let colour = PALETTE[k % PALETTE.len()];
+                let upper = s.points.iter().map(|p| (p.0, p.1 + p.2));
+                let lower = s.points.iter().rev().map(|p| (p.0, (p.1 - p.2).max(0.0)));
+                chart
+                    .draw_series(std::iter::once(Polygon::new(
+                        upper.chain(lower).collect::<Vec<_>>(),
+                        colour.mix(0.18),
+                    )))
+                    .map_err(plot_err)?;
+                chart
+                    .draw_series(LineSeries::new(s.points.iter().map(|p| (p.0, p.1)), colour.stroke_width(2)))
+                    .map_err(plot_err)?
+                    .label(s.name.as_str())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2)));
+                chart
+                    .draw_series(s.points.iter().map(|p| Circle::new((p.0, p.1), 3, colour.filled())))
+                    .map_err(plot_err)?;
+            }
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperLeft)
+                .label_font(font(13.0))
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()
+                .map_err(plot_err)?;
+        }
+        Ok(())
+    }
+}
+
+/// Writes panels of curves with shaded spread side by side (e.g. the mental-simulation error
+/// E(k) with its standard deviation, Fig. 5.1), as PNG or SVG by the extension, atomically.
+pub fn write_line_panels(panels: &[LinePanel], path: impl AsRef<Path>, panel_size: (u32, u32)) -> Result<()> {
+    if panels.is_empty() || panels.iter().any(|p| p.series.is_empty() || p.series.iter().any(|s| s.points.is_empty())) {
+        return Err(ExplainError::Empty("the panels or series of a line plot"));
+    }
+    if panels
+        .iter()
+        .flat_map(|p| &p.series)
+        .flat_map(|s| &s.points)
+        .any(|p| !(p.0.is_finite() && p.1.is_finite() && p.2.is_finite()))
+    {
+        return Err(ExplainError::InvalidArgument("a line-plot point is not finite".into()));
+    }
+    write_figure(&LineFigure { panels, panel_size }, path.as_ref())
+}

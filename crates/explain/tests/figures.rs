@@ -98,3 +98,31 @@ fn dependence_grid_reports_correlations() {
     assert!(matches!(err, Err(ExplainError::Empty(_))));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn line_panels_are_written_as_png_and_svg_and_bad_input_is_refused() {
+    use causarm_explain::{LinePanel, Series, write_line_panels};
+    let dir = std::env::temp_dir().join(format!("causarm-explain-lines-{}", std::process::id()));
+    let panel = |name: &str| LinePanel {
+        title: format!("{name} error"),
+        x_label: "k".into(),
+        y_label: "MAE".into(),
+        series: vec![Series {
+            name: "FM".into(),
+            points: (1..=10).map(|k| (k as f64, 1e-3 * k as f64, 2e-4)).collect(),
+        }],
+    };
+    for ext in ["png", "svg"] {
+        let path = dir.join(format!("lines.{ext}"));
+        write_line_panels(&[panel("joints"), panel("effector")], &path, (400, 300)).unwrap();
+        assert!(std::fs::metadata(&path).unwrap().len() > 1000);
+    }
+    let svg = std::fs::read_to_string(dir.join("lines.svg")).unwrap();
+    assert!(svg.contains("effector error"));
+    assert!(write_line_panels(&[], dir.join("x.png"), (400, 300)).is_err());
+    let mut bad = panel("nan");
+    bad.series[0].points[0].1 = f64::NAN;
+    assert!(write_line_panels(&[bad], dir.join("x.png"), (400, 300)).is_err());
+    assert!(!dir.join("x.png").exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
