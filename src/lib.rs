@@ -5,6 +5,9 @@
 //! The binary (`src/main.rs`, run through `cargo xtask experiment-N`) parses the command line into
 //! an [`ExperimentPlan`] and calls [`run`].
 
+pub mod experiment1;
+pub mod report;
+
 use anyhow::{Context, Result, bail};
 use causarm_datagen::{MagnetPlay, MotorBabbling, PickAndPlace, Routine, RunConfig, Summary, generate};
 use serde::{Deserialize, Serialize};
@@ -40,6 +43,8 @@ pub enum Stage {
     All,
     /// Data generation only.
     Datagen,
+    /// The models and the report (data generation first if it is not done).
+    Models,
 }
 
 /// The routine of a run, with its parameters.
@@ -78,6 +83,9 @@ pub struct ExperimentConfig {
     pub datagen: RunConfig,
     /// The routine.
     pub routine: RoutineConfig,
+    /// Experiment 1's models (the other experiments' models are not built yet).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub models: Option<experiment1::Exp1Models>,
 }
 
 impl ExperimentConfig {
@@ -86,7 +94,7 @@ impl ExperimentConfig {
         let (episodes, per_shard, routine) = match (n, preset) {
             (1, p) => {
                 let (episodes, steps) = match p {
-                    Preset::Smoke => (2, 200),
+                    Preset::Smoke => (5, 100),
                     Preset::Quick => (50, 1000),
                     Preset::Thesis => (500, 1000),
                 };
@@ -120,6 +128,7 @@ impl ExperimentConfig {
             seed,
             datagen: RunConfig { episodes, episodes_per_shard: per_shard.min(episodes), seed },
             routine,
+            models: (n == 1).then(|| experiment1::Exp1Models::for_preset(preset)),
         })
     }
 }
@@ -167,5 +176,12 @@ pub fn run(plan: &ExperimentPlan, progress: &dyn Fn(&str, u64) -> Box<dyn Fn(u64
     let bar = progress("datagen", plan.config.datagen.episodes);
     let summary = generate(routine, &plan.dir.join("data"), &plan.config.datagen, &*bar)
         .with_context(|| format!("data generation into {}", plan.dir.join("data").display()))?;
+    if plan.stage != Stage::Datagen {
+        if let Some(models) = &plan.config.models {
+            experiment1::run_models(&plan.dir, &plan.config, models, progress)?;
+        } else {
+            tracing::warn!("experiment {}: only data generation is built so far", plan.config.experiment);
+        }
+    }
     Ok(summary)
 }

@@ -95,5 +95,8 @@ fn real_main() -> Result<()> {
         println!("  placements within tolerance: {:.1}%", 100.0 * r);
     }
     println!("data in {}", plan.dir.join("data").display());
+    if plan.dir.join("report.md").exists() && args.stage != Stage::Datagen {
+        println!("report in {}", plan.dir.join("report.md").display());
+    }
     Ok(())
 }

@@ -44,3 +44,31 @@ fn a_run_directory_with_another_config_is_refused() {
     assert!(ExperimentPlan::new(4, Preset::Smoke, 0, Stage::Datagen, &root).is_err());
     std::fs::remove_dir_all(&root).unwrap();
 }
+
+#[test]
+fn smoke_experiment_1_writes_report_metrics_and_figure_and_its_fm_beats_no_change() {
+    let root = out("exp1");
+    let plan = ExperimentPlan::new(1, Preset::Smoke, 0, Stage::All, &root).unwrap();
+    run(&plan, &|_, _| Box::new(|_| {})).unwrap();
+    for f in [
+        "report.md",
+        "metrics.json",
+        "figures/mental_simulation.png",
+        "figures/mental_simulation.svg",
+        "models/fm.ckpt",
+    ] {
+        assert!(plan.dir.join(f).exists(), "{f} missing");
+    }
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(plan.dir.join("metrics.json")).unwrap()).unwrap();
+    let v = |k: &str| m["metrics"][k]["value"].as_f64().unwrap_or_else(|| panic!("{k} missing"));
+    for head in ["effector_position", "joints"] {
+        let fm = v(&format!("fm.{head}.mae_{}", if head == "joints" { "rad" } else { "m" }));
+        let base = v(&format!("baseline.no_change.{head}.mae"));
+        assert!(fm < base, "{head}: FM {fm} does not beat no-change {base}");
+    }
+    assert!(m["metrics"]["mental.effector_position.e10"]["value"].as_f64().is_some());
+    let report = std::fs::read_to_string(plan.dir.join("report.md")).unwrap();
+    assert!(report.contains("FM effector position MAE") && report.contains("2.000e-3"), "{report}");
+    std::fs::remove_dir_all(&root).unwrap();
+}

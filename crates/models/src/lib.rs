@@ -1,7 +1,120 @@
-//! causarm-models: not yet built.
+//! The learned models of causarm, in Burn: the arm's forward model (what an action does), its
+//! inverse models (which action gets from one state to the next), mental simulation (the forward
+//! model chained on its own predictions), cross-validation, checkpoints and exports.
 //!
-//! This crate will hold: The Burn models: the multi-head forward model, the inverse models, mental simulation, and the recurrent trajectory model.
+//! Data come in as [`causarm_dataset::Transitions`] (`s(t)`, `a(t)`, `s(t+1)` with their
+//! [`causarm_layout::Layout`]); every model keeps the layout it was trained on and refuses data or
+//! checkpoints of another.
 //!
-//! It is a placeholder in the workspace so that the crate boundaries of `ARCHITECTURE.md` hold from
-//! the start; its issue fills it.
+//! # Main types
+//! * [`ForwardModel`]: `[s(t), a(t)] -> s(t+1)`, a shared trunk and one head per state group, trained
+//!   on Eq. 4.2 (the mean of the heads' MSE on normalised targets). By default each head predicts the
+//!   normalised change `s(t+1) - s(t)` (angles wrapped) and `s(t)` is added back
+//!   ([`FmConfig::predict_delta`]).
+//! * [`InverseModel`] of an [`ImKind`]: monolithic `[s(t), s'(t+1)] -> a(t)`, base
+//!   `[s(t), s(t+1)] -> a(t)`, pre-network `[s(t), s'(t+1)] -> theta(t+1)`; [`ImAssembly`] chains the
+//!   last two, and [`ThetaSource`] gives the thesis's baselines (`theta(t+1) = 0`, sampled).
+//! * [`TrainConfig`] (Adam/AdamW, learning rate, weight decay, epochs, batch, schedule, seed),
+//!   [`FmConfig`], [`ImConfig`]: plain serde structs. Training is seeded: the same seed gives the same
+//!   weights, whatever the number of threads. A `&dyn Fn(epoch, loss)` reports progress.
+//! * [`cross_validate_fm`], [`cross_validate_im`], [`cross_validate`] over [`FoldSplit`] folds;
+//!   [`mental_simulation`] gives `E(k)` per head (Eq. 5.2); [`Metrics`] are in physical units.
+//! * Checkpoints ([`ForwardModel::save`], [`ForwardModel::load`]): one file holding weights, config,
+//!   layout and normalisation, written atomically. [`ForwardModel::export_safetensors`] writes the
+//!   weights with PyTorch's names; [`ForwardModel::export_dense_chain`] gives a
+//!   [`DenseChainExport`], plain `Vec<f32>` layers for crates that must not depend on Burn.
+//! * The backend is a run-time [`Device`] (Burn 0.22): [`default_device`] is Burn's `flex` CPU
+//!   backend; [`BackendKind`] names the ones compiled in (`ndarray`, `cuda`, `wgpu` features).
+//! * [`ModelError`]: the one error type.
+//!
+//! # Design choices
+//! * **Targets.** Inputs `[s(t), a(t)]` are standardised with the training data's mean and
+//!   standard deviation (floored at [`FmConfig::std_floor`], so a constant column is only
+//!   centred). Each head's target is its group's change `s(t+1) - s(t)` (angles: the wrapped
+//!   change), standardised per column; the loss is Eq. 4.2 on those. Predictions are `s(t)` plus
+//!   the de-standardised change, angles wrapped to [-pi, pi]; [`Metrics`] are in physical units (m,
+//!   rad on wrapped differences). [`FmConfig::thesis`] predicts `s(t+1)` itself, as the thesis did.
+//! * **Linear bypass.** Each head adds a learned linear map of the inputs to its MLP output
+//!   ([`FmConfig::linear_skip`]). On experiment 1 the joint change is the action itself, which
+//!   saturating tanh units only approximate (joint MAE ~7e-4 to 9e-4 rad without the bypass,
+//!   ~2e-6 rad with it); the MLP is left to learn the kinematics of the effector.
+//! * **Sizes.** Default FM: `[s, a]` -> 128 -> 128 -> heads of 64 -> group, tanh; Adam at 3e-3 with
+//!   a cosine decay to 1 % over 200 epochs of batch 256 (~2-2.5 min for 40,000 transitions on one
+//!   core). On experiment-1 data (quick preset: 50 Panda babbling episodes, folds 0 and 1 of five
+//!   by episode held out) it reaches 1.67 and 1.78 mm on the effector and 2.3e-6 rad on the
+//!   joints, against the thesis's 2 mm and 1.2e-3 rad. Wider nets (256-256) gain little there;
+//!   more epochs do (300: 1.53 mm). Inverse models: 128 -> 128, tanh or ReLU, the same bypass.
+//! * **Initialisation and determinism.** Weights are Glorot-uniform with zero biases (Keras's
+//!   defaults, as the thesis's models had), drawn from a ChaCha8 generator seeded by
+//!   [`TrainConfig::seed`], which also shuffles the batches; Burn's global generator is never
+//!   used. Burn's flex backend splits matrix products over threads without reordering sums, so
+//!   the weights do not depend on the thread count (a test trains with one and two threads).
+//! * **Checkpoints.** One file: magic `CAUSARM1`, a JSON header (kind, layout, config, training
+//!   config, normalisation, network shape), then the weights as a burnpack buffer; written to
+//!   `<file>.tmp`, synced and renamed. [`ForwardModel::load_for`] refuses another layout.
+//! * **PyTorch.** [`ForwardModel::export_safetensors`] writes burn-store's SafeTensors with its
+//!   PyTorch adapter: `trunk.{i}.weight` `[out, in]` and `.bias`, `heads.{h}.layers.{j}.weight` and
+//!   `.bias`, `heads.{h}.skip.weight` (the bypass, no bias), the checkpoint header as JSON under
+//!   the metadata key `causarm.header`. The matching `torch.nn` module has `trunk` and `heads` as
+//!   `ModuleList`s of `Linear` (each head a module with `layers: ModuleList` and `skip: Linear`
+//!   without bias); the activation follows every trunk layer and every head layer but the last;
+//!   a head's output is `layers(trunk(x_n)) + skip(x_n)` on standardised inputs `x_n`.
+//!
+//! ```
+//! use causarm_dataset::{Matrix, Transitions};
+//! use causarm_layout::{FeatureKind, Group, Layout};
+//! use causarm_models::{FmConfig, ForwardModel, TrainConfig, default_device};
+//!
+//! // A toy world: a 2-D effector moved by half of a 2-D action.
+//! let layout = Layout {
+//!     state: vec![Group::suffixed("effector_position", "ef_", &["x", "y"], FeatureKind::Position, "m")],
+//!     action: vec![Group::indexed("joints", "a_", 2, FeatureKind::Joint, "rad")],
+//!     command: vec![],
+//! };
+//! let n = 256;
+//! let s: Vec<f32> = (0..2 * n).map(|i| ((i * 37 % 101) as f32 / 50.0) - 1.0).collect();
+//! let a: Vec<f32> = (0..2 * n).map(|i| ((i * 53 % 89) as f32 / 44.0) - 1.0).collect();
+//! let next: Vec<f32> = s.iter().zip(&a).map(|(s, a)| s + 0.5 * a).collect();
+//! let data = Transitions {
+//!     layout,
+//!     states: Matrix::new(n, 2, s)?,
+//!     actions: Matrix::new(n, 2, a)?,
+//!     next_states: Matrix::new(n, 2, next)?,
+//!     episode: vec![0; n],
+//!     step: (0..n as u32).collect(),
+//! };
+//!
+//! let config = FmConfig { trunk: vec![16], head: vec![], ..FmConfig::default() };
+//! let train = TrainConfig { epochs: 30, batch_size: 32, ..TrainConfig::default() };
+//! let (fm, report) = ForwardModel::train(&data, &config, &train, &default_device(), &|_epoch, _loss| {})?;
+//! assert!(report.final_loss() < report.epoch_losses[0]);
+//! let metrics = fm.evaluate(&data)?;
+//! assert!(metrics.mae("effector_position") < 0.05); // metres
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 #![deny(missing_docs)]
+
+mod backend;
+mod checkpoint;
+mod config;
+mod cv;
+mod error;
+mod export;
+mod fm;
+mod im;
+mod mental;
+mod metrics;
+mod net;
+mod regressor;
+
+pub use backend::{BackendKind, Device, cpu_threads, default_device};
+pub use checkpoint::{CHECKPOINT_FORMAT, ModelKind};
+pub use config::{Activation, FmConfig, ImConfig, LrSchedule, OptimizerConfig, OptimizerKind, TrainConfig};
+pub use cv::{CvReport, FoldSplit, GroupSummary, cross_validate, cross_validate_fm, cross_validate_im, fold_seed};
+pub use error::{ModelError, Result};
+pub use export::{DenseChainExport, DenseLayerExport};
+pub use fm::ForwardModel;
+pub use im::{ImAssembly, ImKind, InverseModel, JOINTS_GROUP, ThetaSource};
+pub use mental::{MentalSimHead, MentalSimReport, mental_simulation};
+pub use metrics::{GroupError, Metrics};
+pub use regressor::TrainReport;

@@ -1,0 +1,170 @@
+//! k-fold cross-validation over folds that never split an episode (or a block of one long run).
+
+use crate::config::{FmConfig, ImConfig, TrainConfig};
+use crate::error::{ModelError, Result};
+use crate::fm::ForwardModel;
+use crate::im::{ImKind, InverseModel};
+use crate::metrics::Metrics;
+use crate::regressor::TrainReport;
+use burn::tensor::Device;
+use causarm_dataset::{Fold, Transitions};
+use serde::{Deserialize, Serialize};
+
+/// How to cut transitions into folds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "by", rename_all = "snake_case", deny_unknown_fields)]
+pub enum FoldSplit {
+    /// Whole episodes, shuffled with `seed` ([`Transitions::episode_folds`]).
+    Episodes {
+        /// Number of folds.
+        k: usize,
+        /// Shuffles the episodes.
+        seed: u64,
+    },
+    /// Contiguous blocks of transitions, `gap` transitions left out on either side of each test
+    /// block ([`Transitions::block_folds`]).
+    Blocks {
+        /// Number of folds.
+        k: usize,
+        /// Transitions dropped from training beside each test block.
+        gap: usize,
+    },
+}
+
+impl FoldSplit {
+    /// The thesis's 5-fold split by episode.
+    pub fn five_by_episode(seed: u64) -> Self {
+        FoldSplit::Episodes { k: 5, seed }
+    }
+
+    /// The folds of `data`.
+    pub fn folds(&self, data: &Transitions) -> Result<Vec<Fold>> {
+        Ok(match *self {
+            FoldSplit::Episodes { k, seed } => data.episode_folds(k, seed)?,
+            FoldSplit::Blocks { k, gap } => data.block_folds(k, gap)?,
+        })
+    }
+}
+
+/// The training seed of fold `fold` of a run seeded `seed` (SplitMix64 of both): distinct per
+/// fold, and independent of which other folds run or in which order.
+pub fn fold_seed(seed: u64, fold: usize) -> u64 {
+    let mut z = seed ^ (fold as u64).wrapping_add(1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Runs `f(fold, train, test)` on each fold, in order, and collects the results.
+pub fn cross_validate<T>(
+    data: &Transitions,
+    folds: &[Fold],
+    mut f: impl FnMut(&Fold, &Transitions, &Transitions) -> Result<T>,
+) -> Result<Vec<T>> {
+    if folds.is_empty() {
+        return Err(ModelError::Empty("no folds".into()));
+    }
+    folds
+        .iter()
+        .map(|fold| {
+            if let Some(&bad) = fold.train.iter().chain(&fold.test).find(|&&i| i >= data.len()) {
+                return Err(ModelError::Shape { what: format!("fold {} index (exclusive bound)", fold.index), expected: data.len(), got: bad });
+            }
+            let (train, test) = (data.select(&fold.train), data.select(&fold.test));
+            tracing::info!(fold = fold.index, train = train.len(), test = test.len(), "fold");
+            f(fold, &train, &test)
+        })
+        .collect()
+}
+
+/// One group's error across folds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GroupSummary {
+    /// The group.
+    pub group: String,
+    /// Its unit.
+    pub unit: String,
+    /// The mean over folds of the test MAE.
+    pub mean_mae: f64,
+    /// The (population) standard deviation over folds of the test MAE.
+    pub std_mae: f64,
+    /// Each fold's test MAE.
+    pub fold_mae: Vec<f64>,
+}
+
+/// The outcome of a cross-validation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CvReport {
+    /// Each fold's test metrics.
+    pub folds: Vec<Metrics>,
+    /// Each fold's training report.
+    pub training: Vec<TrainReport>,
+    /// Per group, across folds.
+    pub summary: Vec<GroupSummary>,
+}
+
+impl CvReport {
+    /// Summarises per-fold metrics (which must list the same groups).
+    pub fn new(folds: Vec<Metrics>, training: Vec<TrainReport>) -> Self {
+        let summary = folds
+            .first()
+            .map(|first| {
+                first
+                    .groups
+                    .iter()
+                    .enumerate()
+                    .map(|(gi, g)| {
+                        let fold_mae: Vec<f64> = folds.iter().map(|m| m.groups[gi].mae).collect();
+                        let mean = fold_mae.iter().sum::<f64>() / fold_mae.len() as f64;
+                        let var = fold_mae.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / fold_mae.len() as f64;
+                        GroupSummary { group: g.group.clone(), unit: g.unit.clone(), mean_mae: mean, std_mae: var.sqrt(), fold_mae }
+                    })
+                    .collect()
+            })
+            .unwrap_or_default();
+        CvReport { folds, training, summary }
+    }
+
+    /// The summary of the group of that name.
+    pub fn group(&self, name: &str) -> Option<&GroupSummary> {
+        self.summary.iter().find(|g| g.group == name)
+    }
+}
+
+/// Cross-validates a forward model; fold `i` trains with seed [`fold_seed`]`(train.seed, i)`.
+/// `progress(fold, epoch, loss)` is called after each epoch.
+pub fn cross_validate_fm(
+    data: &Transitions,
+    folds: &[Fold],
+    config: &FmConfig,
+    train: &TrainConfig,
+    device: &Device,
+    progress: &dyn Fn(usize, usize, f64),
+) -> Result<CvReport> {
+    let runs = cross_validate(data, folds, |fold, tr, te| {
+        let cfg = TrainConfig { seed: fold_seed(train.seed, fold.index), ..train.clone() };
+        let (fm, report) = ForwardModel::train(tr, config, &cfg, device, &|e, l| progress(fold.index, e, l))?;
+        Ok((fm.evaluate(te)?, report))
+    })?;
+    let (metrics, reports) = runs.into_iter().unzip();
+    Ok(CvReport::new(metrics, reports))
+}
+
+/// Cross-validates an inverse model of `kind` (the pre-network is scored on `theta(t+1)`).
+pub fn cross_validate_im(
+    kind: ImKind,
+    data: &Transitions,
+    folds: &[Fold],
+    config: &ImConfig,
+    train: &TrainConfig,
+    device: &Device,
+    progress: &dyn Fn(usize, usize, f64),
+) -> Result<CvReport> {
+    let runs = cross_validate(data, folds, |fold, tr, te| {
+        let cfg = TrainConfig { seed: fold_seed(train.seed, fold.index), ..train.clone() };
+        let (im, report) = InverseModel::train(kind, tr, config, &cfg, device, &|e, l| progress(fold.index, e, l))?;
+        Ok((im.evaluate(te)?, report))
+    })?;
+    let (metrics, reports) = runs.into_iter().unzip();
+    Ok(CvReport::new(metrics, reports))
+}

@@ -1,0 +1,257 @@
+//! The models on a known linear world: they learn it, invert it, survive a checkpoint, refuse
+//! another layout, and train deterministically.
+
+mod common;
+
+use causarm_models::*;
+
+fn quick_fm() -> (FmConfig, TrainConfig) {
+    let config = FmConfig { trunk: vec![32], head: vec![], ..FmConfig::default() };
+    let train = TrainConfig { epochs: 60, batch_size: 32, optimizer: OptimizerConfig::adam(1e-2), ..TrainConfig::default() };
+    (config, train)
+}
+
+fn quiet(_: usize, _: f64) {}
+
+#[test]
+fn fm_learns_the_linear_world_to_near_zero_error() {
+    let data = common::transitions(20, 100, 1);
+    let test = common::transitions(5, 100, 2);
+    let device = default_device();
+
+    // A linear network recovers the linear world exactly (normalisation, residual and loss are
+    // exact): errors at f32 rounding level.
+    let linear = FmConfig { trunk: vec![8], head: vec![], activation: Activation::Identity, ..FmConfig::default() };
+    let (config, train) = quick_fm();
+    let (fm, _) = ForwardModel::train(&data, &linear, &train, &device, &quiet).unwrap();
+    let m = fm.evaluate(&test).unwrap();
+    assert!(m.mae("joints") < 1e-5 && m.mae("effector_position") < 1e-5, "{m:?}");
+
+    // The default tanh architecture: to within 1 % of the step sizes (~0.06 rad, ~0.02 m).
+    let epochs = std::cell::Cell::new(0);
+    let (fm, report) = ForwardModel::train(&data, &config, &train, &device, &|e, l| {
+        assert!(l.is_finite());
+        epochs.set(e + 1);
+    })
+    .unwrap();
+    assert_eq!(epochs.get(), train.epochs);
+    assert_eq!(report.epoch_losses.len(), train.epochs);
+    assert!(report.final_loss() < 1e-3 * report.epoch_losses[0], "{:?}", report.epoch_losses);
+    let m = fm.evaluate(&test).unwrap();
+    assert!(m.mae("joints") < 6e-4, "{m:?}");
+    assert!(m.mae("effector_position") < 2e-4, "{m:?}");
+    assert_eq!(m.groups[0].unit, "rad");
+    assert_eq!(m.groups[1].unit, "m");
+
+    // Mental simulation: E(1) is the one-step error on those windows; errors stay small.
+    let trajs = common::trajectories(5, 100, 2);
+    let sim = mental_simulation(&fm, &trajs, 10, 10).unwrap();
+    assert_eq!(sim.windows, 5 * 10);
+    let ef = sim.head("effector_position").unwrap();
+    assert_eq!(ef.mean.len(), 10);
+    assert!(ef.mean.iter().chain(&ef.std).all(|v| v.is_finite()));
+    assert!(ef.mean[9] < 20.0 * m.mae("effector_position").max(1e-5), "{ef:?}");
+}
+
+#[test]
+fn thesis_style_fm_predicting_the_next_state_also_learns() {
+    let data = common::transitions(20, 100, 3);
+    let config = FmConfig { trunk: vec![32], head: vec![16], predict_delta: false, ..FmConfig::default() };
+    let train = TrainConfig { epochs: 30, batch_size: 64, ..TrainConfig::default() };
+    let (fm, _) = ForwardModel::train(&data, &config, &train, &default_device(), &quiet).unwrap();
+    let m = fm.evaluate(&common::transitions(5, 100, 4)).unwrap();
+    assert!(m.mae("effector_position") < 5e-3, "{m:?}");
+}
+
+#[test]
+fn inverse_models_invert_the_linear_world() {
+    let data = common::transitions(20, 100, 5);
+    let test = common::transitions(5, 100, 6);
+    let device = default_device();
+    let config = ImConfig { hidden: vec![32], ..ImConfig::default() };
+    let train = TrainConfig { epochs: 40, batch_size: 64, ..TrainConfig::default() };
+
+    // Monolithic: a(t) from s(t) and the effector alone at t+1 (A is invertible).
+    let (mono, _) = InverseModel::train(ImKind::Monolithic, &data, &config, &train, &device, &quiet).unwrap();
+    assert_eq!(mono.input_columns().len(), 4 + 2);
+    let m = mono.evaluate(&test).unwrap();
+    assert!(m.mae("joints") < 2e-3, "monolithic {m:?}");
+    let relu = ImConfig { hidden: vec![32], ..ImConfig::default() }.relu();
+    let (mono_relu, _) = InverseModel::train(ImKind::Monolithic, &data, &relu, &train, &device, &quiet).unwrap();
+    assert!(mono_relu.evaluate(&test).unwrap().mae("joints") < 3e-3);
+
+    // The assembly: pre-network theta(t+1), then the base IM on the full next state.
+    let (pre, _) = InverseModel::train(ImKind::PreNetwork, &data, &config, &train, &device, &quiet).unwrap();
+    let (base, _) = InverseModel::train(ImKind::Base, &data, &config, &train, &device, &quiet).unwrap();
+    assert!(pre.evaluate(&test).unwrap().mae("joints") < 2e-3);
+    let truth = base.evaluate_with(&test, ThetaSource::True).unwrap().mae("joints");
+    let assembly = ImAssembly::new(pre.clone(), base.clone()).unwrap();
+    let assembled = assembly.evaluate(&test).unwrap().mae("joints");
+    let zero = base.evaluate_with(&test, ThetaSource::Zero).unwrap().mae("joints");
+    let sampled = base.evaluate_with(&test, ThetaSource::Sampled { pool: &data, seed: 7 }).unwrap().mae("joints");
+    assert!(truth < 2e-3 && assembled < 5e-3, "truth {truth}, assembly {assembled}");
+    // The baselines lose theta(t+1), which the base IM leans on.
+    assert!(zero > 10.0 * assembled && sampled > 10.0 * assembled, "zero {zero}, sampled {sampled}, assembly {assembled}");
+    // The assembly ignores the joints of the next state it is given.
+    let mut blind = test.next_states.clone().into_vec();
+    for r in 0..test.len() {
+        blind[r * 4] = 99.0;
+        blind[r * 4 + 1] = -99.0;
+    }
+    let blind = causarm_dataset::Matrix::new(test.len(), 4, blind).unwrap();
+    assert_eq!(assembly.predict(&test.states, &blind).unwrap(), assembly.predict(&test.states, &test.next_states).unwrap());
+    assert!(base.predict_with(&test.states, &test.next_states, ThetaSource::PreNetwork(&base)).is_err());
+}
+
+#[test]
+fn checkpoints_round_trip_exactly_and_refuse_another_layout() {
+    let dir = common::tmp_dir("ckpt");
+    let data = common::transitions(10, 50, 8);
+    let device = default_device();
+    let (config, train) = quick_fm();
+    let train = TrainConfig { epochs: 3, ..train };
+    let (fm, _) = ForwardModel::train(&data, &config, &train, &device, &quiet).unwrap();
+    let path = dir.join("fm.ckpt");
+    fm.save(&path).unwrap();
+    assert!(!dir.join("fm.ckpt.tmp").exists());
+    let back = ForwardModel::load(&path, &device).unwrap();
+    assert_eq!(back.config(), fm.config());
+    assert_eq!(back.train_config(), fm.train_config());
+    assert_eq!(back.layout(), fm.layout());
+    assert_eq!(back.flat_weights(), fm.flat_weights());
+    let (p0, p1) = (fm.predict(&data.states, &data.actions).unwrap(), back.predict(&data.states, &data.actions).unwrap());
+    assert_eq!(p0.as_slice(), p1.as_slice(), "predictions after a round trip differ");
+    ForwardModel::load_for(&path, &common::layout(), &device).unwrap();
+
+    // Another layout: refused on load and on evaluation, naming both layouts.
+    let err = ForwardModel::load_for(&path, &common::other_layout(), &device).unwrap_err();
+    assert!(matches!(err, ModelError::LayoutMismatch { .. }), "{err}");
+    assert!(err.to_string().contains("object_position") && err.to_string().contains("effector_position"), "{err}");
+    let mut other = data.clone();
+    other.layout = common::other_layout();
+    assert!(matches!(fm.evaluate(&other), Err(ModelError::LayoutMismatch { .. })));
+
+    // Another kind, a damaged file, a missing file.
+    assert!(matches!(InverseModel::load(&path, &device), Err(ModelError::WrongKind { .. })));
+    std::fs::write(dir.join("junk.ckpt"), b"not a checkpoint at all").unwrap();
+    assert!(matches!(ForwardModel::load(dir.join("junk.ckpt"), &device), Err(ModelError::BadCheckpoint { .. })));
+    let mut cut = std::fs::read(&path).unwrap();
+    cut.truncate(cut.len() - 10);
+    std::fs::write(dir.join("cut.ckpt"), cut).unwrap();
+    assert!(matches!(ForwardModel::load(dir.join("cut.ckpt"), &device), Err(ModelError::BadCheckpoint { .. })));
+    assert!(matches!(ForwardModel::load(dir.join("none.ckpt"), &device), Err(ModelError::Io { .. })));
+
+    // An inverse model round-trips too.
+    let im_cfg = ImConfig { hidden: vec![8], ..ImConfig::default() };
+    let (im, _) = InverseModel::train(ImKind::PreNetwork, &data, &im_cfg, &train, &device, &quiet).unwrap();
+    im.save(dir.join("im.ckpt")).unwrap();
+    let im_back = InverseModel::load_for(dir.join("im.ckpt"), &common::layout(), &device).unwrap();
+    assert_eq!(im_back.kind(), ImKind::PreNetwork);
+    assert_eq!(
+        im.predict(&data.states, &data.next_states).unwrap(),
+        im_back.predict(&data.states, &data.next_states).unwrap()
+    );
+
+    // SafeTensors with PyTorch's names and [out, in] weights.
+    let st = dir.join("fm.safetensors");
+    fm.export_safetensors(&st).unwrap();
+    let bytes = std::fs::read(&st).unwrap();
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    assert_eq!(header["trunk.0.weight"]["shape"], serde_json::json!([32, 6]));
+    assert_eq!(header["trunk.0.bias"]["shape"], serde_json::json!([32]));
+    assert_eq!(header["heads.1.layers.0.weight"]["shape"], serde_json::json!([2, 32]));
+    assert!(header["__metadata__"]["causarm.header"].as_str().unwrap().contains("effector_position"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn same_seed_same_weights_whatever_the_thread_count() {
+    let data = common::transitions(8, 50, 9);
+    // Wide enough that the backend's matrix products go parallel.
+    let config = FmConfig { trunk: vec![256, 256], head: vec![], ..FmConfig::default() };
+    let train = TrainConfig { epochs: 2, batch_size: 200, ..TrainConfig::default() };
+    let run = |threads: usize, seed: u64| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| {
+            let t = TrainConfig { seed, ..train.clone() };
+            ForwardModel::train(&data, &config, &t, &default_device(), &quiet).unwrap().0.flat_weights()
+        })
+    };
+    let one = run(1, 11);
+    assert_eq!(one, run(1, 11), "same seed, same thread count");
+    assert_eq!(one, run(2, 11), "same seed, two threads");
+    assert_ne!(one, run(1, 12), "another seed");
+}
+
+#[test]
+fn dense_chain_export_predicts_as_the_burn_model() {
+    let data = common::transitions(10, 50, 10);
+    let device = default_device();
+    let train = TrainConfig { epochs: 5, batch_size: 64, ..TrainConfig::default() };
+    for (act, delta, linear_skip) in
+        [(Activation::Tanh, true, true), (Activation::Relu, false, false), (Activation::Sigmoid, true, false), (Activation::Tanh, false, true)]
+    {
+        let config = FmConfig { trunk: vec![16, 12], head: vec![8, 6], activation: act, predict_delta: delta, linear_skip, ..FmConfig::default() };
+        let (fm, _) = ForwardModel::train(&data, &config, &train, &device, &quiet).unwrap();
+        let chain = fm.export_dense_chain();
+        chain.validate().unwrap();
+        assert_eq!(chain.inputs(), 6);
+        assert_eq!(chain.outputs(), 4);
+        assert_eq!(chain.layers.len(), 2 + 3);
+        assert_eq!(chain.layers.last().unwrap().activation, Activation::Identity);
+        // Head layers after the first are block-diagonal: joints' units never read the effector's.
+        let l = &chain.layers[3];
+        assert_eq!((l.inputs, l.outputs), (16, 12));
+        assert!((0..6).all(|o| (8..16).all(|i| l.weights[o * 16 + i] == 0.0)));
+        match (&chain.linear, delta, config.linear_skip) {
+            (None, false, false) => {}
+            (Some(l), true, false) => {
+                // Exactly the identity from s(t) to s(t+1).
+                let eye: Vec<f32> = (0..4).flat_map(|o| (0..6).map(move |i| if i == o { 1.0 } else { 0.0 })).collect();
+                assert_eq!(l.weights, eye);
+            }
+            (Some(l), _, true) => assert_eq!((l.outputs, l.inputs), (4, 6)),
+            other => panic!("unexpected linear part {other:?}"),
+        }
+        let pred = fm.predict(&data.states, &data.actions).unwrap();
+        let mut worst = 0.0f64;
+        for r in 0..data.len() {
+            let x: Vec<f32> = data.states.row(r).iter().chain(data.actions.row(r)).copied().collect();
+            for (y, p) in chain.forward(&x).iter().zip(pred.row(r)) {
+                worst = worst.max((y - *p as f64).abs());
+            }
+        }
+        assert!(worst < 1e-5, "{act:?}: chain and Burn differ by {worst}");
+        let json = serde_json::to_string(&chain).unwrap();
+        assert_eq!(serde_json::from_str::<DenseChainExport>(&json).unwrap(), chain);
+    }
+}
+
+#[test]
+fn cross_validation_by_episode_scores_each_fold_on_unseen_episodes() {
+    let data = common::transitions(6, 40, 11);
+    let folds = FoldSplit::Episodes { k: 3, seed: 1 }.folds(&data).unwrap();
+    assert_eq!(folds.len(), 3);
+    let (config, train) = quick_fm();
+    let train = TrainConfig { epochs: 4, ..train };
+    let calls = std::cell::RefCell::new(Vec::new());
+    let cv = cross_validate_fm(&data, &folds, &config, &train, &default_device(), &|f, e, _| calls.borrow_mut().push((f, e))).unwrap();
+    assert_eq!(cv.folds.len(), 3);
+    assert_eq!(calls.borrow().len(), 3 * 4);
+    let ef = cv.group("effector_position").unwrap();
+    assert_eq!(ef.fold_mae.len(), 3);
+    assert!(ef.mean_mae.is_finite() && ef.std_mae >= 0.0);
+    // Test episodes are never trained on.
+    let seen = causarm_models::cross_validate(&data, &folds, |fold, tr, te| {
+        assert_eq!(tr.len() + te.len(), data.len());
+        assert!(te.episode.iter().all(|e| !tr.episode.contains(e)));
+        Ok(fold.index)
+    })
+    .unwrap();
+    assert_eq!(seen, vec![0, 1, 2]);
+    let im = cross_validate_im(ImKind::Monolithic, &data, &folds, &ImConfig { hidden: vec![8], ..ImConfig::default() }, &train, &default_device(), &|_, _, _| {}).unwrap();
+    assert_eq!(im.summary.len(), 1);
+    assert_ne!(fold_seed(0, 0), fold_seed(0, 1));
+    assert_ne!(fold_seed(0, 1), fold_seed(1, 0));
+}
