@@ -34,10 +34,24 @@ fn episode(id: u64, rows: usize) -> Episode {
         states.extend_from_slice(&obj);
         states.extend_from_slice(&colour);
         states.extend_from_slice(&theta);
-        states.extend_from_slice(&[0.1 * s1, 0.1 * c1, 0.5 + 0.05 * (s1 - c1), s1.sin(), c1.sin(), (s1 * c1).cos(), magnet]);
+        states.extend_from_slice(&[
+            0.1 * s1,
+            0.1 * c1,
+            0.5 + 0.05 * (s1 - c1),
+            s1.sin(),
+            c1.sin(),
+            (s1 * c1).cos(),
+            magnet,
+        ]);
         if t + 1 < rows {
             let a: Vec<f64> = (0..7).map(|_| 0.05 * rnd()).collect();
-            let sw = if rnd() > 0.95 { 1.0 } else if rnd() < -0.95 { -1.0 } else { 0.0 };
+            let sw = if rnd() > 0.95 {
+                1.0
+            } else if rnd() < -0.95 {
+                -1.0
+            } else {
+                0.0
+            };
             actions.extend_from_slice(&a);
             actions.push(sw);
             commands.extend_from_slice(&a);
@@ -63,7 +77,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let eps: Vec<Episode> = (0..n_eps).map(|id| episode(id, len)).collect();
     let rows = n_eps * len as u64;
     let keep = std::env::args().nth(4).map(std::path::PathBuf::from);
-    let dir = keep.clone().unwrap_or_else(|| std::env::temp_dir().join(format!("causarm-throughput-{}", std::process::id())));
+    let dir =
+        keep.clone().unwrap_or_else(|| std::env::temp_dir().join(format!("causarm-throughput-{}", std::process::id())));
     let _ = std::fs::remove_dir_all(&dir);
     let meta = DatasetMeta { experiment: "experiment_2".into(), robot: "kuka_iiwa".into(), ..DatasetMeta::new(layout) };
 

@@ -34,7 +34,10 @@ pub fn episode_folds(episodes: &[u64], k: usize, seed: u64) -> Result<Vec<Episod
     ids.sort_unstable();
     ids.dedup();
     if k < 2 || k > ids.len() {
-        return Err(DatasetError::InvalidArgument(format!("{k} folds over {} episodes: need 2 <= k <= episodes", ids.len())));
+        return Err(DatasetError::InvalidArgument(format!(
+            "{k} folds over {} episodes: need 2 <= k <= episodes",
+            ids.len()
+        )));
     }
     let mut rng = SplitMix64(seed);
     for i in (1..ids.len()).rev() {

@@ -78,7 +78,9 @@ mod writer;
 pub use error::{DatasetError, Result};
 pub use folds::{EpisodeFold, Fold, block_folds, episode_folds};
 pub use manifest::{MANIFEST_FILE, MANIFEST_FORMAT, Manifest, ShardInfo, ShardPlan, TMP_SUFFIX, shard_file_name};
-pub use meta::{CRATE_VERSION, DatasetMeta, KEY_CONFIG, KEY_EXPERIMENT, KEY_LAYOUT, KEY_ROBOT, KEY_ROUTINE, KEY_SEED, KEY_VERSION};
+pub use meta::{
+    CRATE_VERSION, DatasetMeta, KEY_CONFIG, KEY_EXPERIMENT, KEY_LAYOUT, KEY_ROBOT, KEY_ROUTINE, KEY_SEED, KEY_VERSION,
+};
 pub use reader::{Blocks, Dataset, Episodes, RowBlock, ShardReader, TransitionBatches, is_dataset};
 pub use schema::{EPISODE_COLUMN, STEP_COLUMN};
 pub use views::{DEFAULT_STD_FLOOR, DatasetStats, Episode, Matrix, NormStats, RunningStats, Trajectory, Transitions};

@@ -103,8 +103,11 @@ impl Manifest {
     pub fn load(dir: &Path) -> Result<Self> {
         let path = dir.join(MANIFEST_FILE);
         let text = fs::read_to_string(&path).map_err(|e| DatasetError::io(&path, e))?;
-        let m: Manifest = serde_json::from_str(&text)
-            .map_err(|e| DatasetError::BadMetadata { file: path.clone(), key: "manifest".into(), reason: e.to_string() })?;
+        let m: Manifest = serde_json::from_str(&text).map_err(|e| DatasetError::BadMetadata {
+            file: path.clone(),
+            key: "manifest".into(),
+            reason: e.to_string(),
+        })?;
         if m.format != MANIFEST_FORMAT {
             return Err(DatasetError::BadMetadata {
                 file: path,
@@ -114,16 +117,27 @@ impl Manifest {
         }
         m.meta.validate(&path)?;
         if m.plan.episodes_per_shard == 0 {
-            return Err(DatasetError::BadMetadata { file: path, key: "plan".into(), reason: "episodes_per_shard is 0".into() });
+            return Err(DatasetError::BadMetadata {
+                file: path,
+                key: "plan".into(),
+                reason: "episodes_per_shard is 0".into(),
+            });
         }
         for pair in m.shards.windows(2) {
             if pair[0].index >= pair[1].index {
-                return Err(DatasetError::BadMetadata { file: path, key: "shards".into(), reason: "shards are not in increasing index order".into() });
+                return Err(DatasetError::BadMetadata {
+                    file: path,
+                    key: "shards".into(),
+                    reason: "shards are not in increasing index order".into(),
+                });
             }
         }
         for s in &m.shards {
             let r = m.plan.episodes(s.index);
-            if s.index >= m.plan.num_shards() || s.episode_range != [r.start, r.end] || s.file != shard_file_name(s.index) {
+            if s.index >= m.plan.num_shards()
+                || s.episode_range != [r.start, r.end]
+                || s.file != shard_file_name(s.index)
+            {
                 return Err(DatasetError::BadMetadata {
                     file: path,
                     key: "shards".into(),

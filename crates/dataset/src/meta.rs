@@ -76,7 +76,12 @@ impl DatasetMeta {
             return Err(bad(file, KEY_LAYOUT, "the layout has no action column".into()));
         }
         for reserved in ["episode", "step"] {
-            let all = self.layout.state_columns().into_iter().chain(self.layout.action_columns()).chain(self.layout.command_columns());
+            let all = self
+                .layout
+                .state_columns()
+                .into_iter()
+                .chain(self.layout.action_columns())
+                .chain(self.layout.command_columns());
             if all.into_iter().any(|c| c == reserved) {
                 return Err(bad(file, KEY_LAYOUT, format!("column name `{reserved}` is reserved")));
             }

@@ -87,8 +87,11 @@ impl ShardReader {
     pub fn open(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref().to_owned();
         let file = File::open(&path).map_err(|e| DatasetError::io(&path, e))?;
-        let builder = ParquetRecordBatchReaderBuilder::try_new(file)
-            .map_err(|e| DatasetError::Corrupt { file: path.clone(), row: None, reason: e.to_string() })?;
+        let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(|e| DatasetError::Corrupt {
+            file: path.clone(),
+            row: None,
+            reason: e.to_string(),
+        })?;
         let meta = DatasetMeta::from_key_values(&path, builder.metadata().file_metadata().key_value_metadata())?;
         let rows = builder.metadata().file_metadata().num_rows().max(0) as u64;
         let schema = builder.schema().clone();
@@ -136,10 +139,16 @@ impl ShardReader {
     pub(crate) fn open_listed(path: PathBuf, meta: &DatasetMeta, info: &ShardInfo) -> Result<Self> {
         let mut r = ShardReader::open(&path)?;
         if &r.meta != meta {
-            return Err(DatasetError::Mismatch { file: path, reason: "the shard's metadata differs from the manifest's".into() });
+            return Err(DatasetError::Mismatch {
+                file: path,
+                reason: "the shard's metadata differs from the manifest's".into(),
+            });
         }
         if r.rows != info.rows {
-            return Err(DatasetError::Mismatch { file: path, reason: format!("the shard has {} rows, the manifest says {}", r.rows, info.rows) });
+            return Err(DatasetError::Mismatch {
+                file: path,
+                reason: format!("the shard has {} rows, the manifest says {}", r.rows, info.rows),
+            });
         }
         r.episodes = Some(info.episode_range[0]..info.episode_range[1]);
         Ok(r)
@@ -184,7 +193,11 @@ impl ShardReader {
     fn next_block(&mut self) -> Option<Result<RowBlock>> {
         match self.reader.next() {
             Some(Ok(batch)) => Some(self.convert(&batch)),
-            Some(Err(e)) => Some(Err(DatasetError::Corrupt { file: self.path.clone(), row: Some(self.next_row), reason: e.to_string() })),
+            Some(Err(e)) => Some(Err(DatasetError::Corrupt {
+                file: self.path.clone(),
+                row: Some(self.next_row),
+                reason: e.to_string(),
+            })),
             None => self.finish().err().map(Err),
         }
     }
@@ -229,7 +242,11 @@ impl ShardReader {
             && nulls.null_count() > 0
         {
             let i = nulls.iter().position(|valid| !valid).unwrap_or(0);
-            return Err(DatasetError::UnexpectedNull { file: self.path.clone(), column: name.to_owned(), row: first_row + i as u64 });
+            return Err(DatasetError::UnexpectedNull {
+                file: self.path.clone(),
+                column: name.to_owned(),
+                row: first_row + i as u64,
+            });
         }
         Ok(())
     }
@@ -337,7 +354,10 @@ impl ShardReader {
                             return Err(DatasetError::BadEpisode {
                                 file: file(),
                                 row,
-                                reason: format!("episode {ep} follows episode {}: episodes must be contiguous and in increasing order", p.episode),
+                                reason: format!(
+                                    "episode {ep} follows episode {}: episodes must be contiguous and in increasing order",
+                                    p.episode
+                                ),
                             });
                         }
                     }
@@ -347,7 +367,11 @@ impl ShardReader {
                     if let Some(r) = &self.episodes
                         && !r.contains(&ep)
                     {
-                        return Err(DatasetError::BadEpisode { file: file(), row, reason: format!("episode {ep} is outside the shard's range {r:?}") });
+                        return Err(DatasetError::BadEpisode {
+                            file: file(),
+                            row,
+                            reason: format!("episode {ep} is outside the shard's range {r:?}"),
+                        });
                     }
                 }
             }
@@ -509,7 +533,10 @@ impl Dataset {
             let path = self.shard_path(s);
             let found = sha256_file(&path)?;
             if found != s.sha256 {
-                return Err(DatasetError::Mismatch { file: path, reason: format!("SHA-256 is {found}, the manifest says {}", s.sha256) });
+                return Err(DatasetError::Mismatch {
+                    file: path,
+                    reason: format!("SHA-256 is {found}, the manifest says {}", s.sha256),
+                });
             }
         }
         for block in self.blocks() {
@@ -573,7 +600,13 @@ struct Carry {
 /// Calls `f(s, a, next, episode, step)` for each transition that ends in `block`, and keeps the
 /// block's last row in `carry`. Checked blocks guarantee a row with an action is followed by the
 /// same episode's next step.
-fn for_each_transition(carry: &mut Option<Carry>, block: &RowBlock, sd: usize, ad: usize, mut f: impl FnMut(&[f64], &[f64], &[f64], u64, u32)) {
+fn for_each_transition(
+    carry: &mut Option<Carry>,
+    block: &RowBlock,
+    sd: usize,
+    ad: usize,
+    mut f: impl FnMut(&[f64], &[f64], &[f64], u64, u32),
+) {
     let n = block.len();
     if n == 0 {
         return;
@@ -586,7 +619,13 @@ fn for_each_transition(carry: &mut Option<Carry>, block: &RowBlock, sd: usize, a
     for j in 1..n {
         if block.has_action[j - 1] {
             let i = j - 1;
-            f(&block.states[i * sd..j * sd], &block.actions[i * ad..j * ad], &block.states[j * sd..(j + 1) * sd], block.episode[i], block.step[i]);
+            f(
+                &block.states[i * sd..j * sd],
+                &block.actions[i * ad..j * ad],
+                &block.states[j * sd..(j + 1) * sd],
+                block.episode[i],
+                block.step[i],
+            );
         }
     }
     let l = n - 1;
@@ -599,7 +638,11 @@ fn for_each_transition(carry: &mut Option<Carry>, block: &RowBlock, sd: usize, a
     });
 }
 
-fn collect_transitions(layout: Layout, capacity: usize, batches: impl Iterator<Item = Result<Transitions>>) -> Result<Transitions> {
+fn collect_transitions(
+    layout: Layout,
+    capacity: usize,
+    batches: impl Iterator<Item = Result<Transitions>>,
+) -> Result<Transitions> {
     let mut all = Transitions::with_capacity(layout, capacity);
     for b in batches {
         all.append(&b?);
@@ -685,7 +728,12 @@ impl<B: Iterator<Item = Result<RowBlock>>> Iterator for Episodes<B> {
                     for i in 0..b.len() {
                         if self.current.as_ref().is_none_or(|c| c.id != b.episode[i]) {
                             self.ready.extend(self.current.take());
-                            self.current = Some(Episode { id: b.episode[i], states: Vec::new(), actions: Vec::new(), commands: Vec::new() });
+                            self.current = Some(Episode {
+                                id: b.episode[i],
+                                states: Vec::new(),
+                                actions: Vec::new(),
+                                commands: Vec::new(),
+                            });
                         }
                         let e = self.current.as_mut().expect("set above");
                         e.states.extend_from_slice(&b.states[i * sd..(i + 1) * sd]);

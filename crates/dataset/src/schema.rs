@@ -87,8 +87,12 @@ pub(crate) fn writer_properties(meta: &DatasetMeta) -> WriterProperties {
         let continuous = match role {
             Role::Episode | Role::Step => false,
             Role::State => !matches!(kind_of(&meta.layout.state, &name), Some(FeatureKind::Flag | FeatureKind::Colour)),
-            Role::Action => !matches!(kind_of(&meta.layout.action, &name), Some(FeatureKind::Flag | FeatureKind::Colour)),
-            Role::Command => !matches!(kind_of(&meta.layout.command, &name), Some(FeatureKind::Flag | FeatureKind::Colour)),
+            Role::Action => {
+                !matches!(kind_of(&meta.layout.action, &name), Some(FeatureKind::Flag | FeatureKind::Colour))
+            }
+            Role::Command => {
+                !matches!(kind_of(&meta.layout.command, &name), Some(FeatureKind::Flag | FeatureKind::Colour))
+            }
         };
         if continuous {
             let path = ColumnPath::from(name.as_str());

@@ -1,7 +1,10 @@
 //! Writing: one shard at a time, each atomically, recorded in the manifest once complete.
 
 use crate::error::{DatasetError, Result};
-use crate::manifest::{HashingWriter, MANIFEST_FILE, MANIFEST_FORMAT, Manifest, ShardInfo, ShardPlan, TMP_SUFFIX, commit_rename, shard_file_name, tmp_path};
+use crate::manifest::{
+    HashingWriter, MANIFEST_FILE, MANIFEST_FORMAT, Manifest, ShardInfo, ShardPlan, TMP_SUFFIX, commit_rename,
+    shard_file_name, tmp_path,
+};
 use crate::meta::DatasetMeta;
 use crate::reader::Dataset;
 use crate::schema::{BATCH_ROWS, arrow_schema, writer_properties};
@@ -100,7 +103,10 @@ impl DatasetWriter {
     /// A writer for shard `index`, which covers `plan().episodes(index)`.
     pub fn shard_writer(&self, index: u64) -> Result<ShardWriter> {
         if index >= self.plan().num_shards() {
-            return Err(DatasetError::InvalidArgument(format!("shard {index} is past the plan's {} shards", self.plan().num_shards())));
+            return Err(DatasetError::InvalidArgument(format!(
+                "shard {index} is past the plan's {} shards",
+                self.plan().num_shards()
+            )));
         }
         ShardWriter::create(&self.dir, index, self.plan().episodes(index), &self.manifest.meta)
     }
@@ -123,7 +129,11 @@ impl DatasetWriter {
 
     /// Writes shard `index` from its episodes and commits it: [`DatasetWriter::shard_writer`],
     /// [`ShardWriter::push`] for each, [`ShardWriter::finish`], [`DatasetWriter::commit`].
-    pub fn write_shard<'a>(&mut self, index: u64, episodes: impl IntoIterator<Item = &'a Episode>) -> Result<ShardInfo> {
+    pub fn write_shard<'a>(
+        &mut self,
+        index: u64,
+        episodes: impl IntoIterator<Item = &'a Episode>,
+    ) -> Result<ShardInfo> {
         let mut w = self.shard_writer(index)?;
         for e in episodes {
             w.push(e)?;
@@ -209,7 +219,19 @@ impl ShardWriter {
             command: vec![Vec::with_capacity(BATCH_ROWS); dims.2],
             ..Buffers::default()
         };
-        Ok(ShardWriter { index, episodes, path, tmp, dims, schema, writer: Some(writer), buf, rows: 0, episode_count: 0, last_episode: None })
+        Ok(ShardWriter {
+            index,
+            episodes,
+            path,
+            tmp,
+            dims,
+            schema,
+            writer: Some(writer),
+            buf,
+            rows: 0,
+            episode_count: 0,
+            last_episode: None,
+        })
     }
 
     /// The shard's index.
@@ -250,10 +272,18 @@ impl ShardWriter {
             return Err(bad(format!("{rows} rows do not fit the u32 step column")));
         }
         if actions.len() != (rows - 1) * ad {
-            return Err(bad(format!("{} action values, expected (rows - 1) x action_dim = {} x {ad}", actions.len(), rows - 1)));
+            return Err(bad(format!(
+                "{} action values, expected (rows - 1) x action_dim = {} x {ad}",
+                actions.len(),
+                rows - 1
+            )));
         }
         if commands.len() != (rows - 1) * cd {
-            return Err(bad(format!("{} command values, expected (rows - 1) x command_dim = {} x {cd}", commands.len(), rows - 1)));
+            return Err(bad(format!(
+                "{} command values, expected (rows - 1) x command_dim = {} x {cd}",
+                commands.len(),
+                rows - 1
+            )));
         }
         // Checked before anything is staged, so that a rejected episode leaves the shard intact.
         let layout_cols = self.schema.fields();
@@ -328,16 +358,19 @@ impl ShardWriter {
         self.flush_batch()?;
         let writer = self.writer.take().expect("writer is present until finish");
         let tmp = self.tmp.clone();
-        let hashing = writer
-            .into_inner()
-            .map_err(|e| DatasetError::io(&tmp, std::io::Error::other(e)))?;
+        let hashing = writer.into_inner().map_err(|e| DatasetError::io(&tmp, std::io::Error::other(e)))?;
         let (file, sha256, bytes) = hashing.finish();
         file.sync_all().map_err(|e| DatasetError::io(&tmp, e))?;
         drop(file);
         commit_rename(&tmp, &self.path)?;
         let planned = self.episodes.end - self.episodes.start;
         if self.episode_count < planned {
-            tracing::debug!(shard = self.index, episodes = self.episode_count, planned, "shard holds fewer episodes than its range");
+            tracing::debug!(
+                shard = self.index,
+                episodes = self.episode_count,
+                planned,
+                "shard holds fewer episodes than its range"
+            );
         }
         Ok(ShardInfo {
             index: self.index,

@@ -59,7 +59,10 @@ fn same_input_gives_identical_bytes() {
     write_all(a.path(), &layout, 5, 2);
     write_all(b.path(), &layout, 5, 2);
     let (fa, fb) = (dir_bytes(a.path()), dir_bytes(b.path()));
-    assert_eq!(fa.iter().map(|f| &f.0).collect::<Vec<_>>(), ["manifest.json", "shard-00000.parquet", "shard-00001.parquet", "shard-00002.parquet"]);
+    assert_eq!(
+        fa.iter().map(|f| &f.0).collect::<Vec<_>>(),
+        ["manifest.json", "shard-00000.parquet", "shard-00001.parquet", "shard-00002.parquet"]
+    );
     assert_eq!(fa, fb);
 
     // Also when a shard spans several batches and row groups (> 8 x 8192 rows).
@@ -233,7 +236,9 @@ fn wrong_schemas_are_rejected_naming_the_column() {
     assert!(err.to_string().contains("column `ef_x` is missing"), "{err}");
 
     let mut cols = raw_columns(&layout, &eps);
-    replace(&mut cols, "theta_0", |a| Arc::new(f64s(a).into_iter().map(|v| v.map(|v| v as f32)).collect::<Float32Array>()));
+    replace(&mut cols, "theta_0", |a| {
+        Arc::new(f64s(a).into_iter().map(|v| v.map(|v| v as f32)).collect::<Float32Array>())
+    });
     let err = read_error("wrongtype", &layout, cols);
     assert!(err.to_string().contains("column `theta_0` has type Float32, expected Float64"), "{err}");
     assert_eq!(err.column(), Some("theta_0"));
@@ -247,7 +252,9 @@ fn wrong_schemas_are_rejected_naming_the_column() {
     let tmp = TempDir::new("nometa");
     let path = tmp.path().join("plain.parquet");
     let cols = raw_columns(&layout, &eps);
-    let schema = Arc::new(arrow_schema::Schema::new(cols.iter().map(|(n, a)| arrow_schema::Field::new(n, a.data_type().clone(), true)).collect::<Vec<_>>()));
+    let schema = Arc::new(arrow_schema::Schema::new(
+        cols.iter().map(|(n, a)| arrow_schema::Field::new(n, a.data_type().clone(), true)).collect::<Vec<_>>(),
+    ));
     let batch = arrow_array::RecordBatch::try_new(schema.clone(), cols.into_iter().map(|c| c.1).collect()).unwrap();
     let mut w = parquet::arrow::ArrowWriter::try_new(std::fs::File::create(&path).unwrap(), schema, None).unwrap();
     w.write(&batch).unwrap();
@@ -300,7 +307,11 @@ fn bad_values_and_sequences_are_rejected_naming_column_and_row() {
     }
     let err = read_error("nullaction", &layout, cols);
     assert!(matches!(err, DatasetError::NullAction { .. }));
-    assert!(err.to_string().contains("column `a_0`, row 2 (episode 0, step 2): null action on a row that is not the episode's last"), "{err}");
+    assert!(
+        err.to_string()
+            .contains("column `a_0`, row 2 (episode 0, step 2): null action on a row that is not the episode's last"),
+        "{err}"
+    );
 
     let mut cols = raw_columns(&layout, &eps);
     replace(&mut cols, "a_mgt", |a| {
@@ -309,7 +320,10 @@ fn bad_values_and_sequences_are_rejected_naming_column_and_row() {
         Arc::new(Float64Array::from(v))
     });
     let err = read_error("partialnull", &layout, cols);
-    assert!(err.to_string().contains("column `a_mgt`, row 3 (episode 0, step 3): is null where `a_0` is not null"), "{err}");
+    assert!(
+        err.to_string().contains("column `a_mgt`, row 3 (episode 0, step 3): is null where `a_0` is not null"),
+        "{err}"
+    );
 
     let mut cols = raw_columns(&layout, &eps);
     for name in layout.action_columns().into_iter().chain(layout.command_columns()) {
@@ -512,7 +526,14 @@ fn plain_parquet_reader_sees_names_and_layout() {
     assert_eq!(Layout::from_json(&json).unwrap(), layout);
     let names: Vec<String> = builder.schema().fields().iter().map(|f| f.name().clone()).collect();
     let mut expected = vec!["episode".to_owned(), "step".to_owned()];
-    expected.extend(layout.state_columns().iter().chain(&layout.action_columns()).chain(&layout.command_columns()).map(|s| s.to_string()));
+    expected.extend(
+        layout
+            .state_columns()
+            .iter()
+            .chain(&layout.action_columns())
+            .chain(&layout.command_columns())
+            .map(|s| s.to_string()),
+    );
     assert_eq!(names, expected);
     let batch = builder.build().unwrap().next().unwrap().unwrap();
     let a = batch.column_by_name("a_mgt").unwrap();

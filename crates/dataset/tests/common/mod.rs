@@ -3,7 +3,9 @@
 
 use arrow_array::{ArrayRef, Float64Array, RecordBatch, UInt32Array, UInt64Array};
 use arrow_schema::{Field, Schema};
-use causarm_dataset::{DatasetMeta, Episode, KEY_CONFIG, KEY_EXPERIMENT, KEY_LAYOUT, KEY_ROBOT, KEY_ROUTINE, KEY_SEED, KEY_VERSION};
+use causarm_dataset::{
+    DatasetMeta, Episode, KEY_CONFIG, KEY_EXPERIMENT, KEY_LAYOUT, KEY_ROBOT, KEY_ROUTINE, KEY_SEED, KEY_VERSION,
+};
 use causarm_layout::Layout;
 use parquet::arrow::ArrowWriter;
 use parquet::file::metadata::KeyValue;
@@ -18,7 +20,11 @@ pub struct TempDir(pub PathBuf);
 impl TempDir {
     pub fn new(tag: &str) -> Self {
         static N: AtomicU32 = AtomicU32::new(0);
-        let p = std::env::temp_dir().join(format!("causarm-dataset-{tag}-{}-{}", std::process::id(), N.fetch_add(1, Ordering::Relaxed)));
+        let p = std::env::temp_dir().join(format!(
+            "causarm-dataset-{tag}-{}-{}",
+            std::process::id(),
+            N.fetch_add(1, Ordering::Relaxed)
+        ));
         let _ = std::fs::remove_dir_all(&p);
         std::fs::create_dir_all(&p).unwrap();
         TempDir(p)
@@ -121,10 +127,8 @@ pub fn raw_columns(layout: &Layout, episodes: &[Episode]) -> Vec<(String, ArrayR
             }
         }
     }
-    let mut out: Vec<(String, ArrayRef)> = vec![
-        ("episode".into(), Arc::new(UInt64Array::from(ep))),
-        ("step".into(), Arc::new(UInt32Array::from(step))),
-    ];
+    let mut out: Vec<(String, ArrayRef)> =
+        vec![("episode".into(), Arc::new(UInt64Array::from(ep))), ("step".into(), Arc::new(UInt32Array::from(step)))];
     let f = |v: Vec<f64>| -> ArrayRef { Arc::new(Float64Array::from(v)) };
     let o = |v: Vec<Option<f64>>| -> ArrayRef { Arc::new(Float64Array::from(v)) };
     out.extend(layout.state_columns().into_iter().zip(states).map(|(n, v)| (n.to_owned(), f(v))));
