@@ -19,9 +19,17 @@ fn data(n: usize) -> Transitions {
     let layout = Layout::experiment_1();
     let (sd, ad) = (layout.state_dim(), layout.action_dim());
     let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let mut m = |cols: usize| Matrix::new(n, cols, (0..n * cols).map(|_| rng.random_range(-1.0..1.0f32)).collect()).unwrap();
+    let mut m =
+        |cols: usize| Matrix::new(n, cols, (0..n * cols).map(|_| rng.random_range(-1.0..1.0f32)).collect()).unwrap();
     let (states, actions, next_states) = (m(sd), m(ad), m(sd));
-    Transitions { layout, states, actions, next_states, episode: (0..n as u64).map(|i| i / 1000).collect(), step: vec![0; n] }
+    Transitions {
+        layout,
+        states,
+        actions,
+        next_states,
+        episode: (0..n as u64).map(|i| i / 1000).collect(),
+        step: vec![0; n],
+    }
 }
 
 /// Samples per second of one epoch, best of `reps` after a warm-up.
@@ -62,9 +70,18 @@ fn main() {
 
     // A plain MLP, as the PyTorch baseline was: no bypass.
     let reference = FmConfig { trunk: vec![256, 256], head: vec![], linear_skip: false, ..FmConfig::default() };
-    let r_train = TrainConfig { epochs: 1, batch_size: 256, optimizer: OptimizerConfig::adam(1e-3), schedule: LrSchedule::Constant, seed: 0 };
+    let r_train = TrainConfig {
+        epochs: 1,
+        batch_size: 256,
+        optimizer: OptimizerConfig::adam(1e-3),
+        schedule: LrSchedule::Constant,
+        seed: 0,
+    };
     let sps = measure("reference 19 -> 256 -> 256 -> [8], [3] batch 256 Adam", 3, || {
         ForwardModel::train(&d, &reference, &r_train, &device, &quiet).unwrap().1
     });
-    println!("reference model: {:.0} steps/s; PyTorch 2.15 CPU baseline (design notes, not re-measured): flex/PyTorch ~1.0-1.2x", sps / 256.0);
+    println!(
+        "reference model: {:.0} steps/s; PyTorch 2.15 CPU baseline (design notes, not re-measured): flex/PyTorch ~1.0-1.2x",
+        sps / 256.0
+    );
 }

@@ -78,7 +78,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let trajs: Vec<_> = ds.trajectories()?.into_iter().filter(|t| test_episodes.contains(&t.episode)).collect();
     let sim = mental_simulation(&model, &trajs, 10, 10)?;
     for h in &sim.heads {
-        println!("  mental simulation {:<18} E(1) {:.2e}  E(5) {:.2e}  E(10) {:.2e} {} ({} windows)", h.group, h.mean[0], h.mean[4], h.mean[9], h.unit, sim.windows);
+        println!(
+            "  mental simulation {:<18} E(1) {:.2e}  E(5) {:.2e}  E(10) {:.2e} {} ({} windows)",
+            h.group, h.mean[0], h.mean[4], h.mean[9], h.unit, sim.windows
+        );
     }
 
     if run_im {
@@ -89,7 +92,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let (imodel, _) = InverseModel::train(ImKind::Monolithic, &tr, &im, &im_train, &device, &|_, _| {})?;
         let wall = t.elapsed().as_secs_f64();
         let m = imodel.evaluate(&te)?;
-        println!("IM trained in {wall:.1} s; test MAE of a(t): {:.3e} rad (thesis: monolithic 1.2e-2 rad)", m.mae("joints"));
+        println!(
+            "IM trained in {wall:.1} s; test MAE of a(t): {:.3e} rad (thesis: monolithic 1.2e-2 rad)",
+            m.mae("joints")
+        );
     }
     println!("total wall time {:.1} s", started.elapsed().as_secs_f64());
     Ok(())

@@ -15,8 +15,6 @@ pub enum BackendKind {
     Flex,
     /// Burn's ndarray CPU backend (deprecated by Burn in favour of flex); cargo feature `ndarray`.
     NdArray,
-    /// CUDA GPU 0; cargo feature `cuda`.
-    Cuda,
     /// wgpu (Vulkan, Metal, DX12 or WebGPU, whichever the platform has); cargo feature `wgpu`.
     Wgpu,
 }
@@ -27,9 +25,6 @@ impl BackendKind {
         let mut v = vec![BackendKind::Flex];
         if cfg!(feature = "ndarray") {
             v.push(BackendKind::NdArray);
-        }
-        if cfg!(feature = "cuda") {
-            v.push(BackendKind::Cuda);
         }
         if cfg!(feature = "wgpu") {
             v.push(BackendKind::Wgpu);
@@ -44,14 +39,16 @@ impl BackendKind {
             BackendKind::Flex => Ok(Device::flex()),
             #[cfg(feature = "ndarray")]
             BackendKind::NdArray => Ok(Device::ndarray()),
-            #[cfg(feature = "cuda")]
-            BackendKind::Cuda => Ok(Device::cuda(0usize)),
             #[cfg(feature = "wgpu")]
             BackendKind::Wgpu => Ok(Device::wgpu(Default::default())),
             #[allow(unreachable_patterns)]
             other => Err(invalid(
                 "backend",
-                format!("`{}` is not compiled in: build causarm-models with the cargo feature `{}`", other.name(), other.feature()),
+                format!(
+                    "`{}` is not compiled in: build causarm-models with the cargo feature `{}`",
+                    other.name(),
+                    other.feature()
+                ),
             )),
         }
     }
@@ -61,7 +58,6 @@ impl BackendKind {
         match self {
             BackendKind::Flex => "flex",
             BackendKind::NdArray => "nd_array",
-            BackendKind::Cuda => "cuda",
             BackendKind::Wgpu => "wgpu",
         }
     }
@@ -70,7 +66,6 @@ impl BackendKind {
         match self {
             BackendKind::Flex => "(default)",
             BackendKind::NdArray => "ndarray",
-            BackendKind::Cuda => "cuda",
             BackendKind::Wgpu => "wgpu",
         }
     }

@@ -54,7 +54,13 @@ pub(crate) struct Header {
 }
 
 impl Header {
-    pub(crate) fn new(kind: ModelKind, layout: &Layout, config: serde_json::Value, train: Option<TrainConfig>, reg: &Regressor) -> Self {
+    pub(crate) fn new(
+        kind: ModelKind,
+        layout: &Layout,
+        config: serde_json::Value,
+        train: Option<TrainConfig>,
+        reg: &Regressor,
+    ) -> Self {
         Header {
             format: CHECKPOINT_FORMAT,
             kind,
@@ -112,18 +118,29 @@ pub(crate) fn read(path: &Path, expected: ModelKind, device: &Device) -> Result<
         return Err(bad("it does not start with the causarm checkpoint magic `CAUSARM1`".into()));
     }
     let len = u64::from_le_bytes(bytes[8..16].try_into().expect("8 bytes")) as usize;
-    let json = bytes.get(16..16usize.saturating_add(len)).ok_or_else(|| bad(format!("the header claims {len} bytes; the file is shorter")))?;
+    let json = bytes
+        .get(16..16usize.saturating_add(len))
+        .ok_or_else(|| bad(format!("the header claims {len} bytes; the file is shorter")))?;
     let header: Header = serde_json::from_slice(json).map_err(|e| bad(format!("header: {e}")))?;
     if header.format != CHECKPOINT_FORMAT {
         return Err(bad(format!("format {} (this crate reads {CHECKPOINT_FORMAT})", header.format)));
     }
     if header.kind != expected {
-        return Err(ModelError::WrongKind { path: path.to_owned(), expected: expected.name().into(), found: header.kind.name().into() });
+        return Err(ModelError::WrongKind {
+            path: path.to_owned(),
+            expected: expected.name().into(),
+            found: header.kind.name().into(),
+        });
     }
     header.layout.validate().map_err(|e| bad(format!("layout: {e}")))?;
     let weights = Bytes::from_bytes_vec(bytes[16 + len..].to_vec());
     let record = ModuleRecord::from_bytes(weights).map_err(|e| bad(format!("weights: {e:?}")))?;
-    let net = header.regressor.shape().zeros(device).try_load_record(record).map_err(|e| bad(format!("weights do not fit the network: {e:?}")))?;
+    let net = header
+        .regressor
+        .shape()
+        .zeros(device)
+        .try_load_record(record)
+        .map_err(|e| bad(format!("weights do not fit the network: {e:?}")))?;
     let reg = Regressor::from_parts(header.regressor.clone(), net, device.clone());
     tracing::info!(path = %path.display(), kind = header.kind.name(), "checkpoint loaded");
     Ok((header, reg))
@@ -134,7 +151,8 @@ pub(crate) fn read(path: &Path, expected: ModelKind, device: &Device) -> Result<
 pub(crate) fn export_safetensors(path: &Path, header: &Header, reg: &Regressor) -> Result<()> {
     use burn::store::{BurnToPyTorchAdapter, ModuleSnapshot, SafetensorsStore};
     let json = serde_json::to_string(header).expect("a header always serialises");
-    let mut store = SafetensorsStore::from_bytes(None).with_to_adapter(BurnToPyTorchAdapter).metadata("causarm.header", json);
+    let mut store =
+        SafetensorsStore::from_bytes(None).with_to_adapter(BurnToPyTorchAdapter).metadata("causarm.header", json);
     reg.net.save_into(&mut store).map_err(|e| ModelError::Weights(format!("safetensors: {e:?}")))?;
     let bytes = store.get_bytes().map_err(|e| ModelError::Weights(format!("safetensors: {e:?}")))?;
     write_atomic(path, |f| f.write_all(&bytes))?;

@@ -68,7 +68,11 @@ pub fn cross_validate<T>(
         .iter()
         .map(|fold| {
             if let Some(&bad) = fold.train.iter().chain(&fold.test).find(|&&i| i >= data.len()) {
-                return Err(ModelError::Shape { what: format!("fold {} index (exclusive bound)", fold.index), expected: data.len(), got: bad });
+                return Err(ModelError::Shape {
+                    what: format!("fold {} index (exclusive bound)", fold.index),
+                    expected: data.len(),
+                    got: bad,
+                });
             }
             let (train, test) = (data.select(&fold.train), data.select(&fold.test));
             tracing::info!(fold = fold.index, train = train.len(), test = test.len(), "fold");
@@ -117,7 +121,13 @@ impl CvReport {
                         let fold_mae: Vec<f64> = folds.iter().map(|m| m.groups[gi].mae).collect();
                         let mean = fold_mae.iter().sum::<f64>() / fold_mae.len() as f64;
                         let var = fold_mae.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / fold_mae.len() as f64;
-                        GroupSummary { group: g.group.clone(), unit: g.unit.clone(), mean_mae: mean, std_mae: var.sqrt(), fold_mae }
+                        GroupSummary {
+                            group: g.group.clone(),
+                            unit: g.unit.clone(),
+                            mean_mae: mean,
+                            std_mae: var.sqrt(),
+                            fold_mae,
+                        }
                     })
                     .collect()
             })

@@ -216,7 +216,11 @@ impl DenseChainExport {
         }
         if let Some(l) = &self.linear {
             if (l.inputs, l.outputs) != (self.inputs(), self.outputs()) {
-                return Err(shape("linear map outputs x inputs".into(), self.outputs() * self.inputs(), l.outputs * l.inputs));
+                return Err(shape(
+                    "linear map outputs x inputs".into(),
+                    self.outputs() * self.inputs(),
+                    l.outputs * l.inputs,
+                ));
             }
             if l.weights.len() != l.inputs * l.outputs {
                 return Err(shape("linear map weights".into(), l.inputs * l.outputs, l.weights.len()));

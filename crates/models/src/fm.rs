@@ -28,7 +28,9 @@ pub struct ForwardModel {
 
 /// `"state [joints(8), effector_position(3)], action [joints(8)]"`: what a layout error shows.
 pub(crate) fn summarise(layout: &Layout) -> String {
-    let part = |gs: &[causarm_layout::Group]| gs.iter().map(|g| format!("{}({})", g.name, g.len())).collect::<Vec<_>>().join(", ");
+    let part = |gs: &[causarm_layout::Group]| {
+        gs.iter().map(|g| format!("{}({})", g.name, g.len())).collect::<Vec<_>>().join(", ")
+    };
     format!("state [{}], action [{}]", part(&layout.state), part(&layout.action))
 }
 
@@ -160,7 +162,12 @@ impl ForwardModel {
             return Err(ModelError::Empty("no transitions to evaluate".into()));
         }
         let pred = self.predict(&data.states, &data.actions)?;
-        Ok(group_errors(&self.layout.state, pred.as_slice(), data.next_states.as_slice(), &self.reg.meta.target_norm.std))
+        Ok(group_errors(
+            &self.layout.state,
+            pred.as_slice(),
+            data.next_states.as_slice(),
+            &self.reg.meta.target_norm.std,
+        ))
     }
 
     /// The model as a plain chain of dense layers (see [`DenseChainExport`]).
@@ -170,7 +177,13 @@ impl ForwardModel {
 
     /// Writes a checkpoint (weights, config, layout, normalisation) atomically to `path`.
     pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
-        let header = Header::new(ModelKind::ForwardModel, &self.layout, serde_json::to_value(&self.config).expect("serialisable"), self.train.clone(), &self.reg);
+        let header = Header::new(
+            ModelKind::ForwardModel,
+            &self.layout,
+            serde_json::to_value(&self.config).expect("serialisable"),
+            self.train.clone(),
+            &self.reg,
+        );
         checkpoint::write(path.as_ref(), &header, &self.reg)
     }
 
@@ -193,7 +206,13 @@ impl ForwardModel {
     /// Writes the weights as SafeTensors with PyTorch's names and layout (`trunk.0.weight` of shape
     /// `[out, in]`, ...), plus the config and normalisation as JSON metadata; see the crate docs.
     pub fn export_safetensors(&self, path: impl AsRef<Path>) -> Result<()> {
-        let header = Header::new(ModelKind::ForwardModel, &self.layout, serde_json::to_value(&self.config).expect("serialisable"), self.train.clone(), &self.reg);
+        let header = Header::new(
+            ModelKind::ForwardModel,
+            &self.layout,
+            serde_json::to_value(&self.config).expect("serialisable"),
+            self.train.clone(),
+            &self.reg,
+        );
         checkpoint::export_safetensors(path.as_ref(), &header, &self.reg)
     }
 

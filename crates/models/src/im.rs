@@ -112,7 +112,8 @@ impl InverseModel {
         let joints = joints_range(layout)?;
         let (outputs, periodic, skip): (Vec<String>, Vec<bool>, Vec<Option<usize>>) = match kind {
             ImKind::PreNetwork => {
-                let kind = layout.state[layout.state.iter().position(|g| g.name == JOINTS_GROUP).expect("has joints")].kind;
+                let kind =
+                    layout.state[layout.state.iter().position(|g| g.name == JOINTS_GROUP).expect("has joints")].kind;
                 (
                     joints.clone().map(|c| format!("{}_next", cols[c])).collect(),
                     vec![kind.is_periodic(); joints.len()],
@@ -192,7 +193,11 @@ impl InverseModel {
         check_matrix("states", states, sd)?;
         check_matrix("next states", next_states, sd)?;
         if states.rows() != next_states.rows() {
-            return Err(ModelError::Shape { what: "next-state rows".into(), expected: states.rows(), got: next_states.rows() });
+            return Err(ModelError::Shape {
+                what: "next-state rows".into(),
+                expected: states.rows(),
+                got: next_states.rows(),
+            });
         }
         let x = Self::assemble(self.kind, &self.layout, states.as_slice(), next_states.as_slice())?;
         Ok(Matrix::new(states.rows(), self.reg.outputs(), self.reg.predict(&x))?)
@@ -272,7 +277,8 @@ impl InverseModel {
     }
 
     fn header(&self) -> Header {
-        let config = serde_json::to_value(StoredConfig { kind: self.kind, config: self.config.clone() }).expect("serialisable");
+        let config =
+            serde_json::to_value(StoredConfig { kind: self.kind, config: self.config.clone() }).expect("serialisable");
         Header::new(ModelKind::InverseModel, &self.layout, config, self.train.clone(), &self.reg)
     }
 

@@ -24,7 +24,7 @@
 //!   weights with PyTorch's names; [`ForwardModel::export_dense_chain`] gives a
 //!   [`DenseChainExport`], plain `Vec<f32>` layers for crates that must not depend on Burn.
 //! * The backend is a run-time [`Device`] (Burn 0.22): [`default_device`] is Burn's `flex` CPU
-//!   backend; [`BackendKind`] names the ones compiled in (`ndarray`, `cuda`, `wgpu` features).
+//!   backend; [`BackendKind`] names the ones compiled in (`ndarray` and `wgpu` features).
 //! * [`ModelError`]: the one error type.
 //!
 //! # Design choices

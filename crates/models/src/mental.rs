@@ -43,7 +43,12 @@ impl MentalSimReport {
 /// `s(0..=T)` and actions `a(0..T)`), one window starting every `stride` steps of each trajectory
 /// (`stride = horizon` cuts disjoint windows, like the thesis's 10-step trajectories). All windows
 /// step together as one batch.
-pub fn mental_simulation(fm: &ForwardModel, trajectories: &[Trajectory], horizon: usize, stride: usize) -> Result<MentalSimReport> {
+pub fn mental_simulation(
+    fm: &ForwardModel,
+    trajectories: &[Trajectory],
+    horizon: usize,
+    stride: usize,
+) -> Result<MentalSimReport> {
     if horizon == 0 || stride == 0 {
         return Err(crate::error::invalid("mental simulation", "horizon and stride must be at least 1"));
     }
@@ -80,7 +85,10 @@ pub fn mental_simulation(fm: &ForwardModel, trajectories: &[Trajectory], horizon
                 .enumerate()
                 .map(|(wi, &(ti, s))| {
                     let truth = trajectories[ti].states.row(s + k);
-                    range.clone().map(|c| feature_error(g.kind, state[wi * sd + c] as f64, truth[c] as f64).abs()).sum::<f64>()
+                    range
+                        .clone()
+                        .map(|c| feature_error(g.kind, state[wi * sd + c] as f64, truth[c] as f64).abs())
+                        .sum::<f64>()
                         / range.len() as f64
                 })
                 .collect();

@@ -61,7 +61,12 @@ pub(crate) fn group_errors(groups: &[Group], pred: &[f32], target: &[f32], std: 
         }
         let count = (n * g.len()).max(1) as f64;
         loss += nsq / count;
-        out.push(GroupError { group: g.name.clone(), unit: g.unit.clone(), mae: abs / count, rmse: (sq / count).sqrt() });
+        out.push(GroupError {
+            group: g.name.clone(),
+            unit: g.unit.clone(),
+            mae: abs / count,
+            rmse: (sq / count).sqrt(),
+        });
         start += g.len();
     }
     Metrics { loss: loss / groups.len().max(1) as f64, groups: out, samples: n }

@@ -104,7 +104,10 @@ impl NetShape {
 
     fn skip(&self, outputs: usize, device: &Device) -> Option<Linear> {
         self.linear_skip.then(|| Linear {
-            weight: Param::from_data(TensorData::new(vec![0.0f32; self.inputs * outputs], [self.inputs, outputs]), device),
+            weight: Param::from_data(
+                TensorData::new(vec![0.0f32; self.inputs * outputs], [self.inputs, outputs]),
+                device,
+            ),
             bias: None,
         })
     }

@@ -191,7 +191,11 @@ impl Regressor {
             activation: spec.activation,
             linear_skip: spec.linear_skip,
         };
-        let mut reg = Regressor::from_parts(meta, Net { trunk: vec![], heads: vec![], activation: spec.activation }, device.clone());
+        let mut reg = Regressor::from_parts(
+            meta,
+            Net { trunk: vec![], heads: vec![], activation: spec.activation },
+            device.clone(),
+        );
         let xn = reg.normalise_inputs(x);
         let tn = reg.normalise_targets(&t);
 

@@ -7,7 +7,8 @@ use causarm_models::*;
 
 fn quick_fm() -> (FmConfig, TrainConfig) {
     let config = FmConfig { trunk: vec![32], head: vec![], ..FmConfig::default() };
-    let train = TrainConfig { epochs: 60, batch_size: 32, optimizer: OptimizerConfig::adam(1e-2), ..TrainConfig::default() };
+    let train =
+        TrainConfig { epochs: 60, batch_size: 32, optimizer: OptimizerConfig::adam(1e-2), ..TrainConfig::default() };
     (config, train)
 }
 
@@ -91,7 +92,10 @@ fn inverse_models_invert_the_linear_world() {
     let sampled = base.evaluate_with(&test, ThetaSource::Sampled { pool: &data, seed: 7 }).unwrap().mae("joints");
     assert!(truth < 2e-3 && assembled < 5e-3, "truth {truth}, assembly {assembled}");
     // The baselines lose theta(t+1), which the base IM leans on.
-    assert!(zero > 10.0 * assembled && sampled > 10.0 * assembled, "zero {zero}, sampled {sampled}, assembly {assembled}");
+    assert!(
+        zero > 10.0 * assembled && sampled > 10.0 * assembled,
+        "zero {zero}, sampled {sampled}, assembly {assembled}"
+    );
     // The assembly ignores the joints of the next state it is given.
     let mut blind = test.next_states.clone().into_vec();
     for r in 0..test.len() {
@@ -99,7 +103,10 @@ fn inverse_models_invert_the_linear_world() {
         blind[r * 4 + 1] = -99.0;
     }
     let blind = causarm_dataset::Matrix::new(test.len(), 4, blind).unwrap();
-    assert_eq!(assembly.predict(&test.states, &blind).unwrap(), assembly.predict(&test.states, &test.next_states).unwrap());
+    assert_eq!(
+        assembly.predict(&test.states, &blind).unwrap(),
+        assembly.predict(&test.states, &test.next_states).unwrap()
+    );
     assert!(base.predict_with(&test.states, &test.next_states, ThetaSource::PreNetwork(&base)).is_err());
 }
 
@@ -119,7 +126,8 @@ fn checkpoints_round_trip_exactly_and_refuse_another_layout() {
     assert_eq!(back.train_config(), fm.train_config());
     assert_eq!(back.layout(), fm.layout());
     assert_eq!(back.flat_weights(), fm.flat_weights());
-    let (p0, p1) = (fm.predict(&data.states, &data.actions).unwrap(), back.predict(&data.states, &data.actions).unwrap());
+    let (p0, p1) =
+        (fm.predict(&data.states, &data.actions).unwrap(), back.predict(&data.states, &data.actions).unwrap());
     assert_eq!(p0.as_slice(), p1.as_slice(), "predictions after a round trip differ");
     ForwardModel::load_for(&path, &common::layout(), &device).unwrap();
 
@@ -189,10 +197,20 @@ fn dense_chain_export_predicts_as_the_burn_model() {
     let data = common::transitions(10, 50, 10);
     let device = default_device();
     let train = TrainConfig { epochs: 5, batch_size: 64, ..TrainConfig::default() };
-    for (act, delta, linear_skip) in
-        [(Activation::Tanh, true, true), (Activation::Relu, false, false), (Activation::Sigmoid, true, false), (Activation::Tanh, false, true)]
-    {
-        let config = FmConfig { trunk: vec![16, 12], head: vec![8, 6], activation: act, predict_delta: delta, linear_skip, ..FmConfig::default() };
+    for (act, delta, linear_skip) in [
+        (Activation::Tanh, true, true),
+        (Activation::Relu, false, false),
+        (Activation::Sigmoid, true, false),
+        (Activation::Tanh, false, true),
+    ] {
+        let config = FmConfig {
+            trunk: vec![16, 12],
+            head: vec![8, 6],
+            activation: act,
+            predict_delta: delta,
+            linear_skip,
+            ..FmConfig::default()
+        };
         let (fm, _) = ForwardModel::train(&data, &config, &train, &device, &quiet).unwrap();
         let chain = fm.export_dense_chain();
         chain.validate().unwrap();
@@ -236,7 +254,10 @@ fn cross_validation_by_episode_scores_each_fold_on_unseen_episodes() {
     let (config, train) = quick_fm();
     let train = TrainConfig { epochs: 4, ..train };
     let calls = std::cell::RefCell::new(Vec::new());
-    let cv = cross_validate_fm(&data, &folds, &config, &train, &default_device(), &|f, e, _| calls.borrow_mut().push((f, e))).unwrap();
+    let cv = cross_validate_fm(&data, &folds, &config, &train, &default_device(), &|f, e, _| {
+        calls.borrow_mut().push((f, e))
+    })
+    .unwrap();
     assert_eq!(cv.folds.len(), 3);
     assert_eq!(calls.borrow().len(), 3 * 4);
     let ef = cv.group("effector_position").unwrap();
@@ -250,8 +271,48 @@ fn cross_validation_by_episode_scores_each_fold_on_unseen_episodes() {
     })
     .unwrap();
     assert_eq!(seen, vec![0, 1, 2]);
-    let im = cross_validate_im(ImKind::Monolithic, &data, &folds, &ImConfig { hidden: vec![8], ..ImConfig::default() }, &train, &default_device(), &|_, _, _| {}).unwrap();
+    let im = cross_validate_im(
+        ImKind::Monolithic,
+        &data,
+        &folds,
+        &ImConfig { hidden: vec![8], ..ImConfig::default() },
+        &train,
+        &default_device(),
+        &|_, _, _| {},
+    )
+    .unwrap();
     assert_eq!(im.summary.len(), 1);
     assert_ne!(fold_seed(0, 0), fold_seed(0, 1));
     assert_ne!(fold_seed(0, 1), fold_seed(1, 0));
+}
+
+#[test]
+fn models_are_send_and_sync() {
+    fn send<T: Send>() {}
+    fn sync<T: Sync>() {}
+    send::<ForwardModel>();
+    send::<InverseModel>();
+    sync::<ForwardModel>();
+    sync::<InverseModel>();
+    send::<DenseChainExport>();
+    send::<ModelError>();
+}
+
+#[test]
+fn backends_are_chosen_at_run_time() {
+    assert_eq!(BackendKind::default(), BackendKind::Flex);
+    assert!(BackendKind::available().contains(&BackendKind::Flex));
+    let data = common::transitions(4, 50, 12);
+    let (config, train) = quick_fm();
+    let train = TrainConfig { epochs: 2, ..train };
+    for kind in [BackendKind::Flex, BackendKind::NdArray] {
+        match kind.device() {
+            Ok(device) => {
+                let (fm, _) = ForwardModel::train(&data, &config, &train, &device, &quiet).unwrap();
+                assert!(fm.evaluate(&data).unwrap().mae("joints").is_finite());
+            }
+            // Not compiled in: the error names the cargo feature.
+            Err(e) => assert!(!cfg!(feature = "ndarray") && e.to_string().contains("`ndarray`"), "{e}"),
+        }
+    }
 }

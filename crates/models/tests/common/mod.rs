@@ -29,10 +29,7 @@ pub fn other_layout() -> Layout {
 }
 
 fn state(theta: [f32; 2]) -> [f32; 4] {
-    let ef = [
-        A[0][0] * theta[0] + A[0][1] * theta[1] + C[0],
-        A[1][0] * theta[0] + A[1][1] * theta[1] + C[1],
-    ];
+    let ef = [A[0][0] * theta[0] + A[0][1] * theta[1] + C[0], A[1][0] * theta[0] + A[1][1] * theta[1] + C[1]];
     [theta[0], theta[1], ef[0], ef[1]]
 }
 
@@ -46,7 +43,10 @@ pub fn trajectories(episodes: usize, steps: usize, seed: u64) -> Vec<Trajectory>
             let mut actions = Vec::new();
             for _ in 0..steps {
                 // Pull back toward the origin so that walks stay in [-1.5, 1.5].
-                let a = [rng.random_range(-0.1..0.1f32) - 0.05 * theta[0], rng.random_range(-0.1..0.1f32) - 0.05 * theta[1]];
+                let a = [
+                    rng.random_range(-0.1..0.1f32) - 0.05 * theta[0],
+                    rng.random_range(-0.1..0.1f32) - 0.05 * theta[1],
+                ];
                 theta = [theta[0] + a[0], theta[1] + a[1]];
                 actions.extend_from_slice(&a);
                 states.extend_from_slice(&state(theta));
