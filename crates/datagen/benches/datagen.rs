@@ -28,7 +28,7 @@ fn bare_rate(routine: &dyn Routine, episodes: u64) -> f64 {
         runs.push((i, targets));
     }
     let substeps = routine.scene_config().substeps;
-    let mut data = MjData::new(Box::new(scene.model().try_clone().unwrap()));
+    let mut data = MjData::new(Box::new(scene.model().clone()));
     let nu = data.model().ffi().nu as usize;
     let mut total = 0usize;
     let mut elapsed = 0.0;
@@ -36,8 +36,7 @@ fn bare_rate(routine: &dyn Routine, episodes: u64) -> f64 {
         // Start from the episode's own reset state (the scene's qpos after reset).
         scene.reset(causarm_datagen::episode_seed(7, *i)).unwrap();
         data.reset();
-        let qpos = scene_qpos(&scene);
-        data.qpos_mut().copy_from_slice(&qpos);
+        data.qpos_mut().copy_from_slice(scene.qpos());
         let t = Instant::now();
         for q in targets {
             let n = q.len().min(nu);
@@ -54,24 +53,6 @@ fn bare_rate(routine: &dyn Routine, episodes: u64) -> f64 {
         total += targets.len();
     }
     total as f64 / elapsed
-}
-
-fn scene_qpos(scene: &Scene) -> Vec<f64> {
-    let model = scene.model();
-    let mut qpos = model.qpos0().to_vec();
-    let obs = scene.observe();
-    for (j, q) in obs.joints.iter().enumerate() {
-        let name = if j < 7 { format!("joint{}", j + 1) } else { "finger_left".into() };
-        let id = model.name_to_id(MjtObjBase::mjOBJ_JOINT, &name).unwrap();
-        qpos[model.jnt_qposadr()[id] as usize] = *q;
-    }
-    for (i, c) in obs.cubes.iter().enumerate() {
-        let id = model.name_to_id(MjtObjBase::mjOBJ_JOINT, &format!("cube{i}_free")).unwrap();
-        let a = model.jnt_qposadr()[id] as usize;
-        qpos[a..a + 3].copy_from_slice(&c.position_m);
-        qpos[a + 3..a + 7].copy_from_slice(&c.quat);
-    }
-    qpos
 }
 
 /// Environment steps/s of a routine's episodes, on a pool of `threads`.

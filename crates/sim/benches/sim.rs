@@ -31,25 +31,6 @@ fn targets(scene: &Scene, n: usize, spread_rad: f64) -> Vec<Vec<f64>> {
         .collect()
 }
 
-fn scene_qpos(scene: &Scene) -> Vec<f64> {
-    // The scene exposes its model, not its data; rebuild qpos from the observation's joints.
-    let model = scene.model();
-    let mut qpos = model.qpos0().to_vec();
-    let obs = scene.observe();
-    for (j, q) in obs.joints.iter().enumerate() {
-        let name = if j < 7 { format!("joint{}", j + 1) } else { "finger_left".into() };
-        let id = model.name_to_id(MjtObjBase::mjOBJ_JOINT, &name).unwrap();
-        qpos[model.jnt_qposadr()[id] as usize] = *q;
-    }
-    for (i, c) in obs.cubes.iter().enumerate() {
-        let id = model.name_to_id(MjtObjBase::mjOBJ_JOINT, &format!("cube{i}_free")).unwrap();
-        let a = model.jnt_qposadr()[id] as usize;
-        qpos[a..a + 3].copy_from_slice(&c.position_m);
-        qpos[a + 3..a + 7].copy_from_slice(&c.quat);
-    }
-    qpos
-}
-
 fn bench(name: &str, config: SceneConfig, steps: usize, spread_rad: f64) {
     let substeps = config.substeps as usize;
     let mut scene = Scene::new(config).unwrap();
@@ -58,7 +39,7 @@ fn bench(name: &str, config: SceneConfig, steps: usize, spread_rad: f64) {
     // The bare loop: the same compiled model, ctrl written directly, mj_step only.
     // It starts from the scene's reset state, so both loops simulate the same motion.
     scene.reset(1).unwrap();
-    let model = Box::new(scene.model().try_clone().unwrap());
+    let model = Box::new(scene.model().clone());
     let mut data = MjData::new(model);
     let nu = data.model().ffi().nu as usize;
     let n_arm = cmds[0].len().min(nu);
@@ -68,7 +49,7 @@ fn bench(name: &str, config: SceneConfig, steps: usize, spread_rad: f64) {
     for _ in 0..3 {
         scene.reset(1).unwrap();
         data.reset();
-        data.qpos_mut().copy_from_slice(&scene_qpos(&scene));
+        data.qpos_mut().copy_from_slice(scene.qpos());
         let t = Instant::now();
         for q in &cmds {
             data.ctrl_mut()[..n_arm].copy_from_slice(&q[..n_arm]);

@@ -361,6 +361,12 @@ impl Scene {
         }
     }
 
+    /// MuJoCo's full generalized coordinates `qpos` now (arm, fingers, cube free joints), e.g. to
+    /// start a bare MuJoCo loop on [`Scene::model`] from this scene's state.
+    pub fn qpos(&self) -> &[f64] {
+        self.data.qpos()
+    }
+
     /// Joint coordinates now.
     pub fn joints(&self) -> Vec<f64> {
         let qpos = self.data.qpos();
