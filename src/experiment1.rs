@@ -11,8 +11,8 @@ use causarm_dataset::{Dataset, Transitions};
 use causarm_explain::{LinePanel, Series, write_line_panels};
 use causarm_models::{
     CvReport, FmConfig, FoldSplit, ForwardModel, ImAssembly, ImConfig, ImKind, InverseModel, MentalSimReport, Metrics,
-    ThetaSource, TrainConfig, cross_validate, cross_validate_fm, cross_validate_im, default_device, fold_seed,
-    mental_simulation,
+    OptimizerConfig, ThetaSource, TrainConfig, TrainReport, default_device, fold_data, fold_seed, mental_simulation,
+    run_jobs,
 };
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -45,8 +45,9 @@ pub struct Exp1Models {
 }
 
 impl Exp1Models {
-    /// The settings of a preset: `scale` multiplies the epochs of the quick preset's recipe;
-    /// `thesis` takes the thesis's own epochs.
+    /// The settings of a preset. `thesis` takes the thesis's epochs (Table 5.2; 60 for the FM).
+    /// `quick` fits in about 15 minutes on 2 cores: the FM gets more epochs than the thesis's
+    /// because it sees a tenth of the data, the inverse models fewer.
     pub fn for_preset(preset: crate::Preset) -> Self {
         use crate::Preset::*;
         let epochs = |smoke: usize, quick: usize, thesis: usize| match preset {
@@ -54,25 +55,49 @@ impl Exp1Models {
             Quick => quick,
             Thesis => thesis,
         };
-        let fm_train = TrainConfig { epochs: epochs(2, 40, 150), ..TrainConfig::default() };
-        let im_train = TrainConfig { epochs: epochs(2, 30, 100), ..TrainConfig::default() };
-        let adamw = TrainConfig::thesis_im_monolithic();
+        let im_train = TrainConfig { epochs: epochs(2, 40, 100), ..TrainConfig::default() };
+        // The thesis's AdamW(1e-3, 0.004); below the thesis preset with this crate's batches and
+        // schedule, which suit the shorter runs.
+        let adamw = match preset {
+            Thesis => TrainConfig::thesis_im_monolithic(),
+            _ => TrainConfig { optimizer: OptimizerConfig::adamw(1e-3, 0.004), ..TrainConfig::default() },
+        };
         Exp1Models {
             fm: FmConfig::default(),
-            fm_train,
+            fm_train: TrainConfig { epochs: epochs(2, 200, 60), ..TrainConfig::default() },
             im: ImConfig::default(),
             im_adam_train: im_train.clone(),
-            im_adamw_train: TrainConfig { epochs: epochs(2, 30, 1000), ..adamw },
-            base_train: im_train.clone(),
-            pre_train: TrainConfig { epochs: epochs(2, 30, 1000), ..im_train },
+            im_adamw_train: TrainConfig { epochs: epochs(2, 40, 1000), ..adamw.clone() },
+            base_train: im_train,
+            pre_train: TrainConfig { epochs: epochs(2, 40, 4000), ..adamw },
             folds: 5,
-            mental_trajectories: match preset {
-                Smoke => 20,
-                Quick => 3000,
-                Thesis => 30_000,
-            },
+            mental_trajectories: epochs(20, 3000, 30_000) as u64,
             mental_horizon: 10,
         }
+    }
+}
+
+impl Exp1Models {
+    /// Checks the settings a config file may get wrong.
+    pub fn validate(&self) -> Result<()> {
+        anyhow::ensure!((2..=5).contains(&self.folds), "models.folds must be 2 to 5 (the folds of a 5-fold split)");
+        anyhow::ensure!(self.mental_horizon >= 1, "models.mental_horizon must be at least 1");
+        anyhow::ensure!(self.mental_trajectories >= 1, "models.mental_trajectories must be at least 1");
+        for (name, t) in [
+            ("fm_train", &self.fm_train),
+            ("im_adam_train", &self.im_adam_train),
+            ("im_adamw_train", &self.im_adamw_train),
+            ("base_train", &self.base_train),
+            ("pre_train", &self.pre_train),
+        ] {
+            anyhow::ensure!(
+                t.epochs >= 1 && t.batch_size >= 1,
+                "models.{name}: epochs and batch_size must be at least 1"
+            );
+            let lr = t.optimizer.learning_rate;
+            anyhow::ensure!(lr.is_finite() && lr > 0.0, "models.{name}.optimizer.learning_rate must be positive");
+        }
+        Ok(())
     }
 }
 
@@ -94,14 +119,22 @@ struct FmResults {
     wall_s: f64,
 }
 
+/// A stage's saved result, if it is there and parses.
+fn load_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Option<T> {
+    let v = serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()?;
+    tracing::info!(path = %path.display(), "stage done before; skipped");
+    Some(v)
+}
+
+/// A stage's saved result, or `make`'s, saved.
 fn load_or<T: Serialize + for<'de> Deserialize<'de>>(path: &Path, make: impl FnOnce() -> Result<T>) -> Result<T> {
-    if let Ok(text) = std::fs::read_to_string(path) {
-        if let Ok(v) = serde_json::from_str(&text) {
-            tracing::info!(path = %path.display(), "stage done before; skipped");
-            return Ok(v);
-        }
+    match load_json(path) {
+        Some(v) => Ok(v),
+        None => save_json(path, make()?),
     }
-    let v = make()?;
+}
+
+fn save_json<T: Serialize>(path: &Path, v: T) -> Result<T> {
     write_atomic(path, &serde_json::to_string_pretty(&v).expect("serialises"))?;
     Ok(v)
 }
@@ -126,27 +159,54 @@ pub fn run_models(
     let folds = FoldSplit::five_by_episode(config.seed).folds(&data)?;
     let folds = &folds[..models.folds.min(folds.len())];
 
-    // FM, 5-fold.
-    let fm_cv = load_or(&models_dir.join("fm_cv.json"), || {
-        let t = Instant::now();
-        let bar = progress("FM cv", (folds.len() * models.fm_train.epochs) as u64);
-        let epochs = models.fm_train.epochs;
-        let cv = cross_validate_fm(&data, folds, &models.fm, &models.fm_train, &device, &|f, e, _| {
-            bar((f * epochs + e + 1) as u64)
-        })?;
-        Ok(FmResults { cv, wall_s: t.elapsed().as_secs_f64() })
-    })?;
+    let workers = causarm_models::cpu_threads();
 
-    // The FM trained on all data, for mental simulation.
+    // FM: the folds and the model trained on all data, side by side.
+    let fm_cv_path = models_dir.join("fm_cv.json");
     let fm_path = models_dir.join("fm.ckpt");
-    let fm = match ForwardModel::load_for(&fm_path, &data.layout, &device) {
-        Ok(fm) => fm,
-        Err(_) => {
-            let bar = progress("FM all", models.fm_train.epochs as u64);
-            let (fm, _) = ForwardModel::train(&data, &models.fm, &models.fm_train, &device, &|e, _| bar(e as u64 + 1))?;
+    let cached_cv: Option<FmResults> = load_json(&fm_cv_path);
+    let cached_fm = ForwardModel::load_for(&fm_path, &data.layout, &device).ok();
+    let fold_jobs = if cached_cv.is_some() { 0 } else { folds.len() };
+    let jobs = fold_jobs + usize::from(cached_fm.is_none());
+    let t = Instant::now();
+    let epochs = models.fm_train.epochs;
+    let tick = counter(progress("FM", (jobs * epochs) as u64));
+    let mut trained = run_jobs(jobs, workers, |j| {
+        let on_epoch = |_: usize, _: f64| tick();
+        if j < fold_jobs {
+            let fold = &folds[j];
+            let (tr, te) = fold_data(&data, fold)?;
+            let cfg = TrainConfig { seed: fold_seed(models.fm_train.seed, fold.index), ..models.fm_train.clone() };
+            let (fm, report) = ForwardModel::train(&tr, &models.fm, &cfg, &device, &on_epoch)?;
+            Ok(FmJob::Fold(fm.evaluate(&te)?, report))
+        } else {
+            let (fm, _) = ForwardModel::train(&data, &models.fm, &models.fm_train, &device, &on_epoch)?;
+            Ok(FmJob::All(Box::new(fm)))
+        }
+    })?;
+    let fm = match cached_fm {
+        Some(fm) => fm,
+        None => {
+            let Some(FmJob::All(fm)) = trained.pop() else { unreachable!("the last job trains on all data") };
             fm.save(&fm_path)?;
             fm.export_safetensors(models_dir.join("fm.safetensors"))?;
-            fm
+            *fm
+        }
+    };
+    let fm_cv = match cached_cv {
+        Some(cv) => cv,
+        None => {
+            let (metrics, reports) = trained
+                .into_iter()
+                .map(|job| match job {
+                    FmJob::Fold(m, r) => (m, r),
+                    FmJob::All(_) => unreachable!("fold jobs come first"),
+                })
+                .unzip();
+            save_json(
+                &fm_cv_path,
+                FmResults { cv: CvReport::new(metrics, reports), wall_s: t.elapsed().as_secs_f64() },
+            )?
         }
     };
 
@@ -167,8 +227,13 @@ pub fn run_models(
         Ok(mental_simulation(&fm, &trajectories, models.mental_horizon, 1)?)
     })?;
 
-    write_report(dir, config, models, &data, &fm_cv, &im, &mental)
+    let floor = load_or(&models_dir.join("im_floor.json"), || im_floor(&data, 20_000))?;
+
+    write_report(dir, config, models, &data, &fm_cv, &im, &mental, &floor)
 }
+
+/// The inverse models trained on every fold: monolithic (Adam, AdamW, ReLU), base, pre-network.
+const IM_VARIANTS: usize = 5;
 
 fn run_ims(
     data: &Transitions,
@@ -178,29 +243,44 @@ fn run_ims(
     progress: &dyn Fn(&str, u64) -> Box<dyn Fn(u64) + Sync>,
 ) -> Result<ImResults> {
     let t = Instant::now();
-    let cv = |name: &str, kind: ImKind, cfg: &ImConfig, train: &TrainConfig| -> Result<CvReport> {
-        let bar = progress(name, (folds.len() * train.epochs) as u64);
-        let epochs = train.epochs;
-        Ok(cross_validate_im(kind, data, folds, cfg, train, device, &|f, e, _| bar((f * epochs + e + 1) as u64))?)
-    };
-    let monolithic_adam = cv("IM adam", ImKind::Monolithic, &models.im, &models.im_adam_train)?;
-    let monolithic_adamw = cv("IM adamw", ImKind::Monolithic, &models.im, &models.im_adamw_train)?;
-    let monolithic_relu = cv("IM relu", ImKind::Monolithic, &models.im.clone().relu(), &models.im_adam_train)?;
-    let pre_network = cv("pre-net", ImKind::PreNetwork, &models.im, &models.pre_train)?;
-    let bar = progress("assembly", folds.len() as u64);
-    let assembly = cross_validate(data, folds, |fold, tr, te| {
-        let seed = |t: &TrainConfig| TrainConfig { seed: fold_seed(t.seed, fold.index), ..t.clone() };
-        let (base, _) =
-            InverseModel::train(ImKind::Base, tr, &models.im, &seed(&models.base_train), device, &|_, _| {})?;
-        let (pre, _) =
-            InverseModel::train(ImKind::PreNetwork, tr, &models.im, &seed(&models.pre_train), device, &|_, _| {})?;
-        let base_true = base.evaluate_with(te, ThetaSource::True)?;
-        let zero = base.evaluate_with(te, ThetaSource::Zero)?;
-        let sampled = base.evaluate_with(te, ThetaSource::Sampled { pool: tr, seed: fold.index as u64 })?;
-        let assembled = ImAssembly::new(pre, base)?.evaluate(te)?;
-        bar(fold.index as u64 + 1);
-        Ok([base_true, assembled, zero, sampled])
+    let relu = models.im.clone().relu();
+    let variants: [(ImKind, &ImConfig, &TrainConfig); IM_VARIANTS] = [
+        (ImKind::Monolithic, &models.im, &models.im_adam_train),
+        (ImKind::Monolithic, &models.im, &models.im_adamw_train),
+        (ImKind::Monolithic, &relu, &models.im_adam_train),
+        (ImKind::Base, &models.im, &models.base_train),
+        (ImKind::PreNetwork, &models.im, &models.pre_train),
+    ];
+    let total: usize = folds.len() * variants.iter().map(|v| v.2.epochs).sum::<usize>();
+    let tick = counter(progress("IMs", total as u64));
+    // One job per (fold, variant), fold-major.
+    let trained = run_jobs(folds.len() * IM_VARIANTS, causarm_models::cpu_threads(), |j| {
+        let (fold, (kind, cfg, train)) = (&folds[j / IM_VARIANTS], variants[j % IM_VARIANTS]);
+        let (tr, _) = fold_data(data, fold)?;
+        let train = TrainConfig { seed: fold_seed(train.seed, fold.index), ..train.clone() };
+        Ok(InverseModel::train(kind, &tr, cfg, &train, device, &|_, _| tick())?)
     })?;
+    let mut scored: [(Vec<Metrics>, Vec<TrainReport>); 4] = Default::default();
+    let mut assembly = Vec::new();
+    let mut trained = trained.into_iter();
+    for fold in folds {
+        let (tr, te) = fold_data(data, fold)?;
+        let mut fold_models: Vec<(InverseModel, TrainReport)> = trained.by_ref().take(IM_VARIANTS).collect();
+        let (pre, pre_report) = fold_models.pop().expect("the pre-network");
+        let (base, _) = fold_models.pop().expect("the base IM");
+        // Monolithic Adam, AdamW, ReLU, then the pre-network scored on theta(t+1).
+        for (row, (im, report)) in scored.iter_mut().zip(fold_models.into_iter().chain([(pre.clone(), pre_report)])) {
+            row.0.push(im.evaluate(&te)?);
+            row.1.push(report);
+        }
+        let base_true = base.evaluate_with(&te, ThetaSource::True)?;
+        let zero = base.evaluate_with(&te, ThetaSource::Zero)?;
+        let sampled = base.evaluate_with(&te, ThetaSource::Sampled { pool: &tr, seed: fold.index as u64 })?;
+        let assembled = ImAssembly::new(pre, base)?.evaluate(&te)?;
+        assembly.push([base_true, assembled, zero, sampled]);
+    }
+    let [monolithic_adam, monolithic_adamw, monolithic_relu, pre_network] =
+        scored.map(|(metrics, reports)| CvReport::new(metrics, reports));
     Ok(ImResults {
         monolithic_adam,
         monolithic_adamw,
@@ -211,6 +291,18 @@ fn run_ims(
     })
 }
 
+/// The FM stage's jobs: a fold's test metrics, or the model trained on all data.
+enum FmJob {
+    Fold(Metrics, TrainReport),
+    All(Box<ForwardModel>),
+}
+
+/// A progress callback counting calls, for jobs that finish epochs in any order.
+fn counter(bar: Box<dyn Fn(u64) + Sync>) -> impl Fn() + Sync {
+    let done = std::sync::atomic::AtomicU64::new(0);
+    move || bar(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1)
+}
+
 fn write_report(
     dir: &Path,
     config: &crate::ExperimentConfig,
@@ -219,6 +311,7 @@ fn write_report(
     fm: &FmResults,
     im: &ImResults,
     mental: &MentalSimReport,
+    floor: &ImFloor,
 ) -> Result<()> {
     let g = |cv: &CvReport, name: &str| cv.group(name).map(|s| (s.mean_mae, s.std_mae)).unwrap_or((f64::NAN, f64::NAN));
     let (ef, ef_sd) = g(&fm.cv, "effector_position");
@@ -238,7 +331,7 @@ fn write_report(
             let (m, s) = g(&im.monolithic_adam, "joints");
             Row::new(
                 "im.monolithic_adam.mae_rad",
-                "IM monolithic, Adam",
+                "IM monolithic, Adam (note 1)",
                 m,
                 Some(s),
                 Some("experiment_1.im_monolithic_adam_mae_rad"),
@@ -284,7 +377,14 @@ fn write_report(
         },
         {
             let (m, s) = col(0);
-            Row::new("im.base_true_theta.mae_rad", "base IM given the true theta(t+1)", m, Some(s), None, "rad")
+            Row::new(
+                "im.base_true_theta.mae_rad",
+                "base IM given the true theta(t+1) (note 1)",
+                m,
+                Some(s),
+                Some("experiment_1.im_monolithic_adam_mae_rad"),
+                "rad",
+            )
         },
         {
             let (m, s) = col(2);
@@ -311,6 +411,22 @@ fn write_report(
     ];
     // The trivial forward model s(t+1) = s(t): the FM must beat it by far.
     let mut rows = rows;
+    rows.push(Row::new(
+        "im.floor.given_state.mae_rad",
+        "floor: best linear-Gaussian a(t) from theta(t) alone",
+        floor.given_state,
+        None,
+        None,
+        "rad",
+    ));
+    rows.push(Row::new(
+        "im.floor.given_state_and_effector.mae_rad",
+        "floor: best linear-Gaussian a(t) from theta(t), ef(t+1) (note 2)",
+        floor.given_state_and_effector,
+        None,
+        None,
+        "rad",
+    ));
     for (group, range) in data.layout.state_groups() {
         let (mut sum, mut n) = (0.0, 0usize);
         for r in 0..data.len() {
@@ -400,6 +516,19 @@ fn write_report(
     md.push_str("## Forward and inverse models (5-fold MAE, mean ± sd over folds)\n\n");
     md.push_str(&table(&rows));
     md.push_str(&format!(
+        "\n1. Table 5.2 lists 9.594e-4 rad under \"Monolithic\" as \"Base, 100 epochs, Adam\", but the text says \
+         the monolithic IM was trained with AdamW (0.0120) and that the pre-computation approach \"uses a base IM \
+         trained first using Adam\". We read 9.594e-4 as that base IM, which is given the true theta(t+1), and \
+         list it beside both rows.\n\
+         2. The monolithic IM sees ef(t+1) (3 numbers) but must give 8 joint changes. Linearised at theta(t), \
+         ef(t+1) fixes 3 directions of a(t) and leaves 4 free, so with a(t) Gaussian given theta(t) the best \
+         possible MAE is {:.3e} rad ({} transitions; {:.3e} from theta(t) alone). It is an estimate, not a \
+         strict bound (the actions are not exactly Gaussian nor the kinematics linear), but it says that the \
+         thesis's 0.0120 implies smaller or more predictable actions than ours \
+         (our mean |a(t)| is the joints' no-change error above). See `docs/metrics.md`.\n",
+        floor.given_state_and_effector, floor.samples, floor.given_state
+    ));
+    md.push_str(&format!(
         "\n## Mental simulation (Fig. 5.1)\n\n{} windows of {} steps from fresh babbling trajectories; E(k) = mean \
          over windows of the MAE k steps ahead (Eq. 5.2), ± its standard deviation.\n\n",
         mental.windows, mental.horizon
@@ -407,4 +536,131 @@ fn write_report(
     md.push_str(&table(&mental_rows));
     md.push_str("\n![mental simulation](figures/mental_simulation.png)\n");
     write_atomic(&dir.join("report.md"), &md)
+}
+
+/// Beyond the thesis: how well *any* monolithic inverse model can do on these data, to first order.
+///
+/// The monolithic IM sees `[s(t), ef(t+1)]` but must output all eight joint changes. Linearised at
+/// `theta(t)`, the effector change is `J a` (J: 3 x 7), so `ef(t+1)` pins down three directions of
+/// the action and leaves four free. With the action modelled as Gaussian given `theta(t)` (a linear
+/// regression on `theta(t)`, residual covariance `S`), the best estimate from `ef(t+1)` has the
+/// posterior covariance `S - S J^T (J S J^T)^-1 J S`, and its MAE per joint is `sqrt(2/pi)` times the
+/// posterior standard deviation. `given_state` is the same without `ef(t+1)`: the regression's own
+/// error. Both are averaged over the eight action columns (the gripper's is 0), as the IM's MAE is.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ImFloor {
+    /// Transitions it was computed on (every `stride`-th).
+    pub samples: usize,
+    /// Expected MAE (rad) of the best linear-Gaussian estimate of a(t) from theta(t) alone.
+    pub given_state: f64,
+    /// Expected MAE (rad) of the best linear-Gaussian estimate from theta(t) and ef(t+1).
+    pub given_state_and_effector: f64,
+}
+
+/// Computes [`ImFloor`] on up to `max_samples` evenly spaced transitions of experiment-1 data.
+pub fn im_floor(data: &Transitions, max_samples: usize) -> Result<ImFloor> {
+    use faer::Mat;
+    use faer::linalg::solvers::Solve;
+    const ARM: usize = 7;
+    let (joints, _) = data.layout.state_groups().next().context("experiment-1 data begin with the joints")?;
+    anyhow::ensure!(
+        joints.name == "joints" && data.layout.action_dim() == 8 && data.layout.state_dim() == 11,
+        "the inverse-model floor needs experiment 1's layout"
+    );
+    anyhow::ensure!(data.len() > 4 * (ARM + 1), "too few transitions for the inverse-model floor");
+    let stride = data.len().div_ceil(max_samples).max(1);
+    let rows: Vec<usize> = (0..data.len()).step_by(stride).collect();
+    let theta = |r: usize, j: usize| f64::from(data.states.row(r)[j]);
+    let action = |r: usize, j: usize| f64::from(data.actions.row(r)[j]);
+
+    // a(t) ~ theta(t) regression: X = [theta(t), 1], normal equations by Cholesky.
+    let x = Mat::<f64>::from_fn(rows.len(), ARM + 1, |i, j| if j < ARM { theta(rows[i], j) } else { 1.0 });
+    let y = Mat::<f64>::from_fn(rows.len(), ARM, |i, j| action(rows[i], j));
+    let xtx = x.transpose() * &x;
+    let coef = xtx
+        .llt(faer::Side::Lower)
+        .map_err(|_| anyhow::anyhow!("the joint configurations are degenerate (X^T X is singular)"))?
+        .solve(x.transpose() * &y);
+    let residual = &y - &x * &coef;
+    let cov = residual.transpose() * &residual * faer::Scale(1.0 / rows.len() as f64);
+    let gauss_mae = |var: f64| (2.0 / std::f64::consts::PI).sqrt() * var.max(0.0).sqrt();
+    let given_state = (0..ARM).map(|j| gauss_mae(cov[(j, j)])).sum::<f64>() / 8.0;
+
+    let mut scene = causarm_sim::Scene::new(causarm_sim::SceneConfig::panda())?;
+    let mut total = 0.0;
+    for &r in &rows {
+        let q: Vec<f64> = (0..scene.joints().len()).map(|j| theta(r, j)).collect();
+        let (jp, _) = scene.effector_jacobian(&q);
+        let n = q.len();
+        let jac = Mat::<f64>::from_fn(3, ARM, |i, j| jp[i * n + j]);
+        let sj = &cov * jac.transpose(); // 7 x 3
+        let mut jsj = &jac * &sj; // 3 x 3
+        for i in 0..3 {
+            jsj[(i, i)] += 1e-12;
+        }
+        let gain = jsj.llt(faer::Side::Lower).map_err(|_| anyhow::anyhow!("singular J S J^T"))?.solve(sj.transpose());
+        let posterior = &cov - &sj * &gain;
+        total += (0..ARM).map(|j| gauss_mae(posterior[(j, j)])).sum::<f64>() / 8.0;
+    }
+    Ok(ImFloor { samples: rows.len(), given_state, given_state_and_effector: total / rows.len() as f64 })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use causarm_dataset::Matrix;
+    use rand::{Rng, SeedableRng};
+    use rand_distr::{Distribution, Normal};
+
+    /// Experiment-1 transitions at random arm configurations with actions from `action(theta, rng)`.
+    fn transitions(n: usize, action: impl Fn(&[f32], &mut rand_chacha::ChaCha8Rng) -> [f32; 7]) -> Transitions {
+        let layout = causarm_layout::Layout::experiment_1();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let (mut states, mut actions) = (Vec::new(), Vec::new());
+        for _ in 0..n {
+            let theta: Vec<f32> = (0..7).map(|_| rng.random_range(-1.5..1.5f32)).collect();
+            let a = action(&theta, &mut rng);
+            states.extend(theta.iter().copied().chain([0.0; 4]));
+            actions.extend(a.iter().copied().chain([0.0]));
+        }
+        let states = Matrix::new(n, 11, states).unwrap();
+        Transitions {
+            layout,
+            next_states: states.clone(),
+            states,
+            actions: Matrix::new(n, 8, actions).unwrap(),
+            episode: vec![0; n],
+            step: (0..n as u32).collect(),
+        }
+    }
+
+    #[test]
+    fn actions_that_follow_from_the_state_leave_no_floor() {
+        let data = transitions(600, |theta, _| std::array::from_fn(|j| 0.1 * theta[j] - 0.02));
+        let floor = im_floor(&data, 200).unwrap();
+        assert_eq!(floor.samples, 200);
+        assert!(floor.given_state < 1e-5 && floor.given_state_and_effector < 1e-5, "{floor:?}");
+    }
+
+    #[test]
+    fn random_actions_leave_the_gaussian_mae_and_seeing_the_effector_removes_three_of_seven_directions() {
+        let sigma = 0.05;
+        let normal = Normal::new(0.0, sigma).unwrap();
+        let data = transitions(4000, |_, rng| std::array::from_fn(|_| normal.sample(rng) as f32));
+        let floor = im_floor(&data, 4000).unwrap();
+        // 7 of the 8 columns vary, each with MAE sqrt(2/pi) sigma.
+        let expected = (2.0 / std::f64::consts::PI).sqrt() * sigma * 7.0 / 8.0;
+        assert!((floor.given_state / expected - 1.0).abs() < 0.03, "{} vs {expected}", floor.given_state);
+        // The posterior variances sum to 4/7 of the prior's; their square roots average below 1.
+        let ratio = floor.given_state_and_effector / floor.given_state;
+        // Leverages h_ii sum to 3, so the mean of sqrt(1 - h_ii) lies in [4/7, sqrt(4/7)].
+        assert!((0.55..0.78).contains(&ratio), "ratio {ratio}");
+    }
+
+    #[test]
+    fn the_floor_wants_experiment_1_data() {
+        let mut data = transitions(100, |_, _| [0.0; 7]);
+        data.layout = causarm_layout::Layout::experiment_2();
+        assert!(im_floor(&data, 100).is_err());
+    }
 }

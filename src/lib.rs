@@ -151,6 +151,47 @@ impl ExperimentPlan {
         let dir = out.join(format!("experiment-{n}")).join(format!("{}-seed{seed}", preset.name()));
         Ok(ExperimentPlan { config, stage, dir })
     }
+
+    /// The plan of a config file for experiment `n` (a `config.toml` of an earlier run, or one
+    /// printed by `--print-config` and edited), run in `out/experiment-N/<file stem>/`.
+    pub fn from_config_file(n: u8, file: &Path, stage: Stage, out: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(file).with_context(|| format!("cannot read {}", file.display()))?;
+        let config: ExperimentConfig =
+            toml::from_str(&text).with_context(|| format!("{} is not a valid experiment config", file.display()))?;
+        config.validate(n).with_context(|| format!("in {}", file.display()))?;
+        let stem = file.file_stem().and_then(|s| s.to_str()).filter(|s| !s.is_empty() && *s != "config");
+        let name = stem.map(str::to_owned).unwrap_or_else(|| format!("custom-seed{}", config.seed));
+        let dir = out.join(format!("experiment-{n}")).join(name);
+        Ok(ExperimentPlan { config, stage, dir })
+    }
+}
+
+impl ExperimentConfig {
+    /// Checks that the config is experiment `n`'s and that its numbers make sense.
+    pub fn validate(&self, n: u8) -> Result<()> {
+        if self.experiment != n {
+            bail!("the config is experiment {}'s, not experiment {n}'s", self.experiment);
+        }
+        let routine_ok = matches!(
+            (n, &self.routine),
+            (1, RoutineConfig::MotorBabbling(_))
+                | (2, RoutineConfig::MagnetPlay(_))
+                | (3, RoutineConfig::PickAndPlace(_))
+        );
+        if !routine_ok {
+            bail!("experiment {n} does not use the routine of this config");
+        }
+        if self.datagen.episodes == 0 || self.datagen.episodes_per_shard == 0 {
+            bail!("datagen.episodes and datagen.episodes_per_shard must be at least 1");
+        }
+        if let Some(m) = &self.models {
+            if n != 1 {
+                bail!("`models` is only built for experiment 1 so far");
+            }
+            m.validate()?;
+        }
+        Ok(())
+    }
 }
 
 /// Runs the plan's stages; a stage whose output exists for the same config is not redone.

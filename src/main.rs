@@ -1,4 +1,5 @@
-//! `causarm experiment-N [--preset smoke|quick|thesis] [--seed S] [--out DIR] [--stage ...]`.
+//! `causarm experiment-N [--preset smoke|quick|thesis] [--seed S] [--config FILE] [--print-config]
+//! [--out DIR] [--stage ...]`.
 //! Usually started through `cargo xtask experiment-N`, which installs MuJoCo first.
 
 use anyhow::Result;
@@ -28,6 +29,13 @@ struct ExperimentArgs {
     /// Which stages to run.
     #[arg(long, value_enum, default_value = "all")]
     stage: Stage,
+    /// Run this config (TOML, as `--print-config` prints it) instead of a preset's; the run goes
+    /// to `OUT/experiment-N/<file stem>/`.
+    #[arg(long, conflicts_with_all = ["preset", "seed"])]
+    config: Option<PathBuf>,
+    /// Print the preset's config as TOML and exit.
+    #[arg(long)]
+    print_config: bool,
 }
 
 #[derive(Subcommand)]
@@ -63,7 +71,14 @@ fn real_main() -> Result<()> {
         Cmd::Experiment2(a) => (2, a),
         Cmd::Experiment3(a) => (3, a),
     };
-    let plan = ExperimentPlan::new(n, args.preset, args.seed, args.stage, &args.out)?;
+    let plan = match &args.config {
+        Some(file) => ExperimentPlan::from_config_file(n, file, args.stage, &args.out)?,
+        None => ExperimentPlan::new(n, args.preset, args.seed, args.stage, &args.out)?,
+    };
+    if args.print_config {
+        print!("{}", toml::to_string_pretty(&plan.config)?);
+        return Ok(());
+    }
     let progress = |name: &str, total: u64| -> Box<dyn Fn(u64) + Sync> {
         let bar = ProgressBar::new(total).with_style(
             ProgressStyle::with_template("{prefix:>8} [{bar:40}] {pos}/{len} episodes {elapsed_precise} eta {eta}")
@@ -82,7 +97,7 @@ fn real_main() -> Result<()> {
     let summary = run(&plan, &progress)?;
     println!(
         "experiment {n} ({}): {} episodes written ({} dropped), {} steps in {:.1} s",
-        args.preset.name(),
+        plan.dir.file_name().and_then(|s| s.to_str()).unwrap_or("?"),
         summary.episodes_written,
         summary.episodes_dropped,
         summary.steps,

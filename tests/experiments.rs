@@ -70,5 +70,44 @@ fn smoke_experiment_1_writes_report_metrics_and_figure_and_its_fm_beats_no_chang
     assert!(m["metrics"]["mental.effector_position.e10"]["value"].as_f64().is_some());
     let report = std::fs::read_to_string(plan.dir.join("report.md")).unwrap();
     assert!(report.contains("FM effector position MAE") && report.contains("2.000e-3"), "{report}");
+    // Seeing ef(t+1) narrows down a(t): the floors are ordered, and below the spread of a(t).
+    let (state_only, with_effector) =
+        (v("im.floor.given_state.mae_rad"), v("im.floor.given_state_and_effector.mae_rad"));
+    assert!(0.0 < with_effector && with_effector < state_only, "{with_effector} vs {state_only}");
+    assert!(state_only < v("baseline.no_change.joints.mae"));
+    // The stages are saved: a rerun redoes nothing and rewrites the same report.
+    let fm_cv = std::fs::read(plan.dir.join("models/fm_cv.json")).unwrap();
+    run(&plan, &|_, _| Box::new(|_| {})).unwrap();
+    assert_eq!(std::fs::read(plan.dir.join("models/fm_cv.json")).unwrap(), fm_cv);
+    assert_eq!(std::fs::read_to_string(plan.dir.join("report.md")).unwrap(), report);
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+#[test]
+fn a_config_file_runs_in_a_directory_named_after_it_and_bad_ones_are_refused() {
+    let root = out("config");
+    std::fs::create_dir_all(&root).unwrap();
+    let preset = ExperimentPlan::new(2, Preset::Smoke, 7, Stage::Datagen, &root).unwrap();
+    let file = root.join("tiny.toml");
+    let mut config = preset.config.clone();
+    config.datagen.episodes = 1;
+    std::fs::write(&file, toml::to_string_pretty(&config).unwrap()).unwrap();
+    let plan = ExperimentPlan::from_config_file(2, &file, Stage::Datagen, &root).unwrap();
+    assert_eq!(plan.config, config);
+    assert_eq!(plan.dir, root.join("experiment-2").join("tiny"));
+    let summary = run(&plan, &|_, _| Box::new(|_| {})).unwrap();
+    assert_eq!(summary.episodes_written, 1);
+
+    let refused = |text: &str, expect: &str| {
+        std::fs::write(&file, text).unwrap();
+        let err = format!("{:#}", ExperimentPlan::from_config_file(2, &file, Stage::Datagen, &root).unwrap_err());
+        assert!(err.contains("tiny.toml") && err.contains(expect), "{expect}: {err}");
+    };
+    let good = toml::to_string_pretty(&config).unwrap();
+    refused(&good.replace("experiment = 2", "experiment = 3"), "experiment 3");
+    refused(&good.replace("episodes = 1\n", "episodes = 0\n"), "at least 1");
+    refused(&format!("bogus = 1\n{good}"), "unknown field");
+    refused("experiment = [", "not a valid experiment config");
+    assert!(ExperimentPlan::from_config_file(2, &root.join("missing.toml"), Stage::Datagen, &root).is_err());
     std::fs::remove_dir_all(&root).unwrap();
 }

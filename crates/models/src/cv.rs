@@ -55,30 +55,83 @@ pub fn fold_seed(seed: u64, fold: usize) -> u64 {
     z ^ (z >> 31)
 }
 
-/// Runs `f(fold, train, test)` on each fold, in order, and collects the results.
-pub fn cross_validate<T>(
+/// Runs `f(0..n)` as `n` independent jobs, `workers` at a time, and returns the results in job
+/// order (the first error, if any, in job order too).
+///
+/// Each worker is a thread with its own one-thread rayon pool, so the backend's kernels inside a job
+/// run on that thread alone: at this crate's sizes one thread trains as fast as two, and jobs side
+/// by side scale with the cores. A job's result does not depend on `workers` (training is
+/// deterministic whatever the thread count), so neither does the output.
+pub fn run_jobs<T: Send>(n: usize, workers: usize, f: impl Fn(usize) -> Result<T> + Sync) -> Result<Vec<T>> {
+    use std::sync::Mutex;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let workers = workers.clamp(1, n.max(1));
+    let next = AtomicUsize::new(0);
+    let failed = std::sync::atomic::AtomicBool::new(false);
+    let slots: Mutex<Vec<Option<Result<T>>>> = Mutex::new((0..n).map(|_| None).collect());
+    std::thread::scope(|scope| {
+        for _ in 0..workers {
+            scope.spawn(|| {
+                let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("a one-thread rayon pool");
+                loop {
+                    // After a failure no new job starts; those running finish.
+                    if failed.load(Ordering::Relaxed) {
+                        break;
+                    }
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    if i >= n {
+                        break;
+                    }
+                    let result = pool.install(|| f(i));
+                    if result.is_err() {
+                        failed.store(true, Ordering::Relaxed);
+                    }
+                    slots.lock().expect("no worker panicked holding the lock")[i] = Some(result);
+                }
+            });
+        }
+    });
+    let slots = slots.into_inner().expect("no worker panicked holding the lock");
+    let mut out = Vec::with_capacity(n);
+    for slot in slots {
+        match slot {
+            Some(Ok(v)) => out.push(v),
+            Some(Err(e)) => return Err(e),
+            // Skipped after an earlier-started job failed; that error comes later in job order.
+            None => continue,
+        }
+    }
+    if out.len() == n { Ok(out) } else { Err(ModelError::Empty("a job failed (its error was lost)".into())) }
+}
+
+/// Checks a fold's indices against `data` and cuts out its (train, test) transitions.
+pub fn fold_data(data: &Transitions, fold: &Fold) -> Result<(Transitions, Transitions)> {
+    if let Some(&bad) = fold.train.iter().chain(&fold.test).find(|&&i| i >= data.len()) {
+        return Err(ModelError::Shape {
+            what: format!("fold {} index (exclusive bound)", fold.index),
+            expected: data.len(),
+            got: bad,
+        });
+    }
+    Ok((data.select(&fold.train), data.select(&fold.test)))
+}
+
+/// Runs `f(fold, train, test)` on each fold, [`cpu_threads`](crate::cpu_threads) folds at a time
+/// (see [`run_jobs`]), and collects the results in fold order.
+pub fn cross_validate<T: Send>(
     data: &Transitions,
     folds: &[Fold],
-    mut f: impl FnMut(&Fold, &Transitions, &Transitions) -> Result<T>,
+    f: impl Fn(&Fold, &Transitions, &Transitions) -> Result<T> + Sync,
 ) -> Result<Vec<T>> {
     if folds.is_empty() {
         return Err(ModelError::Empty("no folds".into()));
     }
-    folds
-        .iter()
-        .map(|fold| {
-            if let Some(&bad) = fold.train.iter().chain(&fold.test).find(|&&i| i >= data.len()) {
-                return Err(ModelError::Shape {
-                    what: format!("fold {} index (exclusive bound)", fold.index),
-                    expected: data.len(),
-                    got: bad,
-                });
-            }
-            let (train, test) = (data.select(&fold.train), data.select(&fold.test));
-            tracing::info!(fold = fold.index, train = train.len(), test = test.len(), "fold");
-            f(fold, &train, &test)
-        })
-        .collect()
+    run_jobs(folds.len(), crate::cpu_threads(), |i| {
+        let fold = &folds[i];
+        let (train, test) = fold_data(data, fold)?;
+        tracing::info!(fold = fold.index, train = train.len(), test = test.len(), "fold");
+        f(fold, &train, &test)
+    })
 }
 
 /// One group's error across folds.
@@ -142,22 +195,25 @@ impl CvReport {
 }
 
 /// Cross-validates a forward model; fold `i` trains with seed [`fold_seed`]`(train.seed, i)`.
-/// `progress(fold, epoch, loss)` is called after each epoch.
+/// `progress(fold, epoch, loss)` is called after each epoch, from the worker training that fold.
 pub fn cross_validate_fm(
     data: &Transitions,
     folds: &[Fold],
     config: &FmConfig,
     train: &TrainConfig,
     device: &Device,
-    progress: &dyn Fn(usize, usize, f64),
+    progress: &(dyn Fn(usize, usize, f64) + Sync),
 ) -> Result<CvReport> {
-    let runs = cross_validate(data, folds, |fold, tr, te| {
-        let cfg = TrainConfig { seed: fold_seed(train.seed, fold.index), ..train.clone() };
-        let (fm, report) = ForwardModel::train(tr, config, &cfg, device, &|e, l| progress(fold.index, e, l))?;
-        Ok((fm.evaluate(te)?, report))
-    })?;
-    let (metrics, reports) = runs.into_iter().unzip();
-    Ok(CvReport::new(metrics, reports))
+    cv_report(
+        data,
+        folds,
+        train,
+        |tr, te, cfg, p| {
+            let (fm, report) = ForwardModel::train(tr, config, cfg, device, p)?;
+            Ok((fm.evaluate(te)?, report))
+        },
+        progress,
+    )
 }
 
 /// Cross-validates an inverse model of `kind` (the pre-network is scored on `theta(t+1)`).
@@ -168,12 +224,32 @@ pub fn cross_validate_im(
     config: &ImConfig,
     train: &TrainConfig,
     device: &Device,
-    progress: &dyn Fn(usize, usize, f64),
+    progress: &(dyn Fn(usize, usize, f64) + Sync),
+) -> Result<CvReport> {
+    cv_report(
+        data,
+        folds,
+        train,
+        |tr, te, cfg, p| {
+            let (im, report) = InverseModel::train(kind, tr, config, cfg, device, p)?;
+            Ok((im.evaluate(te)?, report))
+        },
+        progress,
+    )
+}
+
+type FoldFit<'a> = &'a dyn Fn(usize, f64);
+
+fn cv_report(
+    data: &Transitions,
+    folds: &[Fold],
+    train: &TrainConfig,
+    fit: impl Fn(&Transitions, &Transitions, &TrainConfig, FoldFit) -> Result<(Metrics, TrainReport)> + Sync,
+    progress: &(dyn Fn(usize, usize, f64) + Sync),
 ) -> Result<CvReport> {
     let runs = cross_validate(data, folds, |fold, tr, te| {
         let cfg = TrainConfig { seed: fold_seed(train.seed, fold.index), ..train.clone() };
-        let (im, report) = InverseModel::train(kind, tr, config, &cfg, device, &|e, l| progress(fold.index, e, l))?;
-        Ok((im.evaluate(te)?, report))
+        fit(tr, te, &cfg, &|e, l| progress(fold.index, e, l))
     })?;
     let (metrics, reports) = runs.into_iter().unzip();
     Ok(CvReport::new(metrics, reports))

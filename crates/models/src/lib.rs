@@ -110,7 +110,10 @@ mod regressor;
 pub use backend::{BackendKind, Device, cpu_threads, default_device};
 pub use checkpoint::{CHECKPOINT_FORMAT, ModelKind};
 pub use config::{Activation, FmConfig, ImConfig, LrSchedule, OptimizerConfig, OptimizerKind, TrainConfig};
-pub use cv::{CvReport, FoldSplit, GroupSummary, cross_validate, cross_validate_fm, cross_validate_im, fold_seed};
+pub use cv::{
+    CvReport, FoldSplit, GroupSummary, cross_validate, cross_validate_fm, cross_validate_im, fold_data, fold_seed,
+    run_jobs,
+};
 pub use error::{ModelError, Result};
 pub use export::{DenseChainExport, DenseLayerExport};
 pub use fm::ForwardModel;

@@ -253,13 +253,16 @@ fn cross_validation_by_episode_scores_each_fold_on_unseen_episodes() {
     assert_eq!(folds.len(), 3);
     let (config, train) = quick_fm();
     let train = TrainConfig { epochs: 4, ..train };
-    let calls = std::cell::RefCell::new(Vec::new());
+    let calls = std::sync::Mutex::new(Vec::new());
     let cv = cross_validate_fm(&data, &folds, &config, &train, &default_device(), &|f, e, _| {
-        calls.borrow_mut().push((f, e))
+        calls.lock().unwrap().push((f, e))
     })
     .unwrap();
     assert_eq!(cv.folds.len(), 3);
-    assert_eq!(calls.borrow().len(), 3 * 4);
+    // Folds run side by side: every (fold, epoch) once, in any interleaving.
+    let mut calls = calls.into_inner().unwrap();
+    calls.sort();
+    assert_eq!(calls, (0..3).flat_map(|f| (0..4).map(move |e| (f, e))).collect::<Vec<_>>());
     let ef = cv.group("effector_position").unwrap();
     assert_eq!(ef.fold_mae.len(), 3);
     assert!(ef.mean_mae.is_finite() && ef.std_mae >= 0.0);
@@ -315,4 +318,36 @@ fn backends_are_chosen_at_run_time() {
             Err(e) => assert!(!cfg!(feature = "ndarray") && e.to_string().contains("`ndarray`"), "{e}"),
         }
     }
+}
+
+#[test]
+fn cross_validation_gives_the_same_report_on_one_worker_or_two() {
+    let data = common::transitions(10, 30, 12);
+    let folds = FoldSplit::five_by_episode(3).folds(&data).unwrap();
+    let config = FmConfig { trunk: vec![16], head: vec![], ..FmConfig::default() };
+    let train = TrainConfig { epochs: 2, batch_size: 32, ..TrainConfig::default() };
+    let cv = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| cross_validate_fm(&data, &folds, &config, &train, &default_device(), &|_, _, _| {}).unwrap())
+    };
+    let one = cv(1);
+    assert_eq!(one.folds.len(), 5);
+    let two = cv(2);
+    assert_eq!(one.folds, two.folds, "fold metrics do not depend on the worker count");
+    // Each fold differs (its own data and seed), so the order of the results is checked too.
+    assert_ne!(one.folds[0], one.folds[1]);
+}
+
+#[test]
+fn jobs_come_back_in_order_and_the_first_error_wins() {
+    for workers in [1, 2, 3] {
+        let squares = run_jobs(7, workers, |i| Ok(i * i)).unwrap();
+        assert_eq!(squares, vec![0, 1, 4, 9, 16, 25, 36], "{workers} workers");
+        let err = run_jobs(7, workers, |i| {
+            if i == 2 { Err(ModelError::Empty(format!("job {i}"))) } else { Ok(i) }
+        })
+        .unwrap_err();
+        assert!(err.to_string().contains("job 2"), "{err}");
+    }
+    assert!(run_jobs(0, 2, |i| Ok(i)).unwrap().is_empty());
 }
