@@ -9,6 +9,8 @@ use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
 /// Table 5.1 of the thesis: the Panda's babbling range (rad), the gripper (theta_7) fixed.
+// The table's -3.142 is a printed bound, not pi.
+#[allow(clippy::approx_constant)]
 pub const TABLE_5_1_MIN_RAD: [f64; 8] = [-2.967, -1.833, -2.967, -3.142, -2.967, -0.087, -2.967, 0.0];
 /// Table 5.1 upper bounds.
 pub const TABLE_5_1_MAX_RAD: [f64; 8] = [2.967, 1.833, 2.967, 0.0, 2.967, 3.822, 2.967, 0.0];

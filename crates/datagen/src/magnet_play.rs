@@ -176,12 +176,12 @@ impl Policy for Player {
                 // Babble, but keep the magnet off the table so the cube is not swept away.
                 let mut q = local_babble(&mut self.rng, &obs.joints, self.cfg.babble_spread_rad);
                 for _ in 0..10 {
-                    if scene.effector_position(&q)[2] > 0.15 {
+                    if scene.chain().position(&q)[2] > 0.15 {
                         break;
                     }
                     q = local_babble(&mut self.rng, &obs.joints, self.cfg.babble_spread_rad);
                 }
-                if scene.effector_position(&q)[2] <= 0.15 {
+                if scene.chain().position(&q)[2] <= 0.15 {
                     q = obs.joints.clone();
                 }
                 Some(Action::absolute(q))

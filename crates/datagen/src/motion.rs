@@ -18,6 +18,9 @@ pub(crate) fn toward(scene: &mut Scene, joints: &[f64], from: [f64; 3], goal: [f
 /// Joint targets that put the effector at `position_m`, the magnet facing down. The solve starts
 /// from the current configuration; when that gets stuck (at a joint limit, after wild babbling),
 /// it starts again from the home pose turned toward the target, and the better answer wins.
+/// Iteration limits: 30 for the local solve (3-5 used typically), 20 for the fresh one (those that
+/// converge take 2-6, rarely up to 17; those that do not are waypoints the magnet cannot reach
+/// facing down, which the tilted solve then handles).
 pub(crate) fn reach(scene: &mut Scene, joints: &[f64], position_m: [f64; 3]) -> Vec<f64> {
     let options = IkOptions { locked: vec![6], max_iterations: 30, ..IkOptions::default() };
     let target = IkTarget { position_m, z_axis: Some(DOWN) };
@@ -27,7 +30,7 @@ pub(crate) fn reach(scene: &mut Scene, joints: &[f64], position_m: [f64; 3]) -> 
     }
     let mut seed = scene.config().robot.home_joints();
     seed[0] = position_m[1].atan2(position_m[0]);
-    let fresh = scene.solve_ik(&seed, &target, &IkOptions { max_iterations: 60, ..options.clone() });
+    let fresh = scene.solve_ik(&seed, &target, &IkOptions { max_iterations: 20, ..options.clone() });
     let cost = |s: &causarm_sim::IkSolution| s.position_error_m + 0.1 * s.axis_error_rad;
     let best = if cost(&fresh) < cost(&local) { fresh } else { local };
     if best.position_error_m < 0.005 {

@@ -123,7 +123,7 @@ pub fn run_episode(routine: &dyn Routine, scene: &mut Scene, index: u64, seed: u
     let episode_seed = episode_seed(seed, index);
     let mut obs = scene.reset(episode_seed)?;
     // The policy's stream is separate from the scene's, so changing one never shifts the other.
-    let mut policy = routine.policy(ChaCha8Rng::seed_from_u64(episode_seed ^ 0x5EED_0F_A11CE));
+    let mut policy = routine.policy(ChaCha8Rng::seed_from_u64(episode_seed ^ 0x05EE_D0FA_11CE));
     let mut states = obs.state(&layout)?;
     let mut actions = Vec::new();
     let mut commands = Vec::new();

@@ -1,8 +1,7 @@
-//! Damped-least-squares inverse kinematics of the effector point, on the scene's own model.
+//! Damped-least-squares inverse kinematics of the effector point, on the arm's closed-form
+//! kinematics ([`Scene::chain`]).
 
 use crate::Scene;
-use faer::Mat;
-use faer::linalg::solvers::Solve;
 
 /// What the effector should do.
 #[derive(Debug, Clone, PartialEq)]
@@ -62,17 +61,31 @@ pub struct IkSolution {
     pub converged: bool,
 }
 
+/// The most joints a solve handles (the Panda's 8 with its gripper).
+const MAX_JOINTS: usize = 16;
+
 impl Scene {
     /// Solves for a configuration that puts the effector at `target`, starting from `start`.
     /// Entries of `start` past the arm's joints (the Panda's gripper) are kept.
-    pub fn solve_ik(&mut self, start: &[f64], target: &IkTarget, options: &IkOptions) -> IkSolution {
+    ///
+    /// Each iteration takes a damped-least-squares step dq = J^T (J J^T + lambda^2 I)^-1 e on the
+    /// closed-form kinematics of [`Scene::chain`] (a 3 x 3 or 6 x 6 Cholesky solve, no MuJoCo call
+    /// and no heap allocation), scaled so no joint moves more than `max_step_rad`, then clipped
+    /// to the joint limits.
+    pub fn solve_ik(&self, start: &[f64], target: &IkTarget, options: &IkOptions) -> IkSolution {
         let mut q = self.clip(start);
         let n = q.len();
+        assert!(n <= MAX_JOINTS, "at most {MAX_JOINTS} joints");
+        let limits = self.joint_limits();
+        let chain = self.chain();
+        let w = options.orientation_weight;
+        let free: [bool; MAX_JOINTS] = std::array::from_fn(|j| j < n.min(7) && !options.locked.contains(&j));
+        let mut columns = [[0.0; 6]; MAX_JOINTS];
         let mut iterations = 0;
         loop {
-            let (pos, rot) = self.effector_pose(&q);
+            let (pos, rot) = chain.pose_and_jacobian(&q, &mut columns[..n]);
             let ep = [target.position_m[0] - pos[0], target.position_m[1] - pos[1], target.position_m[2] - pos[2]];
-            let pos_err = (ep[0] * ep[0] + ep[1] * ep[1] + ep[2] * ep[2]).sqrt();
+            let pos_err = norm(ep);
             // Axis error: the rotation vector that turns the current z axis onto the target one.
             let (er, axis_err) = match target.z_axis {
                 Some(zt) => {
@@ -86,53 +99,98 @@ impl Scene {
                 None => (None, 0.0),
             };
             let converged = pos_err < options.tolerance_m && axis_err < options.tolerance_rad;
+            let done = |q: Vec<f64>, iterations| IkSolution {
+                joints: q,
+                position_error_m: pos_err,
+                axis_error_rad: axis_err,
+                iterations,
+                converged,
+            };
             if converged || iterations == options.max_iterations {
-                return IkSolution {
-                    joints: q,
-                    position_error_m: pos_err,
-                    axis_error_rad: axis_err,
-                    iterations,
-                    converged,
-                };
+                return done(q, iterations);
             }
             iterations += 1;
 
-            let (jp, jr) = self.effector_jacobian(&q);
-            let rows = if er.is_some() { 6 } else { 3 };
-            let w = options.orientation_weight;
-            let free = |j: usize| j < 7 && !options.locked.contains(&j);
-            let jac = Mat::<f64>::from_fn(rows, n, |r, c| {
-                if !free(c) {
-                    0.0
-                } else if r < 3 {
-                    jp[r * n + c]
-                } else {
-                    w * jr[(r - 3) * n + c]
+            // The step on the weighted rows: position, then (with a target axis) orientation.
+            let mut dq = [0.0; MAX_JOINTS];
+            let lambda2 = options.damping * options.damping;
+            let solved = match er {
+                Some(er) => {
+                    let e = [ep[0], ep[1], ep[2], w * er[0], w * er[1], w * er[2]];
+                    dls_step::<6>(&columns[..n], &free[..n], w, e, lambda2, &mut dq[..n])
                 }
-            });
-            let err = Mat::<f64>::from_fn(rows, 1, |r, _| if r < 3 { ep[r] } else { w * er.expect("6 rows")[r - 3] });
-            // dq = J^T (J J^T + lambda^2 I)^-1 e: a rows x rows solve, rows <= 6.
-            let mut jjt = &jac * jac.transpose();
-            for i in 0..rows {
-                jjt[(i, i)] += options.damping * options.damping;
-            }
-            let y = jjt.llt(faer::Side::Lower).map(|llt| llt.solve(&err));
-            let Ok(y) = y else {
-                return IkSolution {
-                    joints: q,
-                    position_error_m: pos_err,
-                    axis_error_rad: axis_err,
-                    iterations,
-                    converged,
-                };
+                None => dls_step::<3>(&columns[..n], &free[..n], w, ep, lambda2, &mut dq[..n]),
             };
-            let dq = jac.transpose() * &y;
-            let largest = (0..n).map(|i| dq[(i, 0)].abs()).fold(0.0, f64::max);
+            if !solved {
+                return done(q, iterations);
+            }
+            let largest = dq[..n].iter().map(|d| d.abs()).fold(0.0, f64::max);
             let scale = if largest > options.max_step_rad { options.max_step_rad / largest } else { 1.0 };
-            let next: Vec<f64> = (0..n).map(|i| q[i] + scale * dq[(i, 0)]).collect();
-            q = self.clip(&next);
+            for k in 0..n {
+                q[k] = (q[k] + scale * dq[k]).clamp(limits[k][0], limits[k][1]);
+            }
         }
     }
+}
+
+/// The damped-least-squares step dq = J^T (J J^T + lambda2 I)^-1 e on the first `R` rows of the
+/// Jacobian `columns` (rows 3.. weighted by `w`), free columns only; false when the R x R system is
+/// not positive definite (lambda2 = 0 at a singularity).
+fn dls_step<const R: usize>(
+    columns: &[[f64; 6]],
+    free: &[bool],
+    w: f64,
+    e: [f64; R],
+    lambda2: f64,
+    dq: &mut [f64],
+) -> bool {
+    let weighted = |col: &[f64; 6]| -> [f64; R] { std::array::from_fn(|r| if r < 3 { col[r] } else { w * col[r] }) };
+    // A = J J^T + lambda2 I (lower triangle).
+    let mut a = [[0.0; R]; R];
+    for (col, _) in columns.iter().zip(free).filter(|(_, f)| **f) {
+        let c = weighted(col);
+        for i in 0..R {
+            for j in 0..=i {
+                a[i][j] += c[i] * c[j];
+            }
+        }
+    }
+    for (i, row) in a.iter_mut().enumerate() {
+        row[i] += lambda2;
+    }
+    let Some(y) = cholesky_solve(a, e) else { return false };
+    for ((d, col), _) in dq.iter_mut().zip(columns).zip(free).filter(|(_, f)| **f) {
+        let c = weighted(col);
+        *d = (0..R).map(|r| c[r] * y[r]).sum();
+    }
+    true
+}
+
+/// Solves `A y = b` for a symmetric positive definite `A` given by its lower triangle (Cholesky);
+/// `None` when a pivot is not positive.
+fn cholesky_solve<const R: usize>(mut a: [[f64; R]; R], mut b: [f64; R]) -> Option<[f64; R]> {
+    // A = L L^T, L over a's lower triangle; `inv` holds 1 / L_jj.
+    let mut inv = [0.0; R];
+    for j in 0..R {
+        let d = a[j][j] - (0..j).map(|k| a[j][k] * a[j][k]).sum::<f64>();
+        if !d.is_finite() || d <= 0.0 {
+            return None;
+        }
+        let d = d.sqrt();
+        a[j][j] = d;
+        inv[j] = 1.0 / d;
+        for i in j + 1..R {
+            a[i][j] = (a[i][j] - (0..j).map(|k| a[i][k] * a[j][k]).sum::<f64>()) * inv[j];
+        }
+    }
+    // L z = b, then L^T y = z.
+    for i in 0..R {
+        b[i] = (b[i] - (0..i).map(|k| a[i][k] * b[k]).sum::<f64>()) * inv[i];
+    }
+    for i in (0..R).rev() {
+        b[i] = (b[i] - (i + 1..R).map(|k| a[k][i] * b[k]).sum::<f64>()) * inv[i];
+    }
+    Some(b)
 }
 
 fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {

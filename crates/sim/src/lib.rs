@@ -7,7 +7,9 @@
 //! substeps and returns the new [`Observation`] with the action achieved, and
 //! [`Observation::state`] lays the observation out as the named feature groups of a
 //! [`causarm_layout::Layout`]. Kinematics queries ([`Scene::effector_position`],
-//! [`Scene::effector_jacobian`], [`Scene::solve_ik`]) never disturb the simulation.
+//! [`Scene::effector_jacobian`], [`Scene::chain`], [`Scene::solve_ik`]) never disturb the
+//! simulation; [`Scene::chain`] is the arm's closed-form FK and Jacobian (no MuJoCo call), which
+//! the IK uses.
 //!
 //! Conventions: world z = 0 is the table top and the robot base stands at the origin; lengths in
 //! m, angles in rad; orientations are extrinsic XYZ Euler angles `[rx, ry, rz]` (see
@@ -37,12 +39,14 @@
 //! ```
 #![deny(missing_docs)]
 
+mod chain;
 mod config;
 mod error;
 mod ik;
 pub mod rotation;
 mod scene;
 
+pub use chain::ArmChain;
 pub use config::{Robot, SceneConfig};
 pub use error::SimError;
 pub use ik::{IkOptions, IkSolution, IkTarget};

@@ -1,5 +1,6 @@
 //! The scene: a robot, a table and cubes in MuJoCo, with an explicit reset, step and observe.
 
+use crate::chain::ArmChain;
 use crate::rotation::{euler_xyz_from_mat, euler_xyz_from_quat, mat_from_quat, mat_t_mul_vec, quat_conj, quat_mul};
 use crate::{Robot, SceneConfig, SimError};
 use causarm_layout::Layout;
@@ -159,6 +160,8 @@ pub struct Scene {
     /// A second data for kinematics queries (FK, Jacobians) that must not disturb the simulation.
     scratch: MjData<Box<MjModel>>,
     ids: Ids,
+    /// The closed-form kinematics of the arm, for the IK.
+    chain: ArmChain,
     colours: Vec<[f64; 3]>,
     magnet_on: bool,
     held: Option<usize>,
@@ -207,6 +210,7 @@ impl Scene {
         let data = MjData::new(load()?);
         let scratch = MjData::new(load()?);
         let ids = Ids::find(&config, data.model())?;
+        let chain = ArmChain::from_model(data.model(), ids.ef_site, &ids.qpos)?;
         // A placement that cannot succeed is a config error, found now rather than at a reset.
         place_cubes(&config, &mut ChaCha8Rng::seed_from_u64(0))?;
         let mut scene = Scene {
@@ -215,6 +219,7 @@ impl Scene {
             data,
             scratch,
             ids,
+            chain,
             magnet_on: false,
             held: None,
             warnings_at_reset: 0,
@@ -373,7 +378,16 @@ impl Scene {
         self.ids.qpos.iter().map(|&a| qpos[a]).collect()
     }
 
-    /// Forward kinematics of the effector point for a `joints` configuration (m, world frame).
+    /// The arm's closed-form kinematics (FK and Jacobian of the effector without a MuJoCo call),
+    /// what [`Scene::solve_ik`] uses; it agrees with [`Scene::effector_pose`] and
+    /// [`Scene::effector_jacobian`] to ~1e-15.
+    pub fn chain(&self) -> &ArmChain {
+        &self.chain
+    }
+
+    /// Forward kinematics of the effector point for a `joints` configuration (m, world frame),
+    /// computed by MuJoCo on a scratch copy of the scene (the reference; [`Scene::chain`] is the
+    /// fast path).
     pub fn effector_position(&mut self, joints: &[f64]) -> [f64; 3] {
         self.set_scratch(joints);
         self.scratch.kinematics();

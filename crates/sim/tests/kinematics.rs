@@ -144,3 +144,87 @@ fn ik_reaches_a_reachable_target_facing_down() {
     let p = scene.effector_position(&sol.joints);
     assert!((0..3).all(|i| (p[i] - target.position_m[i]).abs() < 2e-4), "{p:?}");
 }
+
+/// The closed-form chain the IK uses against MuJoCo's own kinematics (`effector_pose`,
+/// `effector_jacobian`) at random configurations within the limits, both robots.
+#[test]
+fn closed_form_chain_matches_mujoco() {
+    for config in [SceneConfig::panda(), SceneConfig::iiwa(0)] {
+        let robot = config.robot;
+        let mut scene = Scene::new(config).unwrap();
+        let limits = scene.joint_limits().to_vec();
+        let n = limits.len();
+        let mut rng = Lcg(7);
+        let mut columns = vec![[0.0; 6]; n];
+        let (mut worst_pose, mut worst_jac) = (0.0f64, 0.0f64);
+        for _ in 0..300 {
+            let q: Vec<f64> = limits.iter().map(|r| rng.range(r[0], r[1])).collect();
+            let (pos, rot) = scene.effector_pose(&q);
+            let (jp, jr) = scene.effector_jacobian(&q);
+            let (cpos, crot) = scene.chain().pose_and_jacobian(&q, &mut columns);
+            assert_eq!(scene.chain().pose(&q), (cpos, crot));
+            assert_eq!(scene.chain().position(&q), cpos);
+            for i in 0..3 {
+                worst_pose = worst_pose.max((pos[i] - cpos[i]).abs());
+            }
+            for i in 0..9 {
+                worst_pose = worst_pose.max((rot[i] - crot[i]).abs());
+            }
+            for r in 0..3 {
+                for (c, col) in columns.iter().enumerate() {
+                    worst_jac = worst_jac.max((jp[r * n + c] - col[r]).abs()).max((jr[r * n + c] - col[3 + r]).abs());
+                }
+            }
+        }
+        assert!(worst_pose < 1e-10, "{robot}: chain pose differs from MuJoCo's by {worst_pose:e}");
+        assert!(worst_jac < 1e-10, "{robot}: chain Jacobian differs from MuJoCo's by {worst_jac:e}");
+        eprintln!("{robot}: chain vs MuJoCo, worst pose {worst_pose:e}, worst Jacobian {worst_jac:e}");
+    }
+}
+
+/// The chain on an arm with what the two robots lack: joints off the body origin, tilted axes,
+/// `ref` offsets (qpos0 != 0), a slide joint, two joints on one body and a hinge outside `joints`.
+#[test]
+fn closed_form_chain_matches_mujoco_on_an_unusual_arm() {
+    let mut bodies = String::new();
+    let axes = ["0 0 1", "0 1 0", "1 0 0", "0 0 1", "0.3 -0.5 0.8", "1 1 0", "0 0.6 0.8"];
+    for i in 1..=7 {
+        let kind = if i == 4 { r#"type="slide" range="-0.1 0.2""# } else { r#"range="-2 2""# };
+        let reference = if i % 2 == 0 { r#" ref="0.3""# } else { "" };
+        bodies.push_str(&format!(
+            r#"<body name="l{i}" pos="0.02 -0.01 0.12" quat="0.9 0.1 -0.2 0.3"><inertial pos="0 0 0" mass="1" diaginertia="0.01 0.01 0.01"/><joint name="joint{i}" {kind} axis="{}" pos="0.01 0.03 -0.02"{reference}/>"#,
+            axes[i - 1]
+        ));
+        if i == 3 {
+            bodies.push_str(r#"<joint name="extra" axis="0 1 0" pos="0 0.05 0" ref="0.4"/>"#);
+        }
+    }
+    bodies.push_str(r#"<body name="magnet" pos="0 0.01 0.05" quat="0.7 0 0.7 0"><inertial pos="0 0 0" mass="0.1" diaginertia="0.001 0.001 0.001"/><site name="ef" pos="0.01 0.02 0.04" quat="0.8 0.2 0 0.3"/></body>"#);
+    bodies.push_str(&"</body>".repeat(7));
+    let actuators: String = (1..=7).map(|i| format!(r#"<position name="act{i}" joint="joint{i}" kp="10"/>"#)).collect();
+    let mjcf = format!(
+        r#"<mujoco><worldbody><body name="base" pos="0.1 0 0.05" quat="0.96 0 0 0.28">{bodies}</body></worldbody><actuator>{actuators}</actuator></mujoco>"#
+    );
+    let mut scene = Scene::with_robot_mjcf(SceneConfig::iiwa(0), &mjcf).unwrap();
+    let limits = scene.joint_limits().to_vec();
+    let mut rng = Lcg(3);
+    let mut columns = vec![[0.0; 6]; 7];
+    let mut worst = 0.0f64;
+    for _ in 0..200 {
+        let q: Vec<f64> = limits.iter().map(|r| rng.range(r[0], r[1])).collect();
+        let (pos, rot) = scene.effector_pose(&q);
+        let (jp, jr) = scene.effector_jacobian(&q);
+        let (cpos, crot) = scene.chain().pose_and_jacobian(&q, &mut columns);
+        worst = (0..3)
+            .map(|i| (pos[i] - cpos[i]).abs())
+            .chain((0..9).map(|i| (rot[i] - crot[i]).abs()))
+            .fold(worst, f64::max);
+        for r in 0..3 {
+            for (c, col) in columns.iter().enumerate() {
+                worst = worst.max((jp[r * 7 + c] - col[r]).abs()).max((jr[r * 7 + c] - col[3 + r]).abs());
+            }
+        }
+    }
+    assert!(worst < 1e-10, "chain differs from MuJoCo by {worst:e}");
+    eprintln!("unusual arm: chain vs MuJoCo, worst {worst:e}");
+}

@@ -54,10 +54,10 @@ fn the_achieved_action_is_the_joint_change_and_the_command_is_recorded() {
     let before = scene.reset(3).unwrap();
     let delta = [0.1, -0.05, 0.02, 0.08, 0.0, -0.1, 0.0];
     let out = scene.step(&Command { joints: JointTarget::Delta(&delta), magnet: MagnetSwitch::Keep }).unwrap();
-    for j in 0..7 {
+    for (j, d) in delta.iter().enumerate() {
         let change = out.observation.joints[j] - before.joints[j];
         assert_eq!(out.achieved[j], change);
-        assert!((out.commanded[j] - delta[j]).abs() < 1e-12);
+        assert!((out.commanded[j] - d).abs() < 1e-12);
     }
     assert_eq!(out.magnet_switch, 0.0);
 }
