@@ -492,12 +492,14 @@ fn write_report(
     let mut md = String::new();
     md.push_str(&format!(
         "# Experiment 1: learning kinematics (Franka Panda, motor babbling)\n\n\
-         Preset `{}`, seed {}: {} transitions from {} babbling episodes (thesis: 500,000 steps), \
+         Run `{}` (config from the `{}` preset{}), seed {}: {} transitions from {} babbling episodes (thesis: 500,000 steps), \
          {}-fold cross-validation by episode. FM: trunk {:?}, heads {:?}, {:?}, predicting the change of \
          state: {}; {} epochs ({:.0} s for all folds). Inverse models: {} epochs (Adam), {} (AdamW), \
          pre-network {} ({:.0} s for all IM rows). Joint targets are drawn from Table 5.1's ranges and \
          clipped to the Panda's official limits, which are ~0.07 rad narrower at each end.\n\n",
+        dir.file_name().and_then(|n| n.to_str()).unwrap_or("?"),
         config.preset.name(),
+        if *config == crate::ExperimentConfig::new(1, config.preset, config.seed)? { "" } else { ", edited" },
         config.seed,
         data.len(),
         config.datagen.episodes,
@@ -525,8 +527,14 @@ fn write_report(
          possible MAE is {:.3e} rad ({} transitions; {:.3e} from theta(t) alone). It is an estimate, not a \
          strict bound (the actions are not exactly Gaussian nor the kinematics linear), but it says that the \
          thesis's 0.0120 implies smaller or more predictable actions than ours \
-         (our mean |a(t)| is the joints' no-change error above). See `docs/metrics.md`.\n",
-        floor.given_state_and_effector, floor.samples, floor.given_state
+         (our mean |a(t)| is the joints' no-change error above). See `docs/metrics.md`.\n\
+         3. Our pre-network predicts theta(t+1) as theta(t) plus a learned change ({}), which is the same \
+         function as the monolithic IM's a(t); with the same optimiser, epochs and seed as the AdamW row, \
+         its errors are then the same. The assembly adds the base IM's error on top.\n",
+        floor.given_state_and_effector,
+        floor.samples,
+        floor.given_state,
+        if models.im.residual { "`im.residual = true`" } else { "not so here: `im.residual = false`" }
     ));
     md.push_str(&format!(
         "\n## Mental simulation (Fig. 5.1)\n\n{} windows of {} steps from fresh babbling trajectories; E(k) = mean \

@@ -58,6 +58,14 @@ fn main() {
     let label = format!("FM {:?} heads {:?} batch {} (default)", fm.trunk, fm.head, train.batch_size);
     measure(&label, 3, || ForwardModel::train(&d, &fm, &train, &device, &quiet).unwrap().1);
 
+    // Experiment 1 trains folds side by side, one thread each (`run_jobs`): the aggregate rate.
+    let workers = cpu_threads();
+    let label = format!("FM default, {workers} trainings side by side (run_jobs), total");
+    measure(&label, 3, || {
+        let reports = run_jobs(workers, workers, |_| Ok(ForwardModel::train(&d, &fm, &train, &device, &quiet)?.1)).unwrap();
+        TrainReport { samples: reports.iter().map(|r| r.samples).sum(), ..reports[0].clone() }
+    });
+
     let im = ImConfig::default();
     let label = format!("IM monolithic {:?} batch {} (default)", im.hidden, train.batch_size);
     measure(&label, 3, || InverseModel::train(ImKind::Monolithic, &d, &im, &train, &device, &quiet).unwrap().1);
