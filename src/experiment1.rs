@@ -150,7 +150,7 @@ pub fn run_models(
     dir: &Path,
     config: &crate::ExperimentConfig,
     models: &Exp1Models,
-    progress: &dyn Fn(&str, u64) -> Box<dyn Fn(u64) + Sync>,
+    progress: crate::Progress,
 ) -> Result<()> {
     let device = default_device();
     let models_dir = dir.join("models");
@@ -229,7 +229,15 @@ pub fn run_models(
 
     let floor = load_or(&models_dir.join("im_floor.json"), || im_floor(&data, 20_000))?;
 
-    write_report(dir, config, models, &data, &fm_cv, &im, &mental, &floor)
+    write_report(dir, config, models, &data, &Results { fm: fm_cv, im, mental, floor })
+}
+
+/// What the stages found, for the report.
+struct Results {
+    fm: FmResults,
+    im: ImResults,
+    mental: MentalSimReport,
+    floor: ImFloor,
 }
 
 /// The inverse models trained on every fold: monolithic (Adam, AdamW, ReLU), base, pre-network.
@@ -240,7 +248,7 @@ fn run_ims(
     folds: &[causarm_dataset::Fold],
     models: &Exp1Models,
     device: &causarm_models::Device,
-    progress: &dyn Fn(&str, u64) -> Box<dyn Fn(u64) + Sync>,
+    progress: crate::Progress,
 ) -> Result<ImResults> {
     let t = Instant::now();
     let relu = models.im.clone().relu();
@@ -258,7 +266,7 @@ fn run_ims(
         let (fold, (kind, cfg, train)) = (&folds[j / IM_VARIANTS], variants[j % IM_VARIANTS]);
         let (tr, _) = fold_data(data, fold)?;
         let train = TrainConfig { seed: fold_seed(train.seed, fold.index), ..train.clone() };
-        Ok(InverseModel::train(kind, &tr, cfg, &train, device, &|_, _| tick())?)
+        InverseModel::train(kind, &tr, cfg, &train, device, &|_, _| tick())
     })?;
     let mut scored: [(Vec<Metrics>, Vec<TrainReport>); 4] = Default::default();
     let mut assembly = Vec::new();
@@ -308,11 +316,9 @@ fn write_report(
     config: &crate::ExperimentConfig,
     models: &Exp1Models,
     data: &Transitions,
-    fm: &FmResults,
-    im: &ImResults,
-    mental: &MentalSimReport,
-    floor: &ImFloor,
+    results: &Results,
 ) -> Result<()> {
+    let Results { fm, im, mental, floor } = results;
     let g = |cv: &CvReport, name: &str| cv.group(name).map(|s| (s.mean_mae, s.std_mae)).unwrap_or((f64::NAN, f64::NAN));
     let (ef, ef_sd) = g(&fm.cv, "effector_position");
     let (th, th_sd) = g(&fm.cv, "joints");

@@ -13,6 +13,9 @@ use causarm_datagen::{MagnetPlay, MotorBabbling, PickAndPlace, Routine, RunConfi
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
+/// Makes a progress callback for a task of that name and size: the callback takes the number done.
+pub type Progress<'a> = &'a dyn Fn(&str, u64) -> Box<dyn Fn(u64) + Sync>;
+
 /// How big a run is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
@@ -195,7 +198,7 @@ impl ExperimentConfig {
 }
 
 /// Runs the plan's stages; a stage whose output exists for the same config is not redone.
-pub fn run(plan: &ExperimentPlan, progress: &dyn Fn(&str, u64) -> Box<dyn Fn(u64) + Sync>) -> Result<Summary> {
+pub fn run(plan: &ExperimentPlan, progress: Progress) -> Result<Summary> {
     std::fs::create_dir_all(&plan.dir).with_context(|| format!("cannot create {}", plan.dir.display()))?;
     let config_path = plan.dir.join("config.toml");
     let text = toml::to_string_pretty(&plan.config).context("config serialises")?;
