@@ -81,11 +81,13 @@ fn real_main() -> Result<()> {
     }
     let progress = |name: &str, total: u64| -> Box<dyn Fn(u64) + Sync> {
         let bar = ProgressBar::new(total).with_style(
-            ProgressStyle::with_template("{prefix:>8} [{bar:40}] {pos}/{len} episodes {elapsed_precise} eta {eta}")
+            ProgressStyle::with_template("{prefix:>8} [{bar:40}] {pos}/{len} {msg} {elapsed_precise} eta {eta}")
                 .expect("valid template")
                 .progress_chars("=> "),
         );
         bar.set_prefix(name.to_owned());
+        // Data generation counts episodes; training counts epochs, summed over the models trained.
+        bar.set_message(if matches!(name, "datagen" | "mental") { "episodes" } else { "epochs" });
         Box::new(move |done| {
             bar.set_position(done);
             if done >= total {
