@@ -19,6 +19,8 @@
 //!   weights, whatever the number of threads. A `&dyn Fn(epoch, loss)` reports progress.
 //! * [`cross_validate_fm`], [`cross_validate_im`], [`cross_validate`] over [`FoldSplit`] folds;
 //!   [`mental_simulation`] gives `E(k)` per head (Eq. 5.2); [`Metrics`] are in physical units.
+//! * [`run_jobs`] trains independent models (folds, variants) side by side, one thread each; the
+//!   cross-validations use it with [`cpu_threads`] workers.
 //! * Checkpoints ([`ForwardModel::save`], [`ForwardModel::load`]): one file holding weights, config,
 //!   layout and normalisation, written atomically. [`ForwardModel::export_safetensors`] writes the
 //!   weights with PyTorch's names; [`ForwardModel::export_dense_chain`] gives a
@@ -49,6 +51,11 @@
 //!   [`TrainConfig::seed`], which also shuffles the batches; Burn's global generator is never
 //!   used. Burn's flex backend splits matrix products over threads without reordering sums, so
 //!   the weights do not depend on the thread count (a test trains with one and two threads).
+//! * **Parallelism.** At these sizes a training runs as fast on one thread as on two (the
+//!   products are too small to split well), so [`run_jobs`] runs whole trainings side by side
+//!   instead, each in its own one-thread rayon pool: two FM trainings at once give 1.88x the
+//!   samples/s of one (`cargo xtask bench train`). Results come back in job order and do not
+//!   depend on the worker count (a test).
 //! * **Checkpoints.** One file: magic `CAUSARM1`, a JSON header (kind, layout, config, training
 //!   config, normalisation, network shape), then the weights as a burnpack buffer; written to
 //!   `<file>.tmp`, synced and renamed. [`ForwardModel::load_for`] refuses another layout.
