@@ -7,6 +7,7 @@
 
 pub mod experiment1;
 pub mod report;
+pub mod shap;
 
 use anyhow::{Context, Result, bail};
 use causarm_datagen::{MagnetPlay, MotorBabbling, PickAndPlace, Routine, RunConfig, Summary, generate};
