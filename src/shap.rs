@@ -26,7 +26,7 @@ fn layer(l: &DenseLayerExport) -> Result<DenseLayer> {
 /// The export's nonlinear layers as the explain crate's chain (its `linear` part left out).
 pub fn dense_chain(export: &DenseChainExport) -> Result<DenseChain> {
     let layers = export.layers.iter().map(layer).collect::<Result<Vec<_>>>()?;
-    Ok(DenseChain::new(layers).context("the exported layers do not chain")?)
+    DenseChain::new(layers).context("the exported layers do not chain")
 }
 
 /// DeepSHAP attributions of the whole exported model (`layers` by DeepLIFT's rescale rule averaged
