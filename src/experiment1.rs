@@ -171,14 +171,23 @@ pub fn run_models(
     let t = Instant::now();
     let epochs = models.fm_train.epochs;
     let tick = counter(progress("FM", (jobs * epochs) as u64));
-    let mut trained = run_jobs(jobs, workers, |j| {
+    // Each finished job is saved under `models/jobs/`, so an interrupted stage resumes job by job.
+    let jobs_dir = models_dir.join("jobs");
+    std::fs::create_dir_all(&jobs_dir)?;
+    let mut trained = run_jobs(jobs, workers, |j| -> Result<FmJob> {
         let on_epoch = |_: usize, _: f64| tick();
         if j < fold_jobs {
             let fold = &folds[j];
+            let path = jobs_dir.join(format!("fm-fold{}.json", fold.index));
+            if let Some((m, r)) = load_json(&path) {
+                (0..epochs).for_each(|_| tick());
+                return Ok(FmJob::Fold(m, r));
+            }
             let (tr, te) = fold_data(&data, fold)?;
             let cfg = TrainConfig { seed: fold_seed(models.fm_train.seed, fold.index), ..models.fm_train.clone() };
             let (fm, report) = ForwardModel::train(&tr, &models.fm, &cfg, &device, &on_epoch)?;
-            Ok(FmJob::Fold(fm.evaluate(&te)?, report))
+            let (m, r) = save_json(&path, (fm.evaluate(&te)?, report))?;
+            Ok(FmJob::Fold(m, r))
         } else {
             let (fm, _) = ForwardModel::train(&data, &models.fm, &models.fm_train, &device, &on_epoch)?;
             Ok(FmJob::All(Box::new(fm)))
@@ -211,7 +220,7 @@ pub fn run_models(
     };
 
     // Inverse models.
-    let im = load_or(&models_dir.join("im_cv.json"), || run_ims(&data, folds, models, &device, progress))?;
+    let im = load_or(&models_dir.join("im_cv.json"), || run_ims(&models_dir, &data, folds, models, &device, progress))?;
 
     // Mental simulation on fresh babbling trajectories of `horizon` steps.
     let mental = load_or(&models_dir.join("mental_simulation.json"), || {
@@ -242,8 +251,11 @@ struct Results {
 
 /// The inverse models trained on every fold: monolithic (Adam, AdamW, ReLU), base, pre-network.
 const IM_VARIANTS: usize = 5;
+const IM_VARIANT_NAMES: [&str; IM_VARIANTS] =
+    ["monolithic_adam", "monolithic_adamw", "monolithic_relu", "base", "pre_network"];
 
 fn run_ims(
+    models_dir: &Path,
     data: &Transitions,
     folds: &[causarm_dataset::Fold],
     models: &Exp1Models,
@@ -261,12 +273,26 @@ fn run_ims(
     ];
     let total: usize = folds.len() * variants.iter().map(|v| v.2.epochs).sum::<usize>();
     let tick = counter(progress("IMs", total as u64));
-    // One job per (fold, variant), fold-major.
-    let trained = run_jobs(folds.len() * IM_VARIANTS, causarm_models::cpu_threads(), |j| {
-        let (fold, (kind, cfg, train)) = (&folds[j / IM_VARIANTS], variants[j % IM_VARIANTS]);
+    // One job per (fold, variant), fold-major; each trained model is kept in `models/jobs/`, so an
+    // interrupted stage resumes job by job.
+    let jobs_dir = models_dir.join("jobs");
+    std::fs::create_dir_all(&jobs_dir)?;
+    let trained = run_jobs(folds.len() * IM_VARIANTS, causarm_models::cpu_threads(), |j| -> Result<_> {
+        let (fold, v) = (&folds[j / IM_VARIANTS], j % IM_VARIANTS);
+        let (kind, cfg, train) = variants[v];
+        let ckpt = jobs_dir.join(format!("im-{}-fold{}.ckpt", IM_VARIANT_NAMES[v], fold.index));
+        let report_path = ckpt.with_extension("json");
+        if let (Ok(im), Some(report)) =
+            (InverseModel::load_for(&ckpt, &data.layout, device), load_json::<TrainReport>(&report_path))
+        {
+            (0..train.epochs).for_each(|_| tick());
+            return Ok((im, report));
+        }
         let (tr, _) = fold_data(data, fold)?;
         let train = TrainConfig { seed: fold_seed(train.seed, fold.index), ..train.clone() };
-        InverseModel::train(kind, &tr, cfg, &train, device, &|_, _| tick())
+        let (im, report) = InverseModel::train(kind, &tr, cfg, &train, device, &|_, _| tick())?;
+        im.save(&ckpt)?;
+        Ok((im, save_json(&report_path, report)?))
     })?;
     let mut scored: [(Vec<Metrics>, Vec<TrainReport>); 4] = Default::default();
     let mut assembly = Vec::new();

@@ -80,6 +80,25 @@ fn smoke_experiment_1_writes_report_metrics_and_figure_and_its_fm_beats_no_chang
     run(&plan, &|_, _| Box::new(|_| {})).unwrap();
     assert_eq!(std::fs::read(plan.dir.join("models/fm_cv.json")).unwrap(), fm_cv);
     assert_eq!(std::fs::read_to_string(plan.dir.join("report.md")).unwrap(), report);
+    // An interrupted stage resumes job by job: with the stage's result gone and one job's model
+    // lost, a rerun trains only that one again and finds the same figures.
+    let models = plan.dir.join("models");
+    let json = |f: &str| serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(models.join(f)).unwrap());
+    let before = json("im_cv.json").unwrap();
+    let kept = models.join("jobs/im-monolithic_adam-fold0.ckpt");
+    let kept_bytes = std::fs::read(&kept).unwrap();
+    std::fs::remove_file(models.join("im_cv.json")).unwrap();
+    std::fs::remove_file(models.join("jobs/im-base-fold2.ckpt")).unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(20));
+    let kept_time = std::fs::metadata(&kept).unwrap().modified().unwrap();
+    run(&plan, &|_, _| Box::new(|_| {})).unwrap();
+    let after = json("im_cv.json").unwrap();
+    for key in ["monolithic_adam", "monolithic_adamw", "pre_network", "assembly"] {
+        assert_eq!(before[key], after[key], "{key} changed on resume");
+    }
+    assert_eq!(std::fs::metadata(&kept).unwrap().modified().unwrap(), kept_time, "a finished job was redone");
+    assert_eq!(std::fs::read(&kept).unwrap(), kept_bytes);
+    assert!(models.join("jobs/im-base-fold2.ckpt").exists());
     std::fs::remove_dir_all(&root).unwrap();
 }
 

@@ -62,13 +62,17 @@ pub fn fold_seed(seed: u64, fold: usize) -> u64 {
 /// run on that thread alone: at this crate's sizes one thread trains as fast as two, and jobs side
 /// by side scale with the cores. A job's result does not depend on `workers` (training is
 /// deterministic whatever the thread count), so neither does the output.
-pub fn run_jobs<T: Send>(n: usize, workers: usize, f: impl Fn(usize) -> Result<T> + Sync) -> Result<Vec<T>> {
+pub fn run_jobs<T: Send, E: Send>(
+    n: usize,
+    workers: usize,
+    f: impl Fn(usize) -> std::result::Result<T, E> + Sync,
+) -> std::result::Result<Vec<T>, E> {
     use std::sync::Mutex;
     use std::sync::atomic::{AtomicUsize, Ordering};
     let workers = workers.clamp(1, n.max(1));
     let next = AtomicUsize::new(0);
     let failed = std::sync::atomic::AtomicBool::new(false);
-    let slots: Mutex<Vec<Option<Result<T>>>> = Mutex::new((0..n).map(|_| None).collect());
+    let slots: Mutex<Vec<Option<std::result::Result<T, E>>>> = Mutex::new((0..n).map(|_| None).collect());
     std::thread::scope(|scope| {
         for _ in 0..workers {
             scope.spawn(|| {
@@ -97,11 +101,12 @@ pub fn run_jobs<T: Send>(n: usize, workers: usize, f: impl Fn(usize) -> Result<T
         match slot {
             Some(Ok(v)) => out.push(v),
             Some(Err(e)) => return Err(e),
-            // Skipped after an earlier-started job failed; that error comes later in job order.
-            None => continue,
+            // Jobs start in index order and stop starting only after one failed, so every job
+            // that never ran comes after a failed one, which returned above.
+            None => unreachable!("a job was skipped although none before it failed"),
         }
     }
-    if out.len() == n { Ok(out) } else { Err(ModelError::Empty("a job failed (its error was lost)".into())) }
+    Ok(out)
 }
 
 /// Checks a fold's indices against `data` and cuts out its (train, test) transitions.
