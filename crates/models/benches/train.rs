@@ -62,7 +62,8 @@ fn main() {
     let workers = cpu_threads();
     let label = format!("FM default, {workers} trainings side by side (run_jobs), total");
     measure(&label, 3, || {
-        let reports = run_jobs(workers, workers, |_| Ok(ForwardModel::train(&d, &fm, &train, &device, &quiet)?.1)).unwrap();
+        let reports =
+            run_jobs(workers, workers, |_| ForwardModel::train(&d, &fm, &train, &device, &quiet).map(|r| r.1)).unwrap();
         TrainReport { samples: reports.iter().map(|r| r.samples).sum(), ..reports[0].clone() }
     });
 

@@ -341,11 +341,11 @@ fn cross_validation_gives_the_same_report_on_one_worker_or_two() {
 #[test]
 fn jobs_come_back_in_order_and_the_first_error_wins() {
     for workers in [1, 2, 3] {
-        let squares = run_jobs(7, workers, |i| Ok(i * i)).unwrap();
+        let squares = run_jobs(7, workers, |i| Ok::<_, ModelError>(i * i)).unwrap();
         assert_eq!(squares, vec![0, 1, 4, 9, 16, 25, 36], "{workers} workers");
         let err = run_jobs(7, workers, |i| if i == 2 { Err(ModelError::Empty(format!("job {i}"))) } else { Ok(i) })
             .unwrap_err();
         assert!(err.to_string().contains("job 2"), "{err}");
     }
-    assert!(run_jobs(0, 2, Ok).unwrap().is_empty());
+    assert!(run_jobs(0, 2, Ok::<usize, ModelError>).unwrap().is_empty());
 }
