@@ -513,8 +513,10 @@ fn write_report(
     }
 
     let all: Vec<Row> = rows.iter().chain(&mental_rows).cloned().collect();
+    let run_name = dir.file_name().and_then(|n| n.to_str()).unwrap_or("?");
+    let edited = *config != crate::ExperimentConfig::new(1, config.preset, config.seed)?;
     let run = serde_json::json!({
-        "experiment": 1, "preset": config.preset, "seed": config.seed,
+        "experiment": 1, "run": run_name, "preset": config.preset, "preset_edited": edited, "seed": config.seed,
         "transitions": data.len(), "episodes": config.datagen.episodes,
         "fm_epochs": models.fm_train.epochs, "fm_wall_s": fm.wall_s, "im_wall_s": im.wall_s,
         "mental_windows": mental.windows, "threads": causarm_models::cpu_threads(),
@@ -529,9 +531,9 @@ fn write_report(
          state: {}; {} epochs ({:.0} s for all folds). Inverse models: {} epochs (Adam), {} (AdamW), \
          pre-network {} ({:.0} s for all IM rows). Joint targets are drawn from Table 5.1's ranges and \
          clipped to the Panda's official limits, which are ~0.07 rad narrower at each end.\n\n",
-        dir.file_name().and_then(|n| n.to_str()).unwrap_or("?"),
+        run_name,
         config.preset.name(),
-        if *config == crate::ExperimentConfig::new(1, config.preset, config.seed)? { "" } else { ", edited" },
+        if edited { ", edited" } else { "" },
         config.seed,
         data.len(),
         config.datagen.episodes,
