@@ -1,7 +1,8 @@
 //! `cargo xtask bench datagen`: steps/s of each routine on 1 and 2 threads, beside a bare
 //! `mj_step` loop of the same scene on one thread in the same run, replaying the servo targets the
 //! routine commanded (the same motion, without the routine, IK, observation and recording), and
-//! the ratio; then the wall time of experiment 1's 500,000 babbling steps (a temporary dataset).
+//! the ratio (each rate the best of 3 interleaved rounds, 1 with `CAUSARM_BENCH_QUICK`); then the
+//! wall time of experiment 1's 500,000 babbling steps (a temporary dataset).
 
 use causarm_datagen::{MagnetPlay, MotorBabbling, PickAndPlace, Routine, RunConfig, ScenePool, generate, run_episode};
 use causarm_sim::Scene;
@@ -10,9 +11,9 @@ use rayon::prelude::*;
 use std::hint::black_box;
 use std::time::Instant;
 
-/// Environment steps/s of a bare mj_step loop on the routine's scene, replaying the servo targets
-/// the routine commanded in `episodes` episodes (so both sides simulate the same motion), one thread.
-fn bare_rate(routine: &dyn Routine, episodes: u64) -> f64 {
+/// The servo targets a routine commanded in `episodes` episodes (seed 7), per episode, for the
+/// bare loop to replay.
+fn record_targets(routine: &dyn Routine, episodes: u64) -> Vec<(u64, Vec<Vec<f64>>)> {
     let layout = routine.layout();
     let (sd, cd) = (layout.state_dim(), layout.command_dim());
     let joints = layout.state_range("joints").unwrap();
@@ -27,12 +28,20 @@ fn bare_rate(routine: &dyn Routine, episodes: u64) -> f64 {
             .collect();
         runs.push((i, targets));
     }
+    runs
+}
+
+/// Environment steps/s of a bare mj_step loop on the routine's scene, replaying the servo targets
+/// the routine commanded (`runs`, from [`record_targets`]), so both sides simulate the same
+/// motion, one thread.
+fn bare_rate(routine: &dyn Routine, runs: &[(u64, Vec<Vec<f64>>)]) -> f64 {
+    let mut scene = Scene::new(routine.scene_config()).unwrap();
     let substeps = routine.scene_config().substeps;
     let mut data = MjData::new(Box::new(scene.model().clone()));
     let nu = data.model().ffi().nu as usize;
     let mut total = 0usize;
     let mut elapsed = 0.0;
-    for (i, targets) in &runs {
+    for (i, targets) in runs {
         // Start from the episode's own reset state (the scene's qpos after reset).
         scene.reset(causarm_datagen::episode_seed(7, *i)).unwrap();
         data.reset();
@@ -60,7 +69,9 @@ fn routine_rate(routine: &dyn Routine, episodes: u64, threads: usize) -> f64 {
     let threads_pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
     // Scenes are built before the clock starts, as a long run amortises them.
     let scenes = ScenePool::new(routine.scene_config()).unwrap();
-    threads_pool.broadcast(|_| scenes.with(|_| ()));
+    // Every worker holds a scene at once (the barrier), so the pool has one per thread.
+    let barrier = std::sync::Barrier::new(threads);
+    threads_pool.broadcast(|_| scenes.with(|_| barrier.wait()));
     let t = Instant::now();
     let steps: usize = threads_pool.install(|| {
         (0..episodes)
@@ -82,10 +93,17 @@ fn main() {
         (Box::new(MagnetPlay::default()), if quick { 4 } else { 20 }),
         (Box::new(PickAndPlace::default()), if quick { 40 } else { 400 }),
     ];
+    // The machine's speed drifts by 10-20% from second to second (a fixed mj_step loop alone
+    // shows it), so each rate is the best of `rounds` rounds, taken bare, 1 thread, 2 threads in turn.
+    let rounds = if quick { 1 } else { 3 };
     for (routine, episodes) in &routines {
-        let bare = bare_rate(routine.as_ref(), *episodes);
-        let one = routine_rate(routine.as_ref(), *episodes, 1);
-        let two = routine_rate(routine.as_ref(), *episodes, 2);
+        let runs = record_targets(routine.as_ref(), *episodes);
+        let (mut bare, mut one, mut two) = (0.0f64, 0.0f64, 0.0f64);
+        for _ in 0..rounds {
+            bare = bare.max(bare_rate(routine.as_ref(), &runs));
+            one = one.max(routine_rate(routine.as_ref(), *episodes, 1));
+            two = two.max(routine_rate(routine.as_ref(), *episodes, 2));
+        }
         println!(
             "{:<15} 1 thread {one:>8.0} steps/s | 2 threads {two:>8.0} steps/s | bare mj_step replay (1 thread) {bare:>8.0} env steps/s | ratio {:.2} / {:.2}",
             routine.name(),
@@ -93,6 +111,7 @@ fn main() {
             two / bare
         );
     }
+    println!("(each rate the best of {rounds} interleaved rounds)");
 
     let dir = std::env::temp_dir().join(format!("causarm-bench-datagen-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
