@@ -428,6 +428,7 @@ fn write_report(
                 Some("experiment_1.im_theta_zero_mae_rad"),
                 "rad",
             )
+            .baseline()
         },
         {
             let (m, s) = col(3);
@@ -439,6 +440,7 @@ fn write_report(
                 Some("experiment_1.im_theta_sampled_mae_rad"),
                 "rad",
             )
+            .baseline()
         },
     ];
     // The trivial forward model s(t+1) = s(t): the FM must beat it by far.

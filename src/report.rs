@@ -36,6 +36,8 @@ pub struct Row {
     pub unit: String,
     /// Whether lower is better (for the "meets the bar" column).
     pub lower_is_better: bool,
+    /// A baseline set beside the thesis's own for scale, not a bar to beat: no verdict.
+    pub baseline: bool,
 }
 
 impl Row {
@@ -49,11 +51,18 @@ impl Row {
             thesis: thesis_key.and_then(thesis_value),
             unit: unit.into(),
             lower_is_better: true,
+            baseline: false,
         }
+    }
+
+    /// Marks the row as a baseline: shown beside the thesis's figure, with no verdict.
+    pub fn baseline(self) -> Self {
+        Row { baseline: true, ..self }
     }
 
     fn verdict(&self) -> &'static str {
         match self.thesis {
+            Some(_) if self.baseline => "n/a (a baseline)",
             Some(t) if (self.ours <= t) == self.lower_is_better => "yes",
             Some(_) => "no",
             None => "—",
@@ -99,7 +108,9 @@ pub fn metrics_json(rows: &[Row], extra: serde_json::Value) -> String {
     for r in rows {
         map.insert(
             r.key.clone(),
-            serde_json::json!({ "value": r.ours, "std": r.spread, "thesis": r.thesis, "unit": r.unit }),
+            serde_json::json!({
+                "value": r.ours, "std": r.spread, "thesis": r.thesis, "unit": r.unit, "baseline": r.baseline,
+            }),
         );
     }
     let mut root = serde_json::Map::new();
@@ -121,5 +132,11 @@ mod tests {
         let worse = Row::new("k", "FM effector", 0.003, Some(1e-4), Some("experiment_1.fm_mae_effector_m"), "m");
         let t = table(&[better, worse]);
         assert!(t.contains("| yes |") && t.contains("| no |"), "{t}");
+        let baseline =
+            Row::new("b", "theta = 0", 0.2, None, Some("experiment_1.im_theta_zero_mae_rad"), "rad").baseline();
+        let t = table(&[baseline.clone()]);
+        assert!(t.contains("n/a (a baseline)") && !t.contains("| yes |"), "{t}");
+        let json: serde_json::Value = serde_json::from_str(&metrics_json(&[baseline], serde_json::json!({}))).unwrap();
+        assert_eq!(json["metrics"]["b"]["baseline"], true);
     }
 }
