@@ -134,7 +134,7 @@ mod tests {
         assert!(t.contains("| yes |") && t.contains("| no |"), "{t}");
         let baseline =
             Row::new("b", "theta = 0", 0.2, None, Some("experiment_1.im_theta_zero_mae_rad"), "rad").baseline();
-        let t = table(&[baseline.clone()]);
+        let t = table(std::slice::from_ref(&baseline));
         assert!(t.contains("n/a (a baseline)") && !t.contains("| yes |"), "{t}");
         let json: serde_json::Value = serde_json::from_str(&metrics_json(&[baseline], serde_json::json!({}))).unwrap();
         assert_eq!(json["metrics"]["b"]["baseline"], true);
