@@ -124,7 +124,9 @@ fn run() -> Result<()> {
 
 fn experiment(root: &Path, n: u8, args: Vec<String>) -> Result<()> {
     mujoco::ensure_installed(root)?;
-    let head = ["run", "--release", "--quiet", "-p", "causarm", "--"].map(String::from);
+    // Not `--quiet`: the first release build takes minutes and cargo's progress shows it (on
+    // stderr, so `--print-config > file` stays clean).
+    let head = ["run", "--release", "-p", "causarm", "--"].map(String::from);
     cargo(root, head.into_iter().chain([format!("experiment-{n}")]).chain(args))
 }
 
