@@ -148,6 +148,36 @@ pub(crate) fn read(path: &Path, expected: ModelKind, device: &Device) -> Result<
 
 /// SafeTensors with PyTorch's names and `[out, in]` weights (burn-store's `BurnToPyTorchAdapter`),
 /// the header JSON under the metadata key `causarm.header`.
+/// The same safetensors file with its JSON header's keys sorted (burn-store writes them in hash
+/// order, so the same weights would give other bytes each time) and padded with spaces to a
+/// multiple of 8 bytes, as the format recommends. Tensor offsets count from the end of the
+/// header, so they stay valid.
+fn canonical_safetensors(bytes: &[u8]) -> Result<Vec<u8>> {
+    fn sorted(v: serde_json::Value) -> serde_json::Value {
+        match v {
+            serde_json::Value::Object(map) => {
+                let mut entries: Vec<_> = map.into_iter().collect();
+                entries.sort_by(|a, b| a.0.cmp(&b.0));
+                serde_json::Value::Object(entries.into_iter().map(|(k, v)| (k, sorted(v))).collect())
+            }
+            serde_json::Value::Array(items) => serde_json::Value::Array(items.into_iter().map(sorted).collect()),
+            other => other,
+        }
+    }
+    let bad = |why: &str| ModelError::Weights(format!("burn-store wrote an unreadable safetensors file: {why}"));
+    let len = bytes.get(..8).ok_or_else(|| bad("shorter than its length prefix"))?;
+    let len = u64::from_le_bytes(len.try_into().expect("8 bytes")) as usize;
+    let header = bytes.get(8..8 + len).ok_or_else(|| bad("shorter than its header"))?;
+    let header: serde_json::Value = serde_json::from_slice(header).map_err(|e| bad(&e.to_string()))?;
+    let mut text = serde_json::to_vec(&sorted(header)).expect("a JSON value serialises");
+    text.resize(text.len().div_ceil(8) * 8, b' ');
+    let mut out = Vec::with_capacity(8 + text.len() + bytes.len() - 8 - len);
+    out.extend_from_slice(&(text.len() as u64).to_le_bytes());
+    out.extend_from_slice(&text);
+    out.extend_from_slice(&bytes[8 + len..]);
+    Ok(out)
+}
+
 pub(crate) fn export_safetensors(path: &Path, header: &Header, reg: &Regressor) -> Result<()> {
     use burn::store::{BurnToPyTorchAdapter, ModuleSnapshot, SafetensorsStore};
     let json = serde_json::to_string(header).expect("a header always serialises");
@@ -155,6 +185,7 @@ pub(crate) fn export_safetensors(path: &Path, header: &Header, reg: &Regressor) 
         SafetensorsStore::from_bytes(None).with_to_adapter(BurnToPyTorchAdapter).metadata("causarm.header", json);
     reg.net.save_into(&mut store).map_err(|e| ModelError::Weights(format!("safetensors: {e:?}")))?;
     let bytes = store.get_bytes().map_err(|e| ModelError::Weights(format!("safetensors: {e:?}")))?;
+    let bytes = canonical_safetensors(&bytes)?;
     write_atomic(path, |f| f.write_all(&bytes))?;
     tracing::info!(path = %path.display(), "safetensors written");
     Ok(())

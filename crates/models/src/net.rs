@@ -7,7 +7,7 @@
 //! that keeps the initial weights a function of the seed alone.
 
 use crate::config::Activation;
-use burn::module::{Module, Param};
+use burn::module::{Module, Param, ParamId};
 use burn::nn::Linear;
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
@@ -28,6 +28,29 @@ pub(crate) struct Net {
     pub(crate) heads: Vec<Head>,
     #[module(skip)]
     pub(crate) activation: Activation,
+}
+
+impl Net {
+    /// Numbers the parameters 0, 1, 2, ... in module order. Burn draws a random id for each new
+    /// parameter, and the ids are saved with the weights; numbered, the same seed gives the same
+    /// checkpoint bytes.
+    fn with_sequential_ids(mut self) -> Self {
+        let mut next = 0u64;
+        let mut number = |l: &mut Linear| {
+            l.weight.id = ParamId::from(next);
+            next += 1;
+            if let Some(bias) = &mut l.bias {
+                bias.id = ParamId::from(next);
+                next += 1;
+            }
+        };
+        self.trunk.iter_mut().for_each(&mut number);
+        for head in &mut self.heads {
+            head.layers.iter_mut().for_each(&mut number);
+            head.skip.iter_mut().for_each(&mut number);
+        }
+        self
+    }
 }
 
 /// The shape of a [`Net`]: enough to rebuild it before loading weights.
@@ -84,7 +107,7 @@ impl NetShape {
             .zip(&self.head_outputs)
             .map(|(h, &out)| Head { layers: h.into_iter().map(&mut layer).collect(), skip: self.skip(out, device) })
             .collect();
-        Net { trunk, heads, activation: self.activation }
+        Net { trunk, heads, activation: self.activation }.with_sequential_ids()
     }
 
     /// A network of this shape with zero weights (to load a record into).
@@ -100,6 +123,7 @@ impl NetShape {
                 .collect(),
             activation: self.activation,
         }
+        .with_sequential_ids()
     }
 
     fn skip(&self, outputs: usize, device: &Device) -> Option<Linear> {

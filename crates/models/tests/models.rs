@@ -349,3 +349,21 @@ fn jobs_come_back_in_order_and_the_first_error_wins() {
     }
     assert!(run_jobs(0, 2, Ok::<usize, ModelError>).unwrap().is_empty());
 }
+
+#[test]
+fn the_same_training_writes_the_same_checkpoint_bytes() {
+    let data = common::transitions(6, 40, 13);
+    let (config, train) = quick_fm();
+    let dir = common::tmp_dir("same-bytes");
+    let files = |name: &str| {
+        let (fm, _) = ForwardModel::train(&data, &config, &train, &default_device(), &quiet).unwrap();
+        let (ckpt, st) = (dir.join(format!("{name}.ckpt")), dir.join(format!("{name}.safetensors")));
+        fm.save(&ckpt).unwrap();
+        fm.export_safetensors(&st).unwrap();
+        (std::fs::read(ckpt).unwrap(), std::fs::read(st).unwrap())
+    };
+    let (a, b) = (files("a"), files("b"));
+    assert!(a.0 == b.0, "checkpoints differ");
+    assert!(a.1 == b.1, "safetensors exports differ");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
