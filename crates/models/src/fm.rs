@@ -175,16 +175,15 @@ impl ForwardModel {
         DenseChainExport::from_regressor(&self.reg)
     }
 
+    /// The checkpoint header: kind, layout, config, training config, normalisation, shape.
+    fn header(&self) -> Header {
+        let config = serde_json::to_value(&self.config).expect("serialisable");
+        Header::new(ModelKind::ForwardModel, &self.layout, config, self.train.clone(), &self.reg)
+    }
+
     /// Writes a checkpoint (weights, config, layout, normalisation) atomically to `path`.
     pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
-        let header = Header::new(
-            ModelKind::ForwardModel,
-            &self.layout,
-            serde_json::to_value(&self.config).expect("serialisable"),
-            self.train.clone(),
-            &self.reg,
-        );
-        checkpoint::write(path.as_ref(), &header, &self.reg)
+        checkpoint::write(path.as_ref(), &self.header(), &self.reg)
     }
 
     /// Loads a checkpoint written by [`ForwardModel::save`] onto `device`.
@@ -206,14 +205,7 @@ impl ForwardModel {
     /// Writes the weights as SafeTensors with PyTorch's names and layout (`trunk.0.weight` of shape
     /// `[out, in]`, ...), plus the config and normalisation as JSON metadata; see the crate docs.
     pub fn export_safetensors(&self, path: impl AsRef<Path>) -> Result<()> {
-        let header = Header::new(
-            ModelKind::ForwardModel,
-            &self.layout,
-            serde_json::to_value(&self.config).expect("serialisable"),
-            self.train.clone(),
-            &self.reg,
-        );
-        checkpoint::export_safetensors(path.as_ref(), &header, &self.reg)
+        checkpoint::export_safetensors(path.as_ref(), &self.header(), &self.reg)
     }
 
     /// Every weight and bias in module order (for determinism checks and debugging).
