@@ -24,9 +24,44 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod atomic;
+pub mod seed;
+pub mod stats;
+
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeSet;
 use std::ops::Range;
+
+/// The names of the feature groups, as the thesis's forward-model heads: use these constants
+/// rather than string literals, so that a typo is a compile error, and look groups up with
+/// [`Layout::require_state`] / [`Layout::require_action`], which name a missing group.
+pub mod groups {
+    /// The arm's joint angles (state) or joint changes (action).
+    pub const JOINTS: &str = "joints";
+    /// The commanded joint change (a command group, not a model input).
+    pub const JOINTS_COMMANDED: &str = "joints_commanded";
+    /// The effector point's position.
+    pub const EFFECTOR_POSITION: &str = "effector_position";
+    /// The effector's orientation.
+    pub const EFFECTOR_ROTATION: &str = "effector_rotation";
+    /// The cube's position (experiment 2).
+    pub const OBJECT_POSITION: &str = "object_position";
+    /// The cube's orientation (experiment 2).
+    pub const OBJECT_ROTATION: &str = "object_rotation";
+    /// The cube's colour (experiment 2).
+    pub const OBJECT_COLOUR: &str = "object_colour";
+    /// The first cube's position (experiment 3).
+    pub const OBJECT1_POSITION: &str = "object1_position";
+    /// The first cube's orientation (experiment 3).
+    pub const OBJECT1_ROTATION: &str = "object1_rotation";
+    /// The second cube's position (experiment 3).
+    pub const OBJECT2_POSITION: &str = "object2_position";
+    /// The second cube's orientation (experiment 3).
+    pub const OBJECT2_ROTATION: &str = "object2_rotation";
+    /// The magnet's state (state) or switch (action).
+    pub const MAGNET: &str = "magnet";
+}
+use groups::*;
 
 /// What a feature measures; decides how errors are computed on it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -117,6 +152,16 @@ pub enum LayoutError {
     /// The JSON did not parse as a layout.
     #[error("layout JSON is malformed: {0}")]
     Json(String),
+    /// A group that was asked for is not in the layout.
+    #[error("the layout has no {part} group `{name}` (it has: {present})")]
+    MissingGroup {
+        /// `state` or `action`.
+        part: &'static str,
+        /// The group asked for.
+        name: String,
+        /// The groups it has, comma-separated.
+        present: String,
+    },
 }
 
 /// The full layout of one experiment's data: state groups (the model heads), action groups (what
@@ -139,7 +184,7 @@ pub const MAGNET_STATE_COLUMN: &str = "mgt";
 pub const MAGNET_ACTION_COLUMN: &str = "a_mgt";
 
 fn joints(n: usize) -> Group {
-    Group::indexed("joints", "theta_", n, FeatureKind::Joint, "rad")
+    Group::indexed(JOINTS, "theta_", n, FeatureKind::Joint, "rad")
 }
 fn position(name: &str, prefix: &str) -> Group {
     Group::suffixed(name, prefix, &["x", "y", "z"], FeatureKind::Position, "m")
@@ -148,26 +193,16 @@ fn rotation(name: &str, prefix: &str) -> Group {
     Group::suffixed(name, prefix, &["rx", "ry", "rz"], FeatureKind::Angle, "rad")
 }
 fn magnet_state() -> Group {
-    Group {
-        name: "magnet".into(),
-        columns: vec![MAGNET_STATE_COLUMN.into()],
-        kind: FeatureKind::Flag,
-        unit: "1".into(),
-    }
+    Group { name: MAGNET.into(), columns: vec![MAGNET_STATE_COLUMN.into()], kind: FeatureKind::Flag, unit: "1".into() }
 }
 fn joint_action(n: usize) -> Group {
-    Group::indexed("joints", "a_", n, FeatureKind::Joint, "rad")
+    Group::indexed(JOINTS, "a_", n, FeatureKind::Joint, "rad")
 }
 fn magnet_action() -> Group {
-    Group {
-        name: "magnet".into(),
-        columns: vec![MAGNET_ACTION_COLUMN.into()],
-        kind: FeatureKind::Flag,
-        unit: "1".into(),
-    }
+    Group { name: MAGNET.into(), columns: vec![MAGNET_ACTION_COLUMN.into()], kind: FeatureKind::Flag, unit: "1".into() }
 }
 fn joint_command(n: usize) -> Group {
-    Group::indexed("joints_commanded", "cmd_", n, FeatureKind::Joint, "rad")
+    Group::indexed(JOINTS_COMMANDED, "cmd_", n, FeatureKind::Joint, "rad")
 }
 
 impl Layout {
@@ -175,7 +210,7 @@ impl Layout {
     /// gripper, 8) and `effector_position` (3); actions a_0..a_7.
     pub fn experiment_1() -> Self {
         Layout {
-            state: vec![joints(8), position("effector_position", "ef_")],
+            state: vec![joints(8), position(EFFECTOR_POSITION, "ef_")],
             action: vec![joint_action(8)],
             command: vec![joint_command(8)],
         }
@@ -185,12 +220,12 @@ impl Layout {
     pub fn experiment_2() -> Self {
         Layout {
             state: vec![
-                position("object_position", "obj_"),
-                rotation("object_rotation", "obj_"),
-                Group::suffixed("object_colour", "obj_", &["r", "g", "b"], FeatureKind::Colour, "1"),
+                position(OBJECT_POSITION, "obj_"),
+                rotation(OBJECT_ROTATION, "obj_"),
+                Group::suffixed(OBJECT_COLOUR, "obj_", &["r", "g", "b"], FeatureKind::Colour, "1"),
                 joints(7),
-                position("effector_position", "ef_"),
-                rotation("effector_rotation", "ef_"),
+                position(EFFECTOR_POSITION, "ef_"),
+                rotation(EFFECTOR_ROTATION, "ef_"),
                 magnet_state(),
             ],
             action: vec![joint_action(7), magnet_action()],
@@ -202,13 +237,13 @@ impl Layout {
     pub fn experiment_3() -> Self {
         Layout {
             state: vec![
-                position("object1_position", "obj1_"),
-                rotation("object1_rotation", "obj1_"),
-                position("object2_position", "obj2_"),
-                rotation("object2_rotation", "obj2_"),
+                position(OBJECT1_POSITION, "obj1_"),
+                rotation(OBJECT1_ROTATION, "obj1_"),
+                position(OBJECT2_POSITION, "obj2_"),
+                rotation(OBJECT2_ROTATION, "obj2_"),
                 joints(7),
-                position("effector_position", "ef_"),
-                rotation("effector_rotation", "ef_"),
+                position(EFFECTOR_POSITION, "ef_"),
+                rotation(EFFECTOR_ROTATION, "ef_"),
                 magnet_state(),
             ],
             action: vec![joint_action(7), magnet_action()],
@@ -279,6 +314,17 @@ impl Layout {
         ranges(&self.action).find(|(g, _)| g.name == name).map(|(_, r)| r)
     }
 
+    /// The state group of that name with its index range, or an error naming it and the groups
+    /// the layout has.
+    pub fn require_state(&self, name: &str) -> Result<(&Group, Range<usize>), LayoutError> {
+        find(&self.state, name, "state")
+    }
+
+    /// The action group of that name with its index range, or an error naming it.
+    pub fn require_action(&self, name: &str) -> Result<(&Group, Range<usize>), LayoutError> {
+        find(&self.action, name, "action")
+    }
+
     /// Each state group with its index range in the flat state vector.
     pub fn state_groups(&self) -> impl Iterator<Item = (&Group, Range<usize>)> {
         ranges(&self.state)
@@ -306,7 +352,7 @@ impl Layout {
 
     /// Whether the layout has a magnet (a `magnet` state group).
     pub fn has_magnet(&self) -> bool {
-        self.group("magnet").is_some()
+        self.group(MAGNET).is_some()
     }
 
     /// The layout as compact JSON (the value stored under `causarm.layout`).
@@ -320,6 +366,14 @@ impl Layout {
         layout.validate()?;
         Ok(layout)
     }
+}
+
+fn find<'a>(groups: &'a [Group], name: &str, part: &'static str) -> Result<(&'a Group, Range<usize>), LayoutError> {
+    ranges(groups).find(|(g, _)| g.name == name).ok_or_else(|| LayoutError::MissingGroup {
+        part,
+        name: name.to_owned(),
+        present: groups.iter().map(|g| g.name.as_str()).collect::<Vec<_>>().join(", "),
+    })
 }
 
 fn ranges(groups: &[Group]) -> impl Iterator<Item = (&Group, Range<usize>)> {
@@ -352,6 +406,19 @@ pub fn feature_error(kind: FeatureKind, predicted: f64, target: f64) -> f64 {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn a_required_group_that_is_missing_is_named() {
+        let l = Layout::experiment_1();
+        assert_eq!(l.require_state(groups::EFFECTOR_POSITION).unwrap().1, 8..11);
+        assert_eq!(l.require_action(groups::JOINTS).unwrap().1, 0..8);
+        let e = l.require_state("efector_position").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "the layout has no state group `efector_position` (it has: joints, effector_position)"
+        );
+        assert!(l.require_action(groups::MAGNET).is_err());
+    }
+
     use super::*;
 
     #[test]
