@@ -28,10 +28,26 @@ const RULES: &[(&str, &[&str], &str)] = &[
     ("xtask", &["mujoco", "burn", "causarm-"], "xtask must build before MuJoCo is installed"),
 ];
 
+/// The host's target triple, from `rustc -vV`.
+fn host_triple() -> String {
+    let rustc = std::env::var("RUSTC").unwrap_or_else(|_| "rustc".into());
+    let out = Command::new(rustc).arg("-vV").output().expect("rustc runs");
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    text.lines()
+        .find_map(|l| l.strip_prefix("host: "))
+        .unwrap_or_else(|| panic!("`rustc -vV` names no host:\n{text}"))
+        .trim()
+        .to_owned()
+}
+
+/// The resolved dependency graph for this machine's platform, offline. Without
+/// `--filter-platform`, cargo resolves the lock file for every platform and wants crates a Linux
+/// build never downloads (e.g. Android's, through chrono): a machine whose cargo cache holds only
+/// what the build fetched would fail here.
 fn metadata() -> serde_json::Value {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let out = Command::new(cargo)
-        .args(["metadata", "--format-version", "1", "--offline"])
+        .args(["metadata", "--format-version", "1", "--offline", "--filter-platform", &host_triple()])
         .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
         .output()
         .expect("cargo metadata runs");
