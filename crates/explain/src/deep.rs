@@ -208,17 +208,7 @@ fn default_block(plan: &Plan) -> usize {
 impl<'a> DeepExplainer<'a> {
     /// Prepares DeepSHAP for `chain` with `background` (`B x n_inputs`, `B >= 1`) as the reference.
     pub fn new(chain: &'a DenseChain, background: &Matrix) -> Result<Self> {
-        if background.rows() == 0 {
-            return Err(ExplainError::EmptyBackground);
-        }
-        if background.cols() != chain.n_inputs() {
-            return Err(ExplainError::FeatureCountMismatch {
-                what: "background",
-                expected: chain.n_inputs(),
-                got: background.cols(),
-            });
-        }
-        background.check_finite("background")?;
+        crate::kernel::check_background(chain, background)?;
         let nb = background.rows();
         let d = chain.n_inputs();
         let mut bg_x = ColMajor::zeros(nb, d);

@@ -192,14 +192,12 @@ fn position(name: &str, prefix: &str) -> Group {
 fn rotation(name: &str, prefix: &str) -> Group {
     Group::suffixed(name, prefix, &["rx", "ry", "rz"], FeatureKind::Angle, "rad")
 }
-fn magnet_state() -> Group {
-    Group { name: MAGNET.into(), columns: vec![MAGNET_STATE_COLUMN.into()], kind: FeatureKind::Flag, unit: "1".into() }
+/// The magnet group: one flag column (`mgt` in the state, `a_mgt` in the action).
+fn magnet(column: &str) -> Group {
+    Group { name: MAGNET.into(), columns: vec![column.into()], kind: FeatureKind::Flag, unit: "1".into() }
 }
 fn joint_action(n: usize) -> Group {
     Group::indexed(JOINTS, "a_", n, FeatureKind::Joint, "rad")
-}
-fn magnet_action() -> Group {
-    Group { name: MAGNET.into(), columns: vec![MAGNET_ACTION_COLUMN.into()], kind: FeatureKind::Flag, unit: "1".into() }
 }
 fn joint_command(n: usize) -> Group {
     Group::indexed(JOINTS_COMMANDED, "cmd_", n, FeatureKind::Joint, "rad")
@@ -226,9 +224,9 @@ impl Layout {
                 joints(7),
                 position(EFFECTOR_POSITION, "ef_"),
                 rotation(EFFECTOR_ROTATION, "ef_"),
-                magnet_state(),
+                magnet(MAGNET_STATE_COLUMN),
             ],
-            action: vec![joint_action(7), magnet_action()],
+            action: vec![joint_action(7), magnet(MAGNET_ACTION_COLUMN)],
             command: vec![joint_command(7)],
         }
     }
@@ -244,9 +242,9 @@ impl Layout {
                 joints(7),
                 position(EFFECTOR_POSITION, "ef_"),
                 rotation(EFFECTOR_ROTATION, "ef_"),
-                magnet_state(),
+                magnet(MAGNET_STATE_COLUMN),
             ],
-            action: vec![joint_action(7), magnet_action()],
+            action: vec![joint_action(7), magnet(MAGNET_ACTION_COLUMN)],
             command: vec![joint_command(7)],
         }
     }
