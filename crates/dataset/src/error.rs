@@ -154,14 +154,31 @@ pub enum DatasetError {
         /// Why.
         reason: String,
     },
-    /// The manifest (or a shard) disagrees with the dataset: another run's metadata, a missing or
-    /// resized shard, a wrong content hash or row count.
+    /// The manifest (or a shard) disagrees with the dataset: another run's metadata or plan, a
+    /// shard's metadata or row count. (A shard whose bytes changed is [`DatasetError::ShardChanged`].)
     #[error("{}: {reason}", file.display())]
     Mismatch {
         /// The file.
         file: PathBuf,
         /// What disagrees.
         reason: String,
+    },
+    /// A shard the manifest lists is missing, or its size or SHA-256 differs from what the manifest
+    /// recorded when the shard was written: the file was damaged (a disk or copy fault, a bit flip)
+    /// or replaced after it was committed. It is refused before any of it is decoded, with how to
+    /// regenerate it.
+    #[error("{}: the shard differs from the manifest ({what}: expected {expected}, found {found}), so it was damaged or replaced after it was written and is not read. {regenerate}", file.display())]
+    ShardChanged {
+        /// The shard.
+        file: PathBuf,
+        /// What differs: `size` or `SHA-256`.
+        what: &'static str,
+        /// What the manifest recorded (`1234 bytes`, or the lower-case hex digest).
+        expected: String,
+        /// What the file has (`1230 bytes`, `no file`, or the digest).
+        found: String,
+        /// How to regenerate the shard (delete it and rerun the data generation that wrote it).
+        regenerate: String,
     },
     /// A caller's argument is out of range (fold counts and the like).
     #[error("invalid argument: {0}")]
@@ -190,7 +207,8 @@ impl DatasetError {
             | BadStep { file, .. }
             | BadEpisode { file, .. }
             | BadInput { file, .. }
-            | Mismatch { file, .. } => Some(file),
+            | Mismatch { file, .. }
+            | ShardChanged { file, .. } => Some(file),
             InvalidArgument(_) => None,
         }
     }

@@ -112,4 +112,25 @@ mod tests {
         assert_eq!(r.next(), 0xE220_A839_7B1D_CDAF);
         assert_eq!(r.next(), 0x6E78_9E6A_A1B9_65F4);
     }
+
+    #[test]
+    fn episode_folds_are_pinned() {
+        // The split of experiment runs must never change: these test sets were computed once
+        // (independently, in Python) and are fixed forever.
+        let tests = |n: u64, k: usize, seed: u64| -> Vec<Vec<u64>> {
+            let ids: Vec<u64> = (0..n).collect();
+            episode_folds(&ids, k, seed).unwrap().into_iter().map(|f| f.test).collect()
+        };
+        assert_eq!(tests(12, 3, 42), [vec![6, 7, 9, 10], vec![2, 3, 4, 11], vec![0, 1, 5, 8]]);
+        assert_eq!(
+            tests(50, 5, 7),
+            [
+                vec![11, 14, 16, 19, 23, 27, 29, 39, 40, 49],
+                vec![0, 2, 6, 9, 10, 15, 24, 25, 44, 48],
+                vec![7, 12, 13, 17, 20, 26, 28, 35, 36, 38],
+                vec![1, 3, 5, 8, 21, 22, 32, 33, 42, 47],
+                vec![4, 18, 30, 31, 34, 37, 41, 43, 45, 46],
+            ]
+        );
+    }
 }

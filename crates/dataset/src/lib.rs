@@ -15,7 +15,9 @@
 //!   to f32 for the models.
 //! * Each file's key-value metadata holds the layout as JSON under `causarm.layout`, and
 //!   `causarm.experiment`, `causarm.robot`, `causarm.routine`, `causarm.seed`, `causarm.config`,
-//!   `causarm.version` ([`DatasetMeta`]).
+//!   `causarm.version` ([`DatasetMeta`]). The Arrow schema the writer embeds in the footer
+//!   (`ARROW:schema`) carries the same keys as its schema metadata, which is where
+//!   `pyarrow.parquet.read_table(f).schema.metadata` and pandas' `df.attrs` look.
 //! * Shard `i` (`shard-0000i.parquet`) covers the episodes `[i * per_shard, (i + 1) * per_shard)`
 //!   ([`ShardPlan`]). Each is written as `.tmp`, synced and renamed; `manifest.json` ([`Manifest`])
 //!   lists the complete shards with their episode ranges, row counts and SHA-256, and is itself
@@ -25,7 +27,9 @@
 //!
 //! # Main types
 //! * [`DatasetWriter`] and [`ShardWriter`]: write shards from whole episodes, resume a run.
-//! * [`Dataset`]: a directory opened through its manifest; [`ShardReader`]: one checked file.
+//! * [`Dataset`]: a directory opened through its manifest, every shard checked against the size
+//!   and SHA-256 the manifest lists before anything is read ([`Dataset::open`]; a damaged shard is
+//!   refused naming the file and how to regenerate it); [`ShardReader`]: one checked file.
 //!   Both stream in constant memory ([`RowBlock`]s, [`Episodes`], [`TransitionBatches`]) and have
 //!   load-all conveniences.
 //! * Views: [`Transitions`] (`s(t)`, `a(t)`, `s(t+1)` as dense f32 [`Matrix`]es, sliceable by

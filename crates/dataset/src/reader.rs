@@ -399,6 +399,13 @@ impl Iterator for ShardReader {
 
 /// A dataset directory opened for reading through its manifest: only shards the manifest lists
 /// (complete ones) are read, in index order.
+///
+/// [`Dataset::open`] checks every listed shard's size and SHA-256 against the manifest before it
+/// returns, so every read through the handle ([`Dataset::transitions`], [`Dataset::trajectories`],
+/// [`Dataset::blocks`], ...) reads the bytes that were written, or fails up front naming the damaged
+/// file and how to regenerate it ([`DatasetError::ShardChanged`]); the row checks of
+/// [`ShardReader`] then apply as the data are decoded. [`Dataset::open_unverified`] skips the
+/// hashing, for a quick look at a large dataset.
 #[derive(Debug, Clone)]
 pub struct Dataset {
     dir: PathBuf,
@@ -406,25 +413,66 @@ pub struct Dataset {
 }
 
 impl Dataset {
-    /// Opens `dir`: reads `manifest.json` and checks each listed shard exists with the listed size.
+    /// Opens `dir`: reads `manifest.json` and checks that each listed shard exists with the listed
+    /// size and SHA-256. That is one sequential read of every shard at ~1.3 GB/s (SHA-NI): 7.7 ms
+    /// for experiment 1's quick data (10 MB), a quarter of decoding it and nothing next to training
+    /// on it (`examples/verify_cost.rs`). A shard that fails is refused with
+    /// [`DatasetError::ShardChanged`].
     pub fn open(dir: impl AsRef<Path>) -> Result<Self> {
+        let ds = Dataset::open_unverified(dir)?;
+        ds.check_shards(true)?;
+        Ok(ds)
+    }
+
+    /// Opens `dir` checking only that each listed shard exists with the listed size, not its hash:
+    /// a damaged shard of the right size is then read as it is, and the row checks (finite values,
+    /// steps, episodes) are all that stand between it and a model. For quick looks, not for stages.
+    pub fn open_unverified(dir: impl AsRef<Path>) -> Result<Self> {
         let dir = dir.as_ref().to_owned();
         let manifest = Manifest::load(&dir)?;
-        for s in &manifest.shards {
-            let path = dir.join(&s.file);
-            let len = std::fs::metadata(&path).map_err(|e| DatasetError::io(&path, e))?.len();
-            if len != s.bytes {
-                return Err(DatasetError::Mismatch {
-                    file: path,
-                    reason: format!("the file has {len} bytes, the manifest says {} (truncated or replaced?)", s.bytes),
-                });
-            }
-        }
         let ds = Dataset { dir, manifest };
+        ds.check_shards(false)?;
         if !ds.is_complete() {
             tracing::warn!(dir = %ds.dir.display(), complete = ds.manifest.shards.len(), shards = ds.plan().num_shards(), "dataset is incomplete");
         }
         Ok(ds)
+    }
+
+    /// Checks again that every listed shard has the listed size and SHA-256, as
+    /// [`Dataset::open`] did (for a handle held while files may have changed).
+    pub fn verify_shards(&self) -> Result<()> {
+        self.check_shards(true)
+    }
+
+    /// Checks each listed shard's size, and with `hash` its SHA-256, against the manifest.
+    fn check_shards(&self, hash: bool) -> Result<()> {
+        for s in self.shards() {
+            let path = self.shard_path(s);
+            let changed = |what, expected: String, found: String| DatasetError::ShardChanged {
+                regenerate: regenerate_hint(&self.dir, &path, self.meta()),
+                file: path.clone(),
+                what,
+                expected,
+                found,
+            };
+            let len = match std::fs::metadata(&path) {
+                Ok(m) => m.len(),
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                    return Err(changed("size", format!("{} bytes", s.bytes), "no file".into()));
+                }
+                Err(e) => return Err(DatasetError::io(&path, e)),
+            };
+            if len != s.bytes {
+                return Err(changed("size", format!("{} bytes", s.bytes), format!("{len} bytes")));
+            }
+            if hash {
+                let found = sha256_file(&path)?;
+                if found != s.sha256 {
+                    return Err(changed("SHA-256", s.sha256.clone(), found));
+                }
+            }
+        }
+        Ok(())
     }
 
     /// The directory.
@@ -527,18 +575,10 @@ impl Dataset {
         Ok(acc.finish(layout, std_floor))
     }
 
-    /// Checks every shard's SHA-256 against the manifest, then reads every row through the checks.
+    /// The full check: every shard's size and SHA-256 against the manifest
+    /// ([`Dataset::verify_shards`]), then every row through the reader's checks.
     pub fn verify(&self) -> Result<()> {
-        for s in self.shards() {
-            let path = self.shard_path(s);
-            let found = sha256_file(&path)?;
-            if found != s.sha256 {
-                return Err(DatasetError::Mismatch {
-                    file: path,
-                    reason: format!("SHA-256 is {found}, the manifest says {}", s.sha256),
-                });
-            }
-        }
+        self.verify_shards()?;
         for block in self.blocks() {
             block?;
         }
@@ -746,6 +786,32 @@ impl<B: Iterator<Item = Result<RowBlock>>> Iterator for Episodes<B> {
             }
         }
     }
+}
+
+/// How to regenerate a damaged shard `file` of the dataset in `dir`. A data generator resumes by
+/// keeping the shards the manifest lists with the right size and writing the others, to the same
+/// bytes (`DatasetWriter::open`), so deleting the shard and rerunning is enough. An experiment's
+/// main data (`data/`) is written by its datagen stage, which every stage runs first; other
+/// directories (e.g. `data-mental/`) by a later stage of the same experiment.
+fn regenerate_hint(dir: &Path, file: &Path, meta: &DatasetMeta) -> String {
+    let experiment =
+        meta.experiment.strip_prefix("experiment_").filter(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()));
+    let rerun = match experiment {
+        Some(n) if dir.file_name().is_some_and(|d| d == "data") => {
+            format!(
+                "rerun the experiment's datagen stage (`cargo xtask experiment-{n} --stage datagen`, with the run's --preset, --seed and --out)"
+            )
+        }
+        Some(n) => format!(
+            "rerun the experiment stage that wrote this directory (`cargo xtask experiment-{n}`, with the run's --preset, --seed and --out)"
+        ),
+        None => "rerun the data generation that wrote it".to_owned(),
+    };
+    format!(
+        "To regenerate it, delete {} (or the whole directory {}) and {rerun}: data generation keeps the intact shards and rewrites the missing ones, to the same bytes.",
+        file.display(),
+        dir.display()
+    )
 }
 
 /// Whether `dir` holds a dataset (has a manifest).

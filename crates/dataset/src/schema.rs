@@ -6,6 +6,7 @@ use causarm_layout::{FeatureKind, Layout};
 use parquet::basic::{Compression, Encoding, ZstdLevel};
 use parquet::file::properties::{DEFAULT_CREATED_BY, EnabledStatistics, WriterProperties, WriterVersion};
 use parquet::schema::types::ColumnPath;
+use std::collections::BTreeMap;
 use std::sync::Arc;
 
 /// Name of the episode id column (UInt64).
@@ -53,12 +54,19 @@ pub(crate) fn data_type(role: Role) -> DataType {
 
 /// The Arrow schema of a shard. Actions and commands are nullable: they are null on an episode's
 /// last row, which has a state but no action taken from it.
-pub(crate) fn arrow_schema(layout: &Layout) -> Arc<Schema> {
-    let fields: Vec<Field> = columns(layout)
+///
+/// The schema's metadata holds the same `causarm.*` keys as the file's key-value metadata: the
+/// Parquet writer embeds the Arrow schema in the footer (`ARROW:schema`), and readers that show a
+/// table's schema metadata (`pyarrow.parquet.read_table(f).schema.metadata`, pandas' `df.attrs`)
+/// take it from there. Arrow keeps metadata sorted by key, so the encoding is deterministic.
+pub(crate) fn arrow_schema(meta: &DatasetMeta) -> Arc<Schema> {
+    let fields: Vec<Field> = columns(&meta.layout)
         .into_iter()
         .map(|(name, role)| Field::new(name, data_type(role), matches!(role, Role::Action | Role::Command)))
         .collect();
-    Arc::new(Schema::new(fields))
+    let metadata: BTreeMap<String, String> =
+        meta.to_key_values().into_iter().map(|kv| (kv.key, kv.value.unwrap_or_default())).collect();
+    Arc::new(Schema::new_with_metadata(fields, metadata))
 }
 
 /// The writer settings: every one fixed here, none defaulted from the environment, so equal input

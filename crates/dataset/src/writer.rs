@@ -208,7 +208,7 @@ impl ShardWriter {
         meta.validate(&path)?;
         let tmp = tmp_path(&path);
         let file = File::create(&tmp).map_err(|e| DatasetError::io(&tmp, e))?;
-        let schema = arrow_schema(&meta.layout);
+        let schema = arrow_schema(meta);
         let writer = ArrowWriter::try_new(HashingWriter::new(file), schema.clone(), Some(writer_properties(meta)))
             .map_err(|e| DatasetError::io(&tmp, std::io::Error::other(e)))?;
         let l = &meta.layout;

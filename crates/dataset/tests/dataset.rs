@@ -177,13 +177,16 @@ fn truncated_and_corrupt_files_are_rejected() {
     let msg = err.to_string();
     assert!(msg.contains("shard-00000.parquet") && msg.contains("truncated or corrupt"), "{msg}");
     let err = Dataset::open(tmp.path()).unwrap_err();
-    assert!(err.to_string().contains("the manifest says"), "{err}");
+    assert!(matches!(err, DatasetError::ShardChanged { what: "size", .. }), "{err}");
 
-    // Same size, damaged content: the manifest's hash catches it.
+    // Same size, damaged content: the manifest's hash catches it, on opening and in `verify`
+    // (tests/verify.rs has the details).
     let mut flipped = bytes.clone();
     flipped[bytes.len() / 2] ^= 0xff;
     std::fs::write(&path, &flipped).unwrap();
-    let err = Dataset::open(tmp.path()).unwrap().verify().unwrap_err();
+    let err = Dataset::open(tmp.path()).unwrap_err();
+    assert!(err.to_string().contains("SHA-256"), "{err}");
+    let err = Dataset::open_unverified(tmp.path()).unwrap().verify().unwrap_err();
     assert!(err.to_string().contains("SHA-256"), "{err}");
 
     // Not Parquet at all.
