@@ -249,5 +249,12 @@ impl DatasetError {
     }
 }
 
+impl From<causarm_layout::atomic::WriteError> for DatasetError {
+    /// An atomic write that failed, as the I/O error of the file it names.
+    fn from(e: causarm_layout::atomic::WriteError) -> Self {
+        DatasetError::Io { file: e.path, source: e.source }
+    }
+}
+
 /// Shorthand for this crate's results.
 pub type Result<T, E = DatasetError> = std::result::Result<T, E>;

@@ -3,6 +3,7 @@
 //! training.
 
 use crate::error::{DatasetError, Result};
+use causarm_layout::seed::SplitMix64;
 
 /// One fold of a k-fold split, as sorted transition indices (into a [`crate::Transitions`]).
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -26,8 +27,9 @@ pub struct EpisodeFold {
     pub test: Vec<u64>,
 }
 
-/// Splits episodes into `k` folds: the distinct ids are shuffled with `seed` (SplitMix64 and
-/// Fisher-Yates, so the split depends on nothing but the ids and the seed), then cut into `k`
+/// Splits episodes into `k` folds: the distinct ids are shuffled with `seed` (SplitMix64 from
+/// [`causarm_layout::seed`], fixed forever, and Fisher-Yates, so the split depends on nothing but
+/// the ids and the seed), then cut into `k`
 /// groups whose sizes differ by at most one. Each episode is tested in exactly one fold.
 pub fn episode_folds(episodes: &[u64], k: usize, seed: u64) -> Result<Vec<EpisodeFold>> {
     let mut ids = episodes.to_vec();
@@ -39,9 +41,9 @@ pub fn episode_folds(episodes: &[u64], k: usize, seed: u64) -> Result<Vec<Episod
             ids.len()
         )));
     }
-    let mut rng = SplitMix64(seed);
+    let mut rng = SplitMix64::new(seed);
     for i in (1..ids.len()).rev() {
-        let j = (rng.next() % (i as u64 + 1)) as usize;
+        let j = (rng.next_u64() % (i as u64 + 1)) as usize;
         ids.swap(i, j);
     }
     let n = ids.len();
@@ -88,30 +90,9 @@ pub fn block_folds(n: usize, k: usize, gap: usize) -> Result<Vec<Fold>> {
         .collect())
 }
 
-/// SplitMix64: tiny, well-mixed, and fixed forever, so folds do not change with a dependency.
-struct SplitMix64(u64);
-
-impl SplitMix64 {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn splitmix_matches_reference_values() {
-        // First outputs for seed 0 from the reference implementation (Vigna).
-        let mut r = SplitMix64(0);
-        assert_eq!(r.next(), 0xE220_A839_7B1D_CDAF);
-        assert_eq!(r.next(), 0x6E78_9E6A_A1B9_65F4);
-    }
 
     #[test]
     fn episode_folds_are_pinned() {

@@ -1,20 +1,22 @@
-//! The manifest (`manifest.json`): which shards are complete, and the atomic-write helpers.
+//! The manifest (`manifest.json`): which shards are complete, and the hashing of shards.
 
 use crate::error::{DatasetError, Result};
 use crate::meta::DatasetMeta;
+use causarm_layout::atomic::write_atomic;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::fs::{self, File};
 use std::io::{Read, Write};
 use std::ops::Range;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// File name of the manifest inside a dataset directory.
 pub const MANIFEST_FILE: &str = "manifest.json";
 /// Value of the manifest's `format` field.
 pub const MANIFEST_FORMAT: &str = "causarm-dataset/1";
 /// Suffix of files being written; such files are never part of a dataset and are removed when a
-/// writer opens the directory.
+/// writer opens the directory. It is the suffix [`causarm_layout::atomic`] gives its temporary
+/// files, through which every file here is written.
 pub const TMP_SUFFIX: &str = ".tmp";
 
 /// How a run's episodes are cut into shards: shard `i` covers episodes
@@ -152,41 +154,8 @@ impl Manifest {
     pub(crate) fn store(&self, dir: &Path) -> Result<()> {
         let mut text = serde_json::to_string_pretty(self).expect("a manifest always serialises");
         text.push('\n');
-        write_atomically(&dir.join(MANIFEST_FILE), text.as_bytes())
+        Ok(write_atomic(dir.join(MANIFEST_FILE), text)?)
     }
-}
-
-/// The temporary name a file is written under before its rename.
-pub(crate) fn tmp_path(path: &Path) -> PathBuf {
-    let mut name = path.file_name().expect("a file path").to_os_string();
-    name.push(TMP_SUFFIX);
-    path.with_file_name(name)
-}
-
-/// Writes `bytes` to `path` through `path.tmp`, fsync, rename, fsync of the directory: a crash
-/// leaves either the old file or the new one, never a mix.
-pub(crate) fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = tmp_path(path);
-    let mut f = File::create(&tmp).map_err(|e| DatasetError::io(&tmp, e))?;
-    f.write_all(bytes).and_then(|_| f.sync_all()).map_err(|e| DatasetError::io(&tmp, e))?;
-    drop(f);
-    commit_rename(&tmp, path)
-}
-
-/// Renames a synced temporary file into place and syncs the directory, so the rename itself
-/// survives a power cut.
-pub(crate) fn commit_rename(tmp: &Path, path: &Path) -> Result<()> {
-    fs::rename(tmp, path).map_err(|e| DatasetError::io(path, e))?;
-    sync_dir(path.parent().unwrap_or(Path::new(".")))
-}
-
-fn sync_dir(dir: &Path) -> Result<()> {
-    // Directories cannot be opened for syncing on every platform; where they can't, the rename is
-    // as durable as the platform makes it.
-    if let Ok(d) = File::open(dir) {
-        let _ = d.sync_all();
-    }
-    Ok(())
 }
 
 /// A `Write` that hashes and counts what passes through it, so a shard's hash costs no second read.

@@ -2,8 +2,7 @@
 
 use crate::error::{DatasetError, Result};
 use crate::manifest::{
-    HashingWriter, MANIFEST_FILE, MANIFEST_FORMAT, Manifest, ShardInfo, ShardPlan, TMP_SUFFIX, commit_rename,
-    shard_file_name, tmp_path,
+    HashingWriter, MANIFEST_FILE, MANIFEST_FORMAT, Manifest, ShardInfo, ShardPlan, TMP_SUFFIX, shard_file_name,
 };
 use crate::meta::DatasetMeta;
 use crate::reader::Dataset;
@@ -12,6 +11,7 @@ use crate::views::Episode;
 use arrow_array::{ArrayRef, Float64Array, RecordBatch, UInt32Array, UInt64Array};
 use arrow_buffer::{BooleanBuffer, NullBuffer, ScalarBuffer};
 use arrow_schema::SchemaRef;
+use causarm_layout::atomic::{commit_rename, tmp_path};
 use parquet::arrow::ArrowWriter;
 use std::fs::{self, File};
 use std::ops::Range;
@@ -362,6 +362,8 @@ impl ShardWriter {
         let (file, sha256, bytes) = hashing.finish();
         file.sync_all().map_err(|e| DatasetError::io(&tmp, e))?;
         drop(file);
+        // The Arrow writer owns the temporary file, so the shared helper's rename step is used
+        // directly: the file is synced above, then renamed and the directory synced.
         commit_rename(&tmp, &self.path)?;
         let planned = self.episodes.end - self.episodes.start;
         if self.episode_count < planned {

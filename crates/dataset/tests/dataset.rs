@@ -96,13 +96,20 @@ fn killed_run_resumes_to_the_same_bytes() {
         s.push(&eps[4]).unwrap();
         s.push(&eps[5]).unwrap();
         s.finish().unwrap();
-        // ... and in the middle of shard 3 and of a manifest update.
-        std::fs::write(run.path().join("shard-00003.parquet.tmp"), b"PAR1 half a shard").unwrap();
-        std::fs::write(run.path().join("manifest.json.tmp"), b"{\"format\":").unwrap();
+        // ... and in the middle of shard 3 and of a manifest update, which go through the shared
+        // atomic-write helper's temporary names.
+        let tmp_of = |name: &str| causarm_layout::atomic::tmp_path(&run.path().join(name));
+        assert_eq!(tmp_of("shard-00003.parquet"), run.path().join(format!("shard-00003.parquet{TMP_SUFFIX}")));
+        assert_eq!(tmp_of(MANIFEST_FILE), run.path().join(format!("{MANIFEST_FILE}{TMP_SUFFIX}")));
+        std::fs::write(tmp_of("shard-00003.parquet"), b"PAR1 half a shard").unwrap();
+        std::fs::write(tmp_of(MANIFEST_FILE), b"{\"format\":").unwrap();
+        std::fs::write(run.path().join("notes.tmp"), b"not ours").unwrap();
     }
     let w = DatasetWriter::open(run.path(), meta(layout.clone()), plan).unwrap();
     assert!(!run.path().join("shard-00003.parquet.tmp").exists(), "stale .tmp removed on open");
     assert!(!run.path().join("manifest.json.tmp").exists());
+    assert!(run.path().join("notes.tmp").exists(), "other files are left alone");
+    std::fs::remove_file(run.path().join("notes.tmp")).unwrap();
     assert!(w.is_complete(1) && !w.is_complete(2));
     assert_eq!(w.pending_shards(), [2, 3, 4]);
     // A reader meanwhile sees only the complete shards.
