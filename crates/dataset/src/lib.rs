@@ -17,7 +17,7 @@
 //!   `causarm.experiment`, `causarm.robot`, `causarm.routine`, `causarm.seed`, `causarm.config`,
 //!   `causarm.version` ([`DatasetMeta`]). The Arrow schema the writer embeds in the footer
 //!   (`ARROW:schema`) carries the same keys as its schema metadata, which is where
-//!   `pyarrow.parquet.read_table(f).schema.metadata` and pandas' `df.attrs` look.
+//!   `pyarrow.parquet.read_table(f).schema.metadata` looks (it does not show the key-value list).
 //! * Shard `i` (`shard-0000i.parquet`) covers the episodes `[i * per_shard, (i + 1) * per_shard)`
 //!   ([`ShardPlan`]). Each is written as `.tmp`, synced and renamed; `manifest.json` ([`Manifest`])
 //!   lists the complete shards with their episode ranges, row counts and SHA-256, and is itself

@@ -56,9 +56,9 @@ pub(crate) fn data_type(role: Role) -> DataType {
 /// last row, which has a state but no action taken from it.
 ///
 /// The schema's metadata holds the same `causarm.*` keys as the file's key-value metadata: the
-/// Parquet writer embeds the Arrow schema in the footer (`ARROW:schema`), and readers that show a
-/// table's schema metadata (`pyarrow.parquet.read_table(f).schema.metadata`, pandas' `df.attrs`)
-/// take it from there. Arrow keeps metadata sorted by key, so the encoding is deterministic.
+/// Parquet writer embeds the Arrow schema in the footer (`ARROW:schema`), and pyarrow shows a
+/// table's schema metadata (`pyarrow.parquet.read_table(f).schema.metadata`) from there only, not
+/// from the key-value list. Arrow keeps metadata sorted by key, so the encoding is deterministic.
 pub(crate) fn arrow_schema(meta: &DatasetMeta) -> Arc<Schema> {
     let fields: Vec<Field> = columns(&meta.layout)
         .into_iter()
