@@ -94,7 +94,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let m = imodel.evaluate(&te)?;
         println!(
             "IM trained in {wall:.1} s; test MAE of a(t): {:.3e} rad (thesis: monolithic 1.2e-2 rad)",
-            m.mae("joints")
+            m.try_mae(causarm_layout::groups::JOINTS)?
         );
     }
     println!("total wall time {:.1} s", started.elapsed().as_secs_f64());

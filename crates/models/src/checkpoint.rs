@@ -1,25 +1,33 @@
 //! Checkpoints: one self-describing file per model, written atomically.
 //!
-//! Format (version 1): the 8 bytes `CAUSARM1`, a little-endian `u64` header length, the header as
-//! JSON ([`Header`]: model kind, crate version, layout, config, training config, normalisation and
-//! the network's shape), then the weights as a burnpack buffer (Burn's own format, from
-//! `ModuleRecord::into_bytes`). The file is written as `<path>.tmp`, synced, and renamed over
-//! `<path>`, so a reader never sees a partial checkpoint.
+//! Format (version 2): the 8 bytes `CAUSARM1`, a little-endian `u64` header length, the header as
+//! JSON ([`Header`]: model kind, crate version, layout, config, training config, the regressor's
+//! normalisation and heads, and the network: `{"kind": "dense", ...}` with its shape), then the
+//! weights as a burnpack buffer (Burn's own format, from `ModuleRecord::into_bytes`). The file is
+//! written through [`causarm_layout::atomic`] (a synced temporary file renamed over the target,
+//! then the directory synced), so a reader never sees a partial checkpoint.
+//!
+//! A reader names what it expected and what it found: another model kind
+//! ([`ModelError::WrongKind`]), another network kind ([`ModelError::WrongNetwork`]), another
+//! format version, another layout ([`ModelError::LayoutMismatch`], from `load_for`).
 
 use crate::config::TrainConfig;
 use crate::error::{ModelError, Result, io};
-use crate::regressor::{Regressor, RegressorMeta};
+use crate::regressor::RegressorMeta;
 use burn::module::Module;
 use burn::store::ModuleRecord;
-use burn::tensor::{Bytes, Device};
+use burn::tensor::Bytes;
 use causarm_layout::Layout;
+use causarm_layout::atomic::{AtomicFile, WriteError};
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 const MAGIC: &[u8; 8] = b"CAUSARM1";
-/// The checkpoint format version this crate writes and reads.
-pub const CHECKPOINT_FORMAT: u32 = 1;
+/// The checkpoint format version this crate writes and reads (2: the header names its network's
+/// kind).
+pub const CHECKPOINT_FORMAT: u32 = 2;
 
 /// What a checkpoint holds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -32,7 +40,8 @@ pub enum ModelKind {
 }
 
 impl ModelKind {
-    fn name(self) -> &'static str {
+    /// The kind as checkpoints spell it.
+    pub fn name(self) -> &'static str {
         match self {
             ModelKind::ForwardModel => "forward_model",
             ModelKind::InverseModel => "inverse_model",
@@ -40,8 +49,56 @@ impl ModelKind {
     }
 }
 
+/// The family of network a checkpoint's weights belong to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NetworkKind {
+    /// A trunk of dense layers and dense heads (the forward and inverse models).
+    Dense,
+    /// Stacked recurrent layers with time-distributed heads (the trajectory model, to come; no
+    /// model of this crate writes it yet).
+    Recurrent,
+}
+
+impl NetworkKind {
+    /// The kind as checkpoints spell it.
+    pub fn name(self) -> &'static str {
+        match self {
+            NetworkKind::Dense => "dense",
+            NetworkKind::Recurrent => "recurrent",
+        }
+    }
+}
+
+/// The header's `network`: its kind, and the shape that kind needs (flattened beside it).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub(crate) struct NetworkHeader {
+    pub(crate) kind: NetworkKind,
+    #[serde(flatten)]
+    pub(crate) shape: serde_json::Map<String, serde_json::Value>,
+}
+
+impl NetworkHeader {
+    /// `{"kind": kind, ..shape}`; `shape` must serialise to a JSON object.
+    pub(crate) fn new(kind: NetworkKind, shape: &impl Serialize) -> Self {
+        match serde_json::to_value(shape).expect("a network shape serialises") {
+            serde_json::Value::Object(shape) => NetworkHeader { kind, shape },
+            other => unreachable!("a network shape is a JSON object, not {other}"),
+        }
+    }
+
+    /// The shape, read as the type its kind uses.
+    pub(crate) fn shape<T: DeserializeOwned>(&self, path: &Path) -> Result<T> {
+        serde_json::from_value(serde_json::Value::Object(self.shape.clone())).map_err(|e| ModelError::BadCheckpoint {
+            path: path.to_owned(),
+            reason: format!("{} network: {e}", self.kind.name()),
+        })
+    }
+}
+
 /// The JSON header of a checkpoint.
 #[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub(crate) struct Header {
     pub(crate) format: u32,
     pub(crate) kind: ModelKind,
@@ -51,67 +108,35 @@ pub(crate) struct Header {
     pub(crate) config: serde_json::Value,
     pub(crate) train: Option<TrainConfig>,
     pub(crate) regressor: RegressorMeta,
+    pub(crate) network: NetworkHeader,
 }
 
-impl Header {
-    pub(crate) fn new(
-        kind: ModelKind,
-        layout: &Layout,
-        config: serde_json::Value,
-        train: Option<TrainConfig>,
-        reg: &Regressor,
-    ) -> Self {
-        Header {
-            format: CHECKPOINT_FORMAT,
-            kind,
-            crate_version: env!("CARGO_PKG_VERSION").to_owned(),
-            layout: layout.clone(),
-            config,
-            train,
-            regressor: reg.meta.clone(),
-        }
-    }
+fn written(e: WriteError) -> ModelError {
+    ModelError::Io { path: e.path, source: e.source }
 }
 
-fn tmp_path(path: &Path) -> PathBuf {
-    let mut name = path.file_name().map(|n| n.to_os_string()).unwrap_or_default();
-    name.push(".tmp");
-    path.with_file_name(name)
-}
-
-/// Writes `bytes` to `path` through a synced temporary file and a rename.
-pub(crate) fn write_atomic(path: &Path, write: impl FnOnce(&mut std::fs::File) -> std::io::Result<()>) -> Result<()> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(io(dir))?;
-    }
-    let tmp = tmp_path(path);
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        write(&mut f)?;
-        f.sync_all()
-    })();
-    if let Err(e) = result {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(io(&tmp)(e));
-    }
-    std::fs::rename(&tmp, path).map_err(io(path))?;
-    Ok(())
-}
-
-pub(crate) fn write(path: &Path, header: &Header, reg: &Regressor) -> Result<()> {
+/// Writes the checkpoint of `net` to `path` atomically.
+pub(crate) fn write(path: &Path, header: &Header, net: &impl Module) -> Result<()> {
     let json = serde_json::to_vec(header).expect("a header always serialises");
-    let weights = reg.net.clone().into_record().into_bytes().map_err(|e| ModelError::Weights(format!("{e:?}")))?;
-    write_atomic(path, |f| {
+    let weights = net.clone().into_record().into_bytes().map_err(|e| ModelError::Weights(format!("{e:?}")))?;
+    let mut f = AtomicFile::create(path).map_err(written)?;
+    let tmp = causarm_layout::atomic::tmp_path(path);
+    (|| {
+        let f = f.file();
         f.write_all(MAGIC)?;
         f.write_all(&(json.len() as u64).to_le_bytes())?;
         f.write_all(&json)?;
         f.write_all(&weights)
-    })?;
+    })()
+    .map_err(io(tmp))?;
+    f.commit().map_err(written)?;
     tracing::info!(path = %path.display(), kind = header.kind.name(), "checkpoint written");
     Ok(())
 }
 
-pub(crate) fn read(path: &Path, expected: ModelKind, device: &Device) -> Result<(Header, Regressor)> {
+/// Reads the checkpoint at `path`, checking that it holds a model of kind `expected` whose network
+/// is of kind `network`; returns its header and its weights (see [`load_weights`]).
+pub(crate) fn read(path: &Path, expected: ModelKind, network: NetworkKind) -> Result<(Header, Bytes)> {
     let bad = |reason: String| ModelError::BadCheckpoint { path: path.to_owned(), reason };
     let bytes = std::fs::read(path).map_err(io(path))?;
     if bytes.len() < 16 || &bytes[..8] != MAGIC {
@@ -121,10 +146,19 @@ pub(crate) fn read(path: &Path, expected: ModelKind, device: &Device) -> Result<
     let json = bytes
         .get(16..16usize.saturating_add(len))
         .ok_or_else(|| bad(format!("the header claims {len} bytes; the file is shorter")))?;
-    let header: Header = serde_json::from_slice(json).map_err(|e| bad(format!("header: {e}")))?;
-    if header.format != CHECKPOINT_FORMAT {
-        return Err(bad(format!("format {} (this crate reads {CHECKPOINT_FORMAT})", header.format)));
+    // The format first: a header of another version need not parse as this one.
+    #[derive(Deserialize)]
+    struct Version {
+        format: u32,
     }
+    let version: Version = serde_json::from_slice(json).map_err(|e| bad(format!("header: {e}")))?;
+    if version.format != CHECKPOINT_FORMAT {
+        return Err(bad(format!(
+            "format {} (this crate reads format {CHECKPOINT_FORMAT}: retrain or re-save the model)",
+            version.format
+        )));
+    }
+    let header: Header = serde_json::from_slice(json).map_err(|e| bad(format!("header: {e}")))?;
     if header.kind != expected {
         return Err(ModelError::WrongKind {
             path: path.to_owned(),
@@ -132,22 +166,26 @@ pub(crate) fn read(path: &Path, expected: ModelKind, device: &Device) -> Result<
             found: header.kind.name().into(),
         });
     }
+    if header.network.kind != network {
+        return Err(ModelError::WrongNetwork {
+            path: path.to_owned(),
+            expected: network.name().into(),
+            found: header.network.kind.name().into(),
+        });
+    }
     header.layout.validate().map_err(|e| bad(format!("layout: {e}")))?;
     let weights = Bytes::from_bytes_vec(bytes[16 + len..].to_vec());
-    let record = ModuleRecord::from_bytes(weights).map_err(|e| bad(format!("weights: {e:?}")))?;
-    let net = header
-        .regressor
-        .shape()
-        .zeros(device)
-        .try_load_record(record)
-        .map_err(|e| bad(format!("weights do not fit the network: {e:?}")))?;
-    let reg = Regressor::from_parts(header.regressor.clone(), net, device.clone());
-    tracing::info!(path = %path.display(), kind = header.kind.name(), "checkpoint loaded");
-    Ok((header, reg))
+    tracing::info!(path = %path.display(), kind = header.kind.name(), "checkpoint read");
+    Ok((header, weights))
 }
 
-/// SafeTensors with PyTorch's names and `[out, in]` weights (burn-store's `BurnToPyTorchAdapter`),
-/// the header JSON under the metadata key `causarm.header`.
+/// Loads `weights` (from [`read`]) into `empty`, a module of the checkpoint's shape.
+pub(crate) fn load_weights<M: Module>(path: &Path, empty: M, weights: Bytes) -> Result<M> {
+    let bad = |reason: String| ModelError::BadCheckpoint { path: path.to_owned(), reason };
+    let record = ModuleRecord::from_bytes(weights).map_err(|e| bad(format!("weights: {e:?}")))?;
+    empty.try_load_record(record).map_err(|e| bad(format!("weights do not fit the network: {e:?}")))
+}
+
 /// The same safetensors file with its JSON header's keys sorted (burn-store writes them in hash
 /// order, so the same weights would give other bytes each time) and padded with spaces to a
 /// multiple of 8 bytes, as the format recommends. Tensor offsets count from the end of the
@@ -178,15 +216,17 @@ fn canonical_safetensors(bytes: &[u8]) -> Result<Vec<u8>> {
     Ok(out)
 }
 
-pub(crate) fn export_safetensors(path: &Path, header: &Header, reg: &Regressor) -> Result<()> {
+/// Writes `net` atomically to `path` as SafeTensors with PyTorch's names and `[out, in]` weights
+/// (burn-store's `BurnToPyTorchAdapter`), the header JSON under the metadata key `causarm.header`.
+pub(crate) fn export_safetensors(path: &Path, header: &Header, net: &impl Module) -> Result<()> {
     use burn::store::{BurnToPyTorchAdapter, ModuleSnapshot, SafetensorsStore};
     let json = serde_json::to_string(header).expect("a header always serialises");
     let mut store =
         SafetensorsStore::from_bytes(None).with_to_adapter(BurnToPyTorchAdapter).metadata("causarm.header", json);
-    reg.net.save_into(&mut store).map_err(|e| ModelError::Weights(format!("safetensors: {e:?}")))?;
+    net.save_into(&mut store).map_err(|e| ModelError::Weights(format!("safetensors: {e:?}")))?;
     let bytes = store.get_bytes().map_err(|e| ModelError::Weights(format!("safetensors: {e:?}")))?;
     let bytes = canonical_safetensors(&bytes)?;
-    write_atomic(path, |f| f.write_all(&bytes))?;
+    causarm_layout::atomic::write_atomic(path, &bytes).map_err(written)?;
     tracing::info!(path = %path.display(), "safetensors written");
     Ok(())
 }

@@ -1,13 +1,11 @@
 //! k-fold cross-validation over folds that never split an episode (or a block of one long run).
 
-use crate::config::{FmConfig, ImConfig, TrainConfig};
-use crate::error::{ModelError, Result};
-use crate::fm::ForwardModel;
-use crate::im::{ImKind, InverseModel};
+use crate::error::{ModelError, Result, no_such_group};
 use crate::metrics::Metrics;
-use crate::regressor::TrainReport;
-use burn::tensor::Device;
+use crate::trainer::TrainReport;
 use causarm_dataset::{Fold, Transitions};
+use causarm_layout::seed::{SeedStream, derive_seed};
+use causarm_layout::stats::mean_std;
 use serde::{Deserialize, Serialize};
 
 /// How to cut transitions into folds.
@@ -46,13 +44,10 @@ impl FoldSplit {
     }
 }
 
-/// The training seed of fold `fold` of a run seeded `seed` (SplitMix64 of both): distinct per
-/// fold, and independent of which other folds run or in which order.
+/// The training seed of fold `fold` of a run seeded `seed`: [`derive_seed`] of the fold stream,
+/// distinct per fold, and independent of which other folds run or in which order.
 pub fn fold_seed(seed: u64, fold: usize) -> u64 {
-    let mut z = seed ^ (fold as u64).wrapping_add(1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
+    derive_seed(seed, SeedStream::Fold, fold as u64)
 }
 
 /// Runs `f(0..n)` as `n` independent jobs, `workers` at a time, and returns the results in job
@@ -177,15 +172,8 @@ impl CvReport {
                     .enumerate()
                     .map(|(gi, g)| {
                         let fold_mae: Vec<f64> = folds.iter().map(|m| m.groups[gi].mae).collect();
-                        let mean = fold_mae.iter().sum::<f64>() / fold_mae.len() as f64;
-                        let var = fold_mae.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / fold_mae.len() as f64;
-                        GroupSummary {
-                            group: g.group.clone(),
-                            unit: g.unit.clone(),
-                            mean_mae: mean,
-                            std_mae: var.sqrt(),
-                            fold_mae,
-                        }
+                        let (mean_mae, std_mae) = mean_std(&fold_mae);
+                        GroupSummary { group: g.group.clone(), unit: g.unit.clone(), mean_mae, std_mae, fold_mae }
                     })
                     .collect()
             })
@@ -193,69 +181,10 @@ impl CvReport {
         CvReport { folds, training, summary }
     }
 
-    /// The summary of the group of that name.
-    pub fn group(&self, name: &str) -> Option<&GroupSummary> {
-        self.summary.iter().find(|g| g.group == name)
+    /// The summary of the group of that name, or [`ModelError::NoSuchGroup`] naming it.
+    pub fn group(&self, name: &str) -> Result<&GroupSummary> {
+        self.summary.iter().find(|g| g.group == name).ok_or_else(|| {
+            no_such_group(name, "the cross-validation summary", self.summary.iter().map(|g| g.group.as_str()))
+        })
     }
-}
-
-/// Cross-validates a forward model; fold `i` trains with seed [`fold_seed`]`(train.seed, i)`.
-/// `progress(fold, epoch, loss)` is called after each epoch, from the worker training that fold.
-pub fn cross_validate_fm(
-    data: &Transitions,
-    folds: &[Fold],
-    config: &FmConfig,
-    train: &TrainConfig,
-    device: &Device,
-    progress: &(dyn Fn(usize, usize, f64) + Sync),
-) -> Result<CvReport> {
-    cv_report(
-        data,
-        folds,
-        train,
-        |tr, te, cfg, p| {
-            let (fm, report) = ForwardModel::train(tr, config, cfg, device, p)?;
-            Ok((fm.evaluate(te)?, report))
-        },
-        progress,
-    )
-}
-
-/// Cross-validates an inverse model of `kind` (the pre-network is scored on `theta(t+1)`).
-pub fn cross_validate_im(
-    kind: ImKind,
-    data: &Transitions,
-    folds: &[Fold],
-    config: &ImConfig,
-    train: &TrainConfig,
-    device: &Device,
-    progress: &(dyn Fn(usize, usize, f64) + Sync),
-) -> Result<CvReport> {
-    cv_report(
-        data,
-        folds,
-        train,
-        |tr, te, cfg, p| {
-            let (im, report) = InverseModel::train(kind, tr, config, cfg, device, p)?;
-            Ok((im.evaluate(te)?, report))
-        },
-        progress,
-    )
-}
-
-type FoldFit<'a> = &'a dyn Fn(usize, f64);
-
-fn cv_report(
-    data: &Transitions,
-    folds: &[Fold],
-    train: &TrainConfig,
-    fit: impl Fn(&Transitions, &Transitions, &TrainConfig, FoldFit) -> Result<(Metrics, TrainReport)> + Sync,
-    progress: &(dyn Fn(usize, usize, f64) + Sync),
-) -> Result<CvReport> {
-    let runs = cross_validate(data, folds, |fold, tr, te| {
-        let cfg = TrainConfig { seed: fold_seed(train.seed, fold.index), ..train.clone() };
-        fit(tr, te, &cfg, &|e, l| progress(fold.index, e, l))
-    })?;
-    let (metrics, reports) = runs.into_iter().unzip();
-    Ok(CvReport::new(metrics, reports))
 }

@@ -21,9 +21,10 @@ pub enum ModelError {
         /// The other layout, summarised.
         found: String,
     },
-    /// The layout lacks a group the model needs (e.g. `joints` for an inverse model).
-    #[error("the layout has no state group `{0}`, which this model needs")]
-    MissingGroup(String),
+    /// The layout does not fit the model, e.g. it lacks a group the model needs (`joints` for an
+    /// inverse model: the layout's error names the group and the groups present).
+    #[error("{0}")]
+    Layout(#[from] causarm_layout::LayoutError),
     /// An input has the wrong shape.
     #[error("{what}: expected {expected}, got {got}")]
     Shape {
@@ -71,6 +72,26 @@ pub enum ModelError {
         /// The kind found.
         found: String,
     },
+    /// A checkpoint's network is of another kind than the model's (e.g. recurrent, not dense).
+    #[error("{path}: holds a {found} network, this model is built on a {expected} one")]
+    WrongNetwork {
+        /// The file.
+        path: PathBuf,
+        /// The network kind the model needs.
+        expected: String,
+        /// The network kind found.
+        found: String,
+    },
+    /// A lookup by group name found no such group among a result's groups.
+    #[error("no group `{group}` in {what} (it has: {present})")]
+    NoSuchGroup {
+        /// The group asked for.
+        group: String,
+        /// What was searched, e.g. `the metrics`.
+        what: String,
+        /// The groups it has, comma-separated.
+        present: String,
+    },
     /// Burn failed to serialise or restore weights.
     #[error("weights: {0}")]
     Weights(String),
@@ -84,6 +105,15 @@ pub type Result<T, E = ModelError> = std::result::Result<T, E>;
 
 pub(crate) fn invalid(field: &str, reason: impl Into<String>) -> ModelError {
     ModelError::InvalidConfig { field: field.to_owned(), reason: reason.into() }
+}
+
+/// [`ModelError::NoSuchGroup`] for `group`, not among the `present` names of `what`.
+pub(crate) fn no_such_group<'a>(group: &str, what: &str, present: impl IntoIterator<Item = &'a str>) -> ModelError {
+    ModelError::NoSuchGroup {
+        group: group.to_owned(),
+        what: what.to_owned(),
+        present: present.into_iter().collect::<Vec<_>>().join(", "),
+    }
 }
 
 pub(crate) fn io(path: impl Into<PathBuf>) -> impl FnOnce(std::io::Error) -> ModelError {

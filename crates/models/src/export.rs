@@ -68,7 +68,7 @@ pub struct DenseChainExport {
 impl DenseChainExport {
     pub(crate) fn from_regressor(reg: &Regressor) -> Self {
         let meta = &reg.meta;
-        let act = meta.activation;
+        let act = reg.network.activation;
         // Row-major out x in, in f64 while folding.
         struct L {
             i: usize,
@@ -87,7 +87,7 @@ impl DenseChainExport {
             L { i: h.inputs, o: h.outputs, w, b: h.bias.iter().map(|&v| v as f64).collect(), act }
         };
         let mut layers: Vec<L> = reg.net.trunk.iter().map(|l| from_host(&host_linear(l), act)).collect();
-        let depth = meta.head_hidden.len() + 1;
+        let depth = reg.network.head_hidden.len() + 1;
         for k in 0..depth {
             let act_k = if k + 1 == depth { Activation::Identity } else { act };
             let parts: Vec<L> = reg.net.heads.iter().map(|h| from_host(&host_linear(&h.layers[k]), act_k)).collect();

@@ -7,24 +7,21 @@
 //!   [`ImAssembly`]), zeros, or values sampled from the data (the thesis's two baselines).
 //! * [`ImKind::PreNetwork`]: `[s(t), s'(t+1)] -> theta(t+1)`.
 
-use crate::checkpoint::{self, Header, ModelKind};
+use crate::checkpoint::ModelKind;
 use crate::config::{ImConfig, TrainConfig};
 use crate::error::{ModelError, Result};
-use crate::export::DenseChainExport;
-use crate::fm::{check_layout, check_matrix};
-use crate::metrics::{Metrics, group_errors};
-use crate::regressor::{Regressor, RegressorSpec, TrainReport};
+use crate::metrics::Metrics;
+use crate::model::{Model, ModelSpec, check_layout, check_matrix};
+use crate::regressor::{DenseSpec, Regressor, RegressorSpec};
+use crate::trainer::TrainReport;
 use burn::tensor::Device;
 use causarm_dataset::{Matrix, Transitions};
+use causarm_layout::groups::JOINTS;
 use causarm_layout::{Group, Layout};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::ops::Range;
-use std::path::Path;
-
-/// The state group an inverse model cannot see at inference time.
-pub const JOINTS_GROUP: &str = "joints";
 
 /// Which inverse network.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -57,24 +54,31 @@ pub enum ThetaSource<'a> {
     PreNetwork(&'a InverseModel),
 }
 
-/// A trained inverse model.
-#[derive(Debug, Clone)]
-pub struct InverseModel {
-    pub(crate) kind: ImKind,
-    pub(crate) config: ImConfig,
-    pub(crate) layout: Layout,
-    pub(crate) train: Option<TrainConfig>,
-    pub(crate) reg: Regressor,
+/// A trained inverse model of an [`ImKind`]. Accessors, checkpoints and exports are those of
+/// every [`Model`].
+pub type InverseModel = Model<ImSpec>;
+
+/// What an inverse model is: which network, and its architecture (a checkpoint's `config`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImSpec {
+    /// Which inverse network.
+    pub kind: ImKind,
+    /// Its architecture.
+    pub config: ImConfig,
 }
 
-#[derive(Serialize, Deserialize)]
-struct StoredConfig {
-    kind: ImKind,
-    config: ImConfig,
+impl ModelSpec for ImSpec {
+    const KIND: ModelKind = ModelKind::InverseModel;
+}
+
+/// The `joints` state group (which an inverse model cannot see at inference) and its columns.
+fn joints(layout: &Layout) -> Result<(&Group, Range<usize>)> {
+    Ok(layout.require_state(JOINTS)?)
 }
 
 fn joints_range(layout: &Layout) -> Result<Range<usize>> {
-    layout.state_range(JOINTS_GROUP).ok_or_else(|| ModelError::MissingGroup(JOINTS_GROUP.into()))
+    Ok(joints(layout)?.1)
 }
 
 /// The next-state columns an IM of this kind reads: all, or all but the joints.
@@ -83,7 +87,7 @@ fn next_columns(kind: ImKind, layout: &Layout) -> Result<Vec<usize>> {
     Ok((0..layout.state_dim()).filter(|c| kind == ImKind::Base || !joints.contains(c)).collect())
 }
 
-impl InverseModel {
+impl Model<ImSpec> {
     /// Trains an inverse model of `kind` on `data`. `progress` is called after each epoch.
     pub fn train(
         kind: ImKind,
@@ -95,25 +99,25 @@ impl InverseModel {
     ) -> Result<(InverseModel, TrainReport)> {
         config.validate()?;
         let layout = data.layout.clone();
-        let spec = Self::spec(kind, &layout, config)?;
+        let spec = Self::regressor_spec(kind, &layout, config)?;
         let x = Self::assemble(kind, &layout, data.states.as_slice(), data.next_states.as_slice())?;
         let y = match kind {
             ImKind::PreNetwork => data.next_states.columns(joints_range(&layout)?).into_vec(),
             _ => data.actions.as_slice().to_vec(),
         };
         let (reg, report) = Regressor::fit(spec, &x, &y, train, device, progress)?;
-        Ok((InverseModel { kind, config: config.clone(), layout, train: Some(train.clone()), reg }, report))
+        let spec = ImSpec { kind, config: config.clone() };
+        Ok((Model { spec, layout, train: Some(train.clone()), reg }, report))
     }
 
-    fn spec(kind: ImKind, layout: &Layout, config: &ImConfig) -> Result<RegressorSpec> {
+    fn regressor_spec(kind: ImKind, layout: &Layout, config: &ImConfig) -> Result<RegressorSpec> {
         let cols = layout.state_columns();
         let mut inputs: Vec<String> = cols.iter().map(|&c| c.to_owned()).collect();
         inputs.extend(next_columns(kind, layout)?.into_iter().map(|c| format!("{}_next", cols[c])));
-        let joints = joints_range(layout)?;
+        let (joints_group, joints) = joints(layout)?;
         let (outputs, periodic, skip): (Vec<String>, Vec<bool>, Vec<Option<usize>>) = match kind {
             ImKind::PreNetwork => {
-                let kind =
-                    layout.state[layout.state.iter().position(|g| g.name == JOINTS_GROUP).expect("has joints")].kind;
+                let kind = joints_group.kind;
                 (
                     joints.clone().map(|c| format!("{}_next", cols[c])).collect(),
                     vec![kind.is_periodic(); joints.len()],
@@ -132,10 +136,12 @@ impl InverseModel {
             output_columns: outputs,
             skip,
             periodic,
-            trunk: config.hidden.clone(),
-            head_hidden: vec![],
-            activation: config.activation,
-            linear_skip: config.linear_skip,
+            network: DenseSpec {
+                trunk: config.hidden.clone(),
+                head_hidden: vec![],
+                activation: config.activation,
+                linear_skip: config.linear_skip,
+            },
             std_floor: config.std_floor,
         })
     }
@@ -155,33 +161,18 @@ impl InverseModel {
 
     /// Which network this is.
     pub fn kind(&self) -> ImKind {
-        self.kind
-    }
-
-    /// The layout the model was trained on.
-    pub fn layout(&self) -> &Layout {
-        &self.layout
+        self.spec.kind
     }
 
     /// The architecture.
     pub fn config(&self) -> &ImConfig {
-        &self.config
-    }
-
-    /// The training configuration, when known.
-    pub fn train_config(&self) -> Option<&TrainConfig> {
-        self.train.as_ref()
-    }
-
-    /// The input columns (`theta_0`, ..., then next-state columns with the suffix `_next`).
-    pub fn input_columns(&self) -> &[String] {
-        &self.reg.meta.input_norm.columns
+        &self.spec.config
     }
 
     /// The output groups: the action groups, or the `joints` group for the pre-network.
     pub fn output_groups(&self) -> Vec<Group> {
-        match self.kind {
-            ImKind::PreNetwork => vec![self.layout.group(JOINTS_GROUP).expect("checked at training").clone()],
+        match self.kind() {
+            ImKind::PreNetwork => vec![joints(&self.layout).expect("checked at training").0.clone()],
             _ => self.layout.action.clone(),
         }
     }
@@ -199,13 +190,13 @@ impl InverseModel {
                 got: next_states.rows(),
             });
         }
-        let x = Self::assemble(self.kind, &self.layout, states.as_slice(), next_states.as_slice())?;
+        let x = Self::assemble(self.kind(), &self.layout, states.as_slice(), next_states.as_slice())?;
         Ok(Matrix::new(states.rows(), self.reg.outputs(), self.reg.predict(&x))?)
     }
 
     /// The base IM's actions with `theta(t+1)` taken from `theta` instead of `next_states`.
     pub fn predict_with(&self, states: &Matrix, next_states: &Matrix, theta: ThetaSource<'_>) -> Result<Matrix> {
-        if self.kind != ImKind::Base {
+        if self.kind() != ImKind::Base {
             return Err(crate::error::invalid("theta source", "only the base IM reads theta(t+1)"));
         }
         let joints = joints_range(&self.layout)?;
@@ -232,7 +223,7 @@ impl InverseModel {
                 }
             }
             ThetaSource::PreNetwork(pre) => {
-                if pre.kind != ImKind::PreNetwork {
+                if pre.kind() != ImKind::PreNetwork {
                     return Err(crate::error::invalid("theta source", "the model given as pre-network is not one"));
                 }
                 check_layout(&self.layout, &pre.layout)?;
@@ -256,61 +247,16 @@ impl InverseModel {
     }
 
     fn evaluate_inner(&self, data: &Transitions, theta: Option<ThetaSource<'_>>) -> Result<Metrics> {
-        check_layout(&self.layout, &data.layout)?;
-        if data.is_empty() {
-            return Err(ModelError::Empty("no transitions to evaluate".into()));
-        }
+        self.check_data(data)?;
         let pred = match theta {
             None => self.predict(&data.states, &data.next_states)?,
             Some(t) => self.predict_with(&data.states, &data.next_states, t)?,
         };
-        let target = match self.kind {
+        let target = match self.kind() {
             ImKind::PreNetwork => data.next_states.columns(joints_range(&self.layout)?),
             _ => data.actions.clone(),
         };
-        Ok(group_errors(&self.output_groups(), pred.as_slice(), target.as_slice(), &self.reg.meta.target_norm.std))
-    }
-
-    /// The model as a plain chain of dense layers.
-    pub fn export_dense_chain(&self) -> DenseChainExport {
-        DenseChainExport::from_regressor(&self.reg)
-    }
-
-    fn header(&self) -> Header {
-        let config =
-            serde_json::to_value(StoredConfig { kind: self.kind, config: self.config.clone() }).expect("serialisable");
-        Header::new(ModelKind::InverseModel, &self.layout, config, self.train.clone(), &self.reg)
-    }
-
-    /// Writes a checkpoint atomically to `path`.
-    pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
-        checkpoint::write(path.as_ref(), &self.header(), &self.reg)
-    }
-
-    /// Loads a checkpoint written by [`InverseModel::save`].
-    pub fn load(path: impl AsRef<Path>, device: &Device) -> Result<InverseModel> {
-        let path = path.as_ref();
-        let (header, reg) = checkpoint::read(path, ModelKind::InverseModel, device)?;
-        let stored: StoredConfig = serde_json::from_value(header.config.clone())
-            .map_err(|e| ModelError::BadCheckpoint { path: path.to_owned(), reason: format!("IM config: {e}") })?;
-        Ok(InverseModel { kind: stored.kind, config: stored.config, layout: header.layout, train: header.train, reg })
-    }
-
-    /// [`InverseModel::load`], refusing a checkpoint trained on another layout than `layout`.
-    pub fn load_for(path: impl AsRef<Path>, layout: &Layout, device: &Device) -> Result<InverseModel> {
-        let m = Self::load(path, device)?;
-        check_layout(&m.layout, layout)?;
-        Ok(m)
-    }
-
-    /// Writes the weights as SafeTensors with PyTorch's names (see [`crate::ForwardModel::export_safetensors`]).
-    pub fn export_safetensors(&self, path: impl AsRef<Path>) -> Result<()> {
-        checkpoint::export_safetensors(path.as_ref(), &self.header(), &self.reg)
-    }
-
-    /// Every weight and bias in module order.
-    pub fn flat_weights(&self) -> Vec<f32> {
-        crate::net::flat_weights(&self.reg.net)
+        Ok(self.score(&self.output_groups(), &pred, &target))
     }
 }
 
@@ -327,7 +273,7 @@ pub struct ImAssembly {
 impl ImAssembly {
     /// Puts a trained pre-network in front of a trained base IM, checking kinds and layouts.
     pub fn new(pre_network: InverseModel, base: InverseModel) -> Result<Self> {
-        if pre_network.kind != ImKind::PreNetwork || base.kind != ImKind::Base {
+        if pre_network.kind() != ImKind::PreNetwork || base.kind() != ImKind::Base {
             return Err(crate::error::invalid("assembly", "needs a pre-network and a base IM"));
         }
         check_layout(&base.layout, &pre_network.layout)?;

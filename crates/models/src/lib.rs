@@ -17,13 +17,23 @@
 //! * [`TrainConfig`] (Adam/AdamW, learning rate, weight decay, epochs, batch, schedule, seed),
 //!   [`FmConfig`], [`ImConfig`]: plain serde structs. Training is seeded: the same seed gives the same
 //!   weights, whatever the number of threads. A `&dyn Fn(epoch, loss)` reports progress.
-//! * [`cross_validate_fm`], [`cross_validate_im`], [`cross_validate`] over [`FoldSplit`] folds;
-//!   [`mental_simulation`] gives `E(k)` per head (Eq. 5.2); [`Metrics`] are in physical units.
-//! * [`run_jobs`] trains independent models (folds, variants) side by side, one thread each; the
-//!   cross-validations use it with [`cpu_threads`] workers.
-//! * Checkpoints ([`ForwardModel::save`], [`ForwardModel::load`]): one file holding weights, config,
-//!   layout and normalisation, written atomically. [`ForwardModel::export_safetensors`] writes the
-//!   weights with PyTorch's names; [`ForwardModel::export_dense_chain`] gives a
+//! * [`Model`]: what both are ([`ForwardModel`] = `Model<FmConfig>`, [`InverseModel`] =
+//!   `Model<ImSpec>`): the layout, the spec, the training config and the network with its
+//!   normalisation; accessors, checkpoints and exports are written once there.
+//! * [`cross_validate`] runs a closure per [`FoldSplit`] fold (seeds from [`fold_seed`]);
+//!   [`CvReport`] summarises per-fold [`Metrics`]; [`mental_simulation`] gives `E(k)` per head
+//!   (Eq. 5.2); [`Metrics`] are in physical units, looked up by group name
+//!   ([`causarm_layout::groups`]): a missing group is [`ModelError::NoSuchGroup`], never NaN.
+//! * [`run_jobs`] trains independent models (folds, variants) side by side, one thread each;
+//!   [`cross_validate`] uses it with [`cpu_threads`] workers.
+//! * One training core (the crate-private `trainer` module) under every model: normalisation,
+//!   batches gathered by index from host buffers (rows `[features]` or sequences
+//!   `[steps, features]`), the optimiser built from [`TrainConfig`], the learning-rate schedule,
+//!   the epoch loop with its divergence check ([`ModelError::Diverged`]), progress and the seeded
+//!   generator; a network plugs in by giving the loss of a batch. [`TrainReport`] is its record.
+//! * Checkpoints ([`Model::save`], [`Model::load`]): one file holding weights, config,
+//!   layout and normalisation, written atomically. [`Model::export_safetensors`] writes the
+//!   weights with PyTorch's names; [`Model::export_dense_chain`] gives a
 //!   [`DenseChainExport`], plain `Vec<f32>` layers for crates that must not depend on Burn.
 //! * The backend is a run-time [`Device`] (Burn 0.22): [`default_device`] is Burn's `flex` CPU
 //!   backend; [`BackendKind`] names the ones compiled in (`ndarray` and `wgpu` features).
@@ -56,10 +66,14 @@
 //!   instead, each in its own one-thread rayon pool: two FM trainings at once give 1.88x the
 //!   samples/s of one (`cargo xtask bench train`). Results come back in job order and do not
 //!   depend on the worker count (a test).
-//! * **Checkpoints.** One file: magic `CAUSARM1`, a JSON header (kind, layout, config, training
-//!   config, normalisation, network shape), then the weights as a burnpack buffer; written to
-//!   `<file>.tmp`, synced and renamed. [`ForwardModel::load_for`] refuses another layout.
-//! * **PyTorch.** [`ForwardModel::export_safetensors`] writes burn-store's SafeTensors with its
+//! * **Checkpoints.** One file: magic `CAUSARM1`, a JSON header (format [`CHECKPOINT_FORMAT`],
+//!   model kind, layout, config, training config, normalisation, and the network as
+//!   `{"kind": "dense", ...shape}`: a [`NetworkKind`], so a recurrent model fits beside the dense
+//!   ones), then the weights as a burnpack buffer; written through
+//!   [`causarm_layout::atomic`] (temporary file, fsync, rename, directory fsync). Loading refuses
+//!   another model kind, network kind or format, naming both; [`Model::load_for`] also another
+//!   layout.
+//! * **PyTorch.** [`Model::export_safetensors`] writes burn-store's SafeTensors with its
 //!   PyTorch adapter: `trunk.{i}.weight` `[out, in]` and `.bias`, `heads.{h}.layers.{j}.weight` and
 //!   `.bias`, `heads.{h}.skip.weight` (the bypass, no bias), the checkpoint header as JSON under
 //!   the metadata key `causarm.header`. The matching `torch.nn` module has `trunk` and `heads` as
@@ -69,13 +83,14 @@
 //!
 //! ```
 //! use causarm_dataset::{Matrix, Transitions};
+//! use causarm_layout::groups::{EFFECTOR_POSITION, JOINTS};
 //! use causarm_layout::{FeatureKind, Group, Layout};
 //! use causarm_models::{FmConfig, ForwardModel, TrainConfig, default_device};
 //!
 //! // A toy world: a 2-D effector moved by half of a 2-D action.
 //! let layout = Layout {
-//!     state: vec![Group::suffixed("effector_position", "ef_", &["x", "y"], FeatureKind::Position, "m")],
-//!     action: vec![Group::indexed("joints", "a_", 2, FeatureKind::Joint, "rad")],
+//!     state: vec![Group::suffixed(EFFECTOR_POSITION, "ef_", &["x", "y"], FeatureKind::Position, "m")],
+//!     action: vec![Group::indexed(JOINTS, "a_", 2, FeatureKind::Joint, "rad")],
 //!     command: vec![],
 //! };
 //! let n = 256;
@@ -96,7 +111,7 @@
 //! let (fm, report) = ForwardModel::train(&data, &config, &train, &default_device(), &|_epoch, _loss| {})?;
 //! assert!(report.final_loss() < report.epoch_losses[0]);
 //! let metrics = fm.evaluate(&data)?;
-//! assert!(metrics.mae("effector_position") < 0.05); // metres
+//! assert!(metrics.try_mae(EFFECTOR_POSITION)? < 0.05); // metres
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 #![deny(missing_docs)]
@@ -111,20 +126,20 @@ mod fm;
 mod im;
 mod mental;
 mod metrics;
+mod model;
 mod net;
 mod regressor;
+mod trainer;
 
 pub use backend::{BackendKind, Device, cpu_threads, default_device};
-pub use checkpoint::{CHECKPOINT_FORMAT, ModelKind};
+pub use checkpoint::{CHECKPOINT_FORMAT, ModelKind, NetworkKind};
 pub use config::{Activation, FmConfig, ImConfig, LrSchedule, OptimizerConfig, OptimizerKind, TrainConfig};
-pub use cv::{
-    CvReport, FoldSplit, GroupSummary, cross_validate, cross_validate_fm, cross_validate_im, fold_data, fold_seed,
-    run_jobs,
-};
+pub use cv::{CvReport, FoldSplit, GroupSummary, cross_validate, fold_data, fold_seed, run_jobs};
 pub use error::{ModelError, Result};
 pub use export::{DenseChainExport, DenseLayerExport};
 pub use fm::ForwardModel;
-pub use im::{ImAssembly, ImKind, InverseModel, JOINTS_GROUP, ThetaSource};
+pub use im::{ImAssembly, ImKind, ImSpec, InverseModel, ThetaSource};
 pub use mental::{MentalSimHead, MentalSimReport, mental_simulation};
 pub use metrics::{GroupError, Metrics};
-pub use regressor::TrainReport;
+pub use model::{Model, ModelSpec};
+pub use trainer::TrainReport;

@@ -2,10 +2,12 @@
 //! `s^(t) = FM[s^(t-1), a(t-1)]`, from a true `s(0)` through recorded actions; its error `E(k)` per
 //! head, `k` steps ahead (Eq. 5.2).
 
-use crate::error::{ModelError, Result};
+use crate::error::{ModelError, Result, no_such_group};
 use crate::fm::ForwardModel;
+use crate::model::check_matrix;
 use causarm_dataset::Trajectory;
 use causarm_layout::feature_error;
+use causarm_layout::stats::mean_std;
 use serde::{Deserialize, Serialize};
 
 /// `E(k)` of one head for `k = 1..=horizon`.
@@ -33,9 +35,12 @@ pub struct MentalSimReport {
 }
 
 impl MentalSimReport {
-    /// The entry of the group of that name.
-    pub fn head(&self, name: &str) -> Option<&MentalSimHead> {
-        self.heads.iter().find(|h| h.group == name)
+    /// The entry of the group of that name, or [`ModelError::NoSuchGroup`] naming it.
+    pub fn head(&self, name: &str) -> Result<&MentalSimHead> {
+        self.heads
+            .iter()
+            .find(|h| h.group == name)
+            .ok_or_else(|| no_such_group(name, "the mental simulation", self.heads.iter().map(|h| h.group.as_str())))
     }
 }
 
@@ -57,8 +62,8 @@ pub fn mental_simulation(
     // (trajectory, start step) of every window.
     let mut windows = Vec::new();
     for (ti, t) in trajectories.iter().enumerate() {
-        crate::fm::check_matrix("trajectory states", &t.states, sd)?;
-        crate::fm::check_matrix("trajectory actions", &t.actions, ad)?;
+        check_matrix("trajectory states", &t.states, sd)?;
+        check_matrix("trajectory actions", &t.actions, ad)?;
         let steps = t.actions.rows().min(t.states.rows().saturating_sub(1));
         if steps >= horizon {
             windows.extend((0..=steps - horizon).step_by(stride).map(|s| (ti, s)));
@@ -92,10 +97,9 @@ pub fn mental_simulation(
                         / range.len() as f64
                 })
                 .collect();
-            let mean = maes.iter().sum::<f64>() / w as f64;
-            let var = maes.iter().map(|m| (m - mean).powi(2)).sum::<f64>() / w as f64;
+            let (mean, std) = mean_std(&maes);
             head.mean.push(mean);
-            head.std.push(var.sqrt());
+            head.std.push(std);
         }
     }
     tracing::info!(windows = w, horizon, "mental simulation done");

@@ -1,6 +1,7 @@
 //! Errors in physical units, per output group (a forward model's heads, an inverse model's
 //! action groups).
 
+use crate::error::{Result, no_such_group};
 use causarm_layout::{Group, feature_error};
 use serde::{Deserialize, Serialize};
 
@@ -30,14 +31,27 @@ pub struct Metrics {
 }
 
 impl Metrics {
-    /// The entry of the group of that name.
-    pub fn group(&self, name: &str) -> Option<&GroupError> {
-        self.groups.iter().find(|g| g.group == name)
+    /// The entry of the group of that name (e.g. [`causarm_layout::groups::JOINTS`]), or
+    /// [`crate::ModelError::NoSuchGroup`] naming it and the groups there are.
+    pub fn group(&self, name: &str) -> Result<&GroupError> {
+        self.groups
+            .iter()
+            .find(|g| g.group == name)
+            .ok_or_else(|| no_such_group(name, "the metrics", self.groups.iter().map(|g| g.group.as_str())))
     }
 
-    /// The MAE of the group of that name (NaN if there is none).
+    /// The MAE of the group of that name, or [`crate::ModelError::NoSuchGroup`].
+    pub fn try_mae(&self, name: &str) -> Result<f64> {
+        Ok(self.group(name)?.mae)
+    }
+
+    /// The MAE of the group of that name.
+    ///
+    /// # Panics
+    /// If the metrics have no such group (a caller's bug: the groups are the model's outputs); the
+    /// message names it. Use [`Metrics::try_mae`] where the group may be absent.
     pub fn mae(&self, name: &str) -> f64 {
-        self.group(name).map_or(f64::NAN, |g| g.mae)
+        self.try_mae(name).unwrap_or_else(|e| panic!("{e}"))
     }
 }
 

@@ -14,6 +14,37 @@ fn quick_fm() -> (FmConfig, TrainConfig) {
 
 fn quiet(_: usize, _: f64) {}
 
+/// Cross-validation of a model trained by `fit`: fold `i` trains with seed
+/// [`fold_seed`]`(train.seed, i)` and is scored on its test episodes; `progress(fold, epoch, loss)`.
+fn cv_report<M>(
+    data: &causarm_dataset::Transitions,
+    folds: &[causarm_dataset::Fold],
+    train: &TrainConfig,
+    fit: impl Fn(&causarm_dataset::Transitions, &TrainConfig, &dyn Fn(usize, f64)) -> Result<(M, TrainReport)> + Sync,
+    evaluate: impl Fn(&M, &causarm_dataset::Transitions) -> Result<Metrics> + Sync,
+    progress: &(dyn Fn(usize, usize, f64) + Sync),
+) -> CvReport {
+    let runs = cross_validate(data, folds, |fold, tr, te| {
+        let cfg = TrainConfig { seed: fold_seed(train.seed, fold.index), ..train.clone() };
+        let (model, report) = fit(tr, &cfg, &|e, l| progress(fold.index, e, l))?;
+        Ok((evaluate(&model, te)?, report))
+    })
+    .unwrap();
+    let (metrics, reports) = runs.into_iter().unzip();
+    CvReport::new(metrics, reports)
+}
+
+fn cv_fm(
+    data: &causarm_dataset::Transitions,
+    folds: &[causarm_dataset::Fold],
+    config: &FmConfig,
+    train: &TrainConfig,
+    progress: &(dyn Fn(usize, usize, f64) + Sync),
+) -> CvReport {
+    let fit = |tr: &_, cfg: &_, p: &dyn Fn(usize, f64)| ForwardModel::train(tr, config, cfg, &default_device(), p);
+    cv_report(data, folds, train, fit, ForwardModel::evaluate, progress)
+}
+
 #[test]
 fn fm_learns_the_linear_world_to_near_zero_error() {
     let data = common::transitions(20, 100, 1);
@@ -254,10 +285,7 @@ fn cross_validation_by_episode_scores_each_fold_on_unseen_episodes() {
     let (config, train) = quick_fm();
     let train = TrainConfig { epochs: 4, ..train };
     let calls = std::sync::Mutex::new(Vec::new());
-    let cv = cross_validate_fm(&data, &folds, &config, &train, &default_device(), &|f, e, _| {
-        calls.lock().unwrap().push((f, e))
-    })
-    .unwrap();
+    let cv = cv_fm(&data, &folds, &config, &train, &|f, e, _| calls.lock().unwrap().push((f, e)));
     assert_eq!(cv.folds.len(), 3);
     // Folds run side by side: every (fold, epoch) once, in any interleaving.
     let mut calls = calls.into_inner().unwrap();
@@ -274,16 +302,11 @@ fn cross_validation_by_episode_scores_each_fold_on_unseen_episodes() {
     })
     .unwrap();
     assert_eq!(seen, vec![0, 1, 2]);
-    let im = cross_validate_im(
-        ImKind::Monolithic,
-        &data,
-        &folds,
-        &ImConfig { hidden: vec![8], ..ImConfig::default() },
-        &train,
-        &default_device(),
-        &|_, _, _| {},
-    )
-    .unwrap();
+    let im_cfg = ImConfig { hidden: vec![8], ..ImConfig::default() };
+    let fit = |tr: &_, cfg: &_, p: &dyn Fn(usize, f64)| {
+        InverseModel::train(ImKind::Monolithic, tr, &im_cfg, cfg, &default_device(), p)
+    };
+    let im = cv_report(&data, &folds, &train, fit, InverseModel::evaluate, &|_, _, _| {});
     assert_eq!(im.summary.len(), 1);
     assert_ne!(fold_seed(0, 0), fold_seed(0, 1));
     assert_ne!(fold_seed(0, 1), fold_seed(1, 0));
@@ -328,7 +351,7 @@ fn cross_validation_gives_the_same_report_on_one_worker_or_two() {
     let train = TrainConfig { epochs: 2, batch_size: 32, ..TrainConfig::default() };
     let cv = |threads: usize| {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
-        pool.install(|| cross_validate_fm(&data, &folds, &config, &train, &default_device(), &|_, _, _| {}).unwrap())
+        pool.install(|| cv_fm(&data, &folds, &config, &train, &|_, _, _| {}))
     };
     let one = cv(1);
     assert_eq!(one.folds.len(), 5);
@@ -366,4 +389,76 @@ fn the_same_training_writes_the_same_checkpoint_bytes() {
     assert!(a.0 == b.0, "checkpoints differ");
     assert!(a.1 == b.1, "safetensors exports differ");
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Rewrites the JSON header of the checkpoint at `path` with `edit`.
+fn edit_header(path: &std::path::Path, edit: impl FnOnce(&mut serde_json::Value)) {
+    let bytes = std::fs::read(path).unwrap();
+    let n = u64::from_le_bytes(bytes[8..16].try_into().unwrap()) as usize;
+    let mut header: serde_json::Value = serde_json::from_slice(&bytes[16..16 + n]).unwrap();
+    edit(&mut header);
+    let json = serde_json::to_vec(&header).unwrap();
+    let mut out = bytes[..8].to_vec();
+    out.extend_from_slice(&(json.len() as u64).to_le_bytes());
+    out.extend_from_slice(&json);
+    out.extend_from_slice(&bytes[16 + n..]);
+    std::fs::write(path, out).unwrap();
+}
+
+#[test]
+fn checkpoints_name_their_network_kind_and_refuse_another() {
+    let dir = common::tmp_dir("network-kind");
+    let data = common::transitions(4, 30, 14);
+    let (config, train) = quick_fm();
+    let train = TrainConfig { epochs: 1, ..train };
+    let (fm, _) = ForwardModel::train(&data, &config, &train, &default_device(), &quiet).unwrap();
+    let path = dir.join("fm.ckpt");
+    fm.save(&path).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let n = u64::from_le_bytes(bytes[8..16].try_into().unwrap()) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&bytes[16..16 + n]).unwrap();
+    assert_eq!(header["format"], CHECKPOINT_FORMAT);
+    assert_eq!(header["network"]["kind"], "dense");
+    assert_eq!(header["network"]["trunk"], serde_json::json!([32]));
+
+    // A recurrent network where a dense one belongs: refused, naming both.
+    edit_header(&path, |h| h["network"]["kind"] = "recurrent".into());
+    let err = ForwardModel::load(&path, &default_device()).unwrap_err();
+    assert!(matches!(err, ModelError::WrongNetwork { .. }), "{err}");
+    assert!(err.to_string().contains("recurrent") && err.to_string().contains("dense"), "{err}");
+
+    // A checkpoint of format 1 (before the network kind): refused, naming both versions.
+    edit_header(&path, |h| h["format"] = 1.into());
+    let err = ForwardModel::load(&path, &default_device()).unwrap_err();
+    assert!(matches!(err, ModelError::BadCheckpoint { .. }), "{err}");
+    assert!(err.to_string().contains("format 1") && err.to_string().contains("format 2"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_missing_group_is_an_error_naming_it() {
+    let data = common::transitions(4, 30, 15);
+    let (config, train) = quick_fm();
+    let train = TrainConfig { epochs: 1, ..train };
+    let (fm, _) = ForwardModel::train(&data, &config, &train, &default_device(), &quiet).unwrap();
+    let m = fm.evaluate(&data).unwrap();
+    assert_eq!(m.try_mae(causarm_layout::groups::JOINTS).unwrap(), m.mae("joints"));
+    let err = m.try_mae(causarm_layout::groups::MAGNET).unwrap_err();
+    assert!(matches!(err, ModelError::NoSuchGroup { .. }), "{err}");
+    assert!(err.to_string().contains("`magnet`") && err.to_string().contains("effector_position"), "{err}");
+    assert!(m.group("joint").is_err());
+    let panic = std::panic::catch_unwind(|| m.mae("joint")).unwrap_err();
+    assert!(panic.downcast_ref::<String>().unwrap().contains("`joint`"));
+    let sim = mental_simulation(&fm, &common::trajectories(2, 20, 15), 3, 3).unwrap();
+    assert!(sim.head("effector_position").is_ok());
+    assert!(sim.head("object_position").unwrap_err().to_string().contains("`object_position`"));
+
+    // An inverse model needs the joints: a layout without them is refused, naming the group.
+    let mut no_joints = data.clone();
+    no_joints.layout.state[0].name = "angles".into();
+    let im_cfg = ImConfig { hidden: vec![4], ..ImConfig::default() };
+    let err =
+        InverseModel::train(ImKind::Monolithic, &no_joints, &im_cfg, &train, &default_device(), &quiet).unwrap_err();
+    assert!(matches!(err, ModelError::Layout(_)), "{err}");
+    assert!(err.to_string().contains("`joints`") && err.to_string().contains("angles"), "{err}");
 }
