@@ -179,7 +179,20 @@ fn fixed_trainings_keep_every_bit() {
     out.push(format!("cv: {:016x} fold_seed {:016x}", f64s(&cv), fold_seed(7, 3)));
     std::fs::remove_dir_all(&dir).unwrap();
     let text = out.join("\n");
-    if cfg!(target_arch = "x86_64") {
+    if kernels_of_the_pin() {
         assert!(text == PINNED, "the fingerprints changed; now:\n{text}\npinned:\n{PINNED}");
+    }
+}
+
+/// Whether this CPU runs the matrix kernels the pin was recorded with (x86-64 with AVX-512): on
+/// another, the sums may run in another order and the pin does not apply.
+fn kernels_of_the_pin() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
     }
 }
