@@ -1,6 +1,9 @@
 //! Scene configuration: plain data, validated once when a [`Scene`](crate::Scene) is built.
 
 use crate::SimError;
+use crate::scene::place_cubes;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::str::FromStr;
@@ -72,6 +75,19 @@ impl FromStr for Robot {
         }
     }
 }
+
+/// The most physics substeps one environment step may take.
+pub const MAX_SUBSTEPS: u32 = 10_000;
+
+/// The cube masses a scene accepts (kg): from 1 g (MuJoCo refuses a body whose mass or inertia
+/// is nearly zero) to the iiwa 14's payload.
+pub const CUBE_MASS_KG: [f64; 2] = [0.001, 14.0];
+
+/// The table top's extent in x (m, world frame): cube centres must lie on it.
+pub const TABLE_X_M: [f64; 2] = [-1.0, 1.0];
+
+/// The table top's extent in y (m, world frame).
+pub const TABLE_Y_M: [f64; 2] = [-0.75, 1.25];
 
 /// Everything that defines a scene. Plain public fields; [`SceneConfig::validate`] checks them.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -147,18 +163,24 @@ impl SceneConfig {
         if !(self.timestep_s.is_finite() && self.timestep_s > 0.0 && self.timestep_s <= 0.05) {
             return bad("timestep_s", format!("{} s is not in (0, 0.05]", self.timestep_s));
         }
-        if self.substeps == 0 {
-            return bad("substeps", "must be at least 1".into());
+        if !(1..=MAX_SUBSTEPS).contains(&self.substeps) {
+            return bad("substeps", format!("{} is not in [1, {MAX_SUBSTEPS}]", self.substeps));
         }
         if !(self.cube_size_m.is_finite() && self.cube_size_m > 0.005 && self.cube_size_m < 0.3) {
             return bad("cube_size_m", format!("{} m is not in (0.005, 0.3)", self.cube_size_m));
         }
-        if !(self.cube_mass_kg.is_finite() && self.cube_mass_kg > 0.0) {
-            return bad("cube_mass_kg", format!("{} kg must be positive", self.cube_mass_kg));
+        let [m0, m1] = CUBE_MASS_KG;
+        if !(self.cube_mass_kg.is_finite() && self.cube_mass_kg >= m0 && self.cube_mass_kg <= m1) {
+            return bad("cube_mass_kg", format!("{} kg is not in [{m0}, {m1}]", self.cube_mass_kg));
         }
-        for (field, r) in [("cube_area_x_m", self.cube_area_x_m), ("cube_area_y_m", self.cube_area_y_m)] {
+        for (field, r, table) in
+            [("cube_area_x_m", self.cube_area_x_m, TABLE_X_M), ("cube_area_y_m", self.cube_area_y_m, TABLE_Y_M)]
+        {
             if !(r[0].is_finite() && r[1].is_finite() && r[0] <= r[1]) {
                 return bad(field, format!("{r:?} is not an interval"));
+            }
+            if r[0] < table[0] || r[1] > table[1] {
+                return bad(field, format!("{r:?} reaches off the table top, {table:?}"));
             }
         }
         if !(self.cube_gap_m.is_finite() && self.cube_gap_m >= 0.0) {
@@ -184,6 +206,8 @@ impl SceneConfig {
                 return bad("start_joints", format!("{v} is not finite"));
             }
         }
+        // A placement that cannot succeed is a config error, found now rather than at a reset.
+        place_cubes(self, &mut ChaCha8Rng::seed_from_u64(0))?;
         Ok(())
     }
 }

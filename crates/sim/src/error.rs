@@ -58,6 +58,15 @@ pub enum SimError {
         /// The value.
         value: f64,
     },
+    /// A [`SceneState`](crate::SceneState) that does not belong to this scene (another robot,
+    /// config or MJCF) or is inconsistent; the scene is left as it was.
+    #[error("cannot restore the snapshot: {field}: {reason}")]
+    Snapshot {
+        /// The field of the snapshot at fault, e.g. `config.robot` or `qpos`.
+        field: &'static str,
+        /// What differs: both values or lengths.
+        reason: String,
+    },
     /// The physics went unstable; the episode must be dropped.
     #[error("unstable simulation at t = {time_s:.4} s: {reason}")]
     Unstable {

@@ -11,6 +11,12 @@
 //! simulation; [`Scene::chain`] is the arm's closed-form FK and Jacobian (no MuJoCo call), which
 //! the IK uses.
 //!
+//! [`Scene::snapshot`] takes the whole world state as a plain, serialisable [`SceneState`]
+//! (MuJoCo's integration state, the magnet welds and the scene's own state); [`Scene::restore`]
+//! puts it back, here or in another scene of the same config, and the steps that follow are the
+//! same, bit for bit: for interventions (re-simulate one step from a recorded state) and plan
+//! execution. A state of another scene is refused, naming the field that differs.
+//!
 //! Conventions: world z = 0 is the table top and the robot base stands at the origin; lengths in
 //! m, angles in rad; orientations are extrinsic XYZ Euler angles `[rx, ry, rz]` (see
 //! [`rotation`]). The same seed and the same commands give bit-identical observations. This crate
@@ -35,6 +41,14 @@
 //! let state = out.observation.state(&Layout::experiment_2())?;
 //! assert_eq!(state.len(), 23);
 //! assert_eq!(start.cubes[0].colour, out.observation.cubes[0].colour);
+//!
+//! // Save the world, try something, and go back to where it was.
+//! let saved = scene.snapshot();
+//! let tried = scene.step(&Command { joints: JointTarget::Delta(&delta), magnet: MagnetSwitch::On })?;
+//! scene.restore(&saved)?;
+//! assert_eq!(scene.observe(), out.observation);
+//! let again = scene.step(&Command { joints: JointTarget::Delta(&delta), magnet: MagnetSwitch::On })?;
+//! assert_eq!(again.observation, tried.observation);
 //! # Ok::<(), causarm_sim::SimError>(())
 //! ```
 #![deny(missing_docs)]
@@ -47,7 +61,9 @@ pub mod rotation;
 mod scene;
 
 pub use chain::ArmChain;
-pub use config::{Robot, SceneConfig};
+pub use config::{CUBE_MASS_KG, MAX_SUBSTEPS, Robot, SceneConfig, TABLE_X_M, TABLE_Y_M};
 pub use error::SimError;
 pub use ik::{IkOptions, IkSolution, IkTarget};
-pub use scene::{Command, CubeState, JointTarget, MagnetSwitch, Observation, Scene, StepOutcome};
+pub use scene::{
+    Command, CubeState, EQ_DATA_LEN, JointTarget, MagnetSwitch, Observation, Scene, SceneState, StepOutcome,
+};

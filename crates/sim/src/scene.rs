@@ -10,6 +10,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::sync::Once;
 
+mod snapshot;
+pub use snapshot::{EQ_DATA_LEN, SceneState};
+
 /// The magnet switch of an action: a_mgt in {-1, 0, +1}.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum MagnetSwitch {
@@ -211,8 +214,6 @@ impl Scene {
         let scratch = MjData::new(load()?);
         let ids = Ids::find(&config, data.model())?;
         let chain = ArmChain::from_model(data.model(), ids.ef_site, &ids.qpos)?;
-        // A placement that cannot succeed is a config error, found now rather than at a reset.
-        place_cubes(&config, &mut ChaCha8Rng::seed_from_u64(0))?;
         let mut scene = Scene {
             colours: vec![[0.5; 3]; config.cubes],
             config,
@@ -582,6 +583,7 @@ fn compose(config: &SceneConfig, robot_mjcf: &str) -> Result<String, SimError> {
     extra.push_str("\n  <worldbody>\n");
     extra.push_str(r#"    <light name="scene_light" pos="0 0 3" dir="0 0 -1" directional="true"/>"#);
     extra.push('\n');
+    // The table top spans TABLE_X_M x TABLE_Y_M (a test checks the compiled geom against them).
     extra.push_str(&format!(
         r#"    <geom name="table" type="box" size="1.0 1.0 0.025" pos="0 0.25 -0.025" rgba="0.55 0.42 0.3 1" friction="1 0.005 0.0001" {ENV_CONTYPE}/>"#
     ));
@@ -613,7 +615,7 @@ fn compose(config: &SceneConfig, robot_mjcf: &str) -> Result<String, SimError> {
 }
 
 /// Random non-overlapping cube positions (x, y) and yaws in the table area.
-fn place_cubes(config: &SceneConfig, rng: &mut ChaCha8Rng) -> Result<Vec<([f64; 2], f64)>, SimError> {
+pub(crate) fn place_cubes(config: &SceneConfig, rng: &mut ChaCha8Rng) -> Result<Vec<([f64; 2], f64)>, SimError> {
     const TRIES: usize = 1000;
     // Cubes are kept apart by their circumscribed circles, so no yaw can make them overlap.
     let min_dist = config.cube_size_m * std::f64::consts::SQRT_2 + config.cube_gap_m;

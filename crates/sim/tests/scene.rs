@@ -229,3 +229,19 @@ fn an_exploding_simulation_is_reported_not_returned() {
     }
     assert!(matches!(result, Err(SimError::Unstable { .. })), "{result:?}");
 }
+
+#[test]
+fn the_table_top_spans_the_area_the_config_checks_cubes_against() {
+    use mujoco_rs::prelude::MjtObjBase;
+    let scene = Scene::new(SceneConfig::iiwa(0)).unwrap();
+    let model = scene.model();
+    let table = model.name_to_id(MjtObjBase::mjOBJ_GEOM, "table").unwrap();
+    let (size, pos) = (model.geom_size()[table], model.geom_pos()[table]);
+    assert_eq!([pos[0] - size[0], pos[0] + size[0]], causarm_sim::TABLE_X_M);
+    assert_eq!([pos[1] - size[1], pos[1] + size[1]], causarm_sim::TABLE_Y_M);
+    assert_eq!(pos[2] + size[2], 0.0, "the table top is not at z = 0");
+
+    let off = SceneConfig { cube_area_x_m: [0.5, 1.2], ..SceneConfig::iiwa(1) };
+    let e = off.validate().unwrap_err();
+    assert!(e.to_string().contains("cube_area_x_m") && e.to_string().contains("off the table"), "{e}");
+}
