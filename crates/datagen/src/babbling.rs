@@ -1,8 +1,9 @@
 //! Motor babbling (experiment 1): a random target configuration every step.
 
-use crate::{Action, EpisodeStats, Policy, Routine};
+use crate::validate::Fields;
+use crate::{Action, DatagenError, EpisodeStats, Policy, Routine};
 use causarm_layout::Layout;
-use causarm_sim::{Observation, Scene, SceneConfig};
+use causarm_sim::{Observation, Robot, Scene, SceneConfig};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -14,6 +15,12 @@ use serde::{Deserialize, Serialize};
 pub const TABLE_5_1_MIN_RAD: [f64; 8] = [-2.967, -1.833, -2.967, -3.142, -2.967, -0.087, -2.967, 0.0];
 /// Table 5.1 upper bounds.
 pub const TABLE_5_1_MAX_RAD: [f64; 8] = [2.967, 1.833, 2.967, 0.0, 2.967, 3.822, 2.967, 0.0];
+
+/// The widest babbling bound accepted (rad): a full turn either way.
+const MAX_TARGET_RAD: f64 = std::f64::consts::TAU;
+
+/// The largest `sigma_fraction` accepted: 100 half-ranges is a uniform draw at the bounds already.
+const MAX_SIGMA_FRACTION: f64 = 100.0;
 
 /// Motor babbling of the Panda. Each step draws a target for each arm joint from a normal
 /// distribution centred on the middle of Table 5.1's range, with a standard deviation of
@@ -67,6 +74,33 @@ impl Routine for MotorBabbling {
     }
     fn config_json(&self) -> String {
         serde_json::to_string(self).expect("config serialises")
+    }
+    fn validate(&self) -> Result<(), DatagenError> {
+        let f = Fields::new("motor_babbling");
+        f.episode_steps("steps_per_episode", self.steps_per_episode)?;
+        f.scene(&self.scene, Robot::Panda, None)?;
+        let n = self.scene.robot.joint_count();
+        for (field, bounds) in [("min_rad", &self.min_rad), ("max_rad", &self.max_rad)] {
+            if bounds.len() != n {
+                return Err(
+                    f.error(field, format!("{} values for the {}'s {n} joints", bounds.len(), self.scene.robot))
+                );
+            }
+            if let Some((j, v)) = bounds.iter().enumerate().find(|(_, v)| !(v.is_finite() && v.abs() <= MAX_TARGET_RAD))
+            {
+                return Err(
+                    f.error(&format!("{field}[{j}]"), format!("{v} is not a finite angle within +-{MAX_TARGET_RAD}"))
+                );
+            }
+        }
+        if let Some(j) = (0..n).find(|&j| self.min_rad[j] > self.max_rad[j]) {
+            let (lo, hi) = (self.min_rad[j], self.max_rad[j]);
+            return Err(
+                f.error(&format!("min_rad[{j}]"), format!("{lo} is above max_rad[{j}] = {hi}: the range is empty"))
+            );
+        }
+        f.number("sigma_fraction", self.sigma_fraction, 0.0, false, MAX_SIGMA_FRACTION)?;
+        f.length("gripper_m", self.gripper_m)
     }
     fn policy(&self, rng: ChaCha8Rng) -> Box<dyn Policy> {
         let dists = self

@@ -11,6 +11,10 @@
 //! - [`PickAndPlace`] (experiment 3): pick one of two cubes, put it on a free spot or on the other
 //!   cube; one placement per episode.
 //!
+//! Every config is checked by [`Routine::validate`] / [`RunConfig::validate`], whose
+//! [`DatagenError::Config`] names the field (`magnet_play.manoeuvre_steps: the range [100, 10] is
+//! empty`); [`generate`] validates before it does anything else.
+//!
 //! [`generate`] runs episodes in parallel with rayon and writes them as a
 //! [`causarm_dataset`] directory, shard by shard, resumably. Episode `i` draws everything from
 //! [`episode_seed`]`(seed, i)`, so the thread count never changes a byte of output.
@@ -32,6 +36,7 @@ mod motion;
 mod pick_place;
 mod routine;
 mod runner;
+mod validate;
 
 pub use babbling::{MotorBabbling, TABLE_5_1_MAX_RAD, TABLE_5_1_MIN_RAD};
 pub use magnet_play::MagnetPlay;

@@ -3,9 +3,10 @@
 
 use crate::babbling::local_babble;
 use crate::motion::{horizontal_distance, toward};
-use crate::{Action, EpisodeStats, Policy, Routine};
+use crate::validate::{Fields, MAX_LENGTH_M};
+use crate::{Action, DatagenError, EpisodeStats, Policy, Routine};
 use causarm_layout::Layout;
-use causarm_sim::{MagnetSwitch, Observation, Scene, SceneConfig};
+use causarm_sim::{MagnetSwitch, Observation, Robot, Scene, SceneConfig};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -79,6 +80,28 @@ impl Routine for MagnetPlay {
     }
     fn config_json(&self) -> String {
         serde_json::to_string(self).expect("config serialises")
+    }
+    fn validate(&self) -> Result<(), DatagenError> {
+        let f = Fields::new("magnet_play");
+        f.episode_steps("steps_per_episode", self.steps_per_episode)?;
+        f.count_range("manoeuvre_steps", self.manoeuvre_steps)?;
+        f.length("manoeuvre_sigma_m", self.manoeuvre_sigma_m)?;
+        f.positive_length("manoeuvre_speed_m", self.manoeuvre_speed_m)?;
+        for (i, axis) in self.manoeuvre_box_m.iter().enumerate() {
+            f.interval(&format!("manoeuvre_box_m[{i}]"), *axis, MAX_LENGTH_M)?;
+        }
+        f.interval("reach_annulus_m", self.reach_annulus_m, MAX_LENGTH_M)?;
+        if self.reach_annulus_m[0] < 0.0 {
+            return Err(
+                f.error("reach_annulus_m", format!("the inner radius {} m is negative", self.reach_annulus_m[0]))
+            );
+        }
+        f.count_range("cooldown_steps", self.cooldown_steps)?;
+        f.number("babble_spread_rad", self.babble_spread_rad, 0.0, false, std::f64::consts::PI)?;
+        f.positive_length("approach_speed_m", self.approach_speed_m)?;
+        f.length("approach_height_m", self.approach_height_m)?;
+        f.at_least_one("approach_timeout_steps", self.approach_timeout_steps as u64)?;
+        f.scene(&self.scene, Robot::Iiwa14, Some(1))
     }
     fn policy(&self, rng: ChaCha8Rng) -> Box<dyn Policy> {
         Box::new(Player { cfg: self.clone(), rng, phase: Phase::Approach { steps: 0 }, stats: EpisodeStats::default() })

@@ -2,9 +2,10 @@
 //! or onto the other cube, lower it, release it. One placement per episode.
 
 use crate::motion::{distance, horizontal_distance, toward};
-use crate::{Action, EpisodeStats, Policy, Routine};
+use crate::validate::Fields;
+use crate::{Action, DatagenError, EpisodeStats, Policy, Routine};
 use causarm_layout::Layout;
-use causarm_sim::{MagnetSwitch, Observation, Scene, SceneConfig};
+use causarm_sim::{MagnetSwitch, Observation, Robot, Scene, SceneConfig};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -65,8 +66,26 @@ impl Routine for PickAndPlace {
     fn config_json(&self) -> String {
         serde_json::to_string(self).expect("config serialises")
     }
+    fn validate(&self) -> Result<(), DatagenError> {
+        let f = Fields::new("pick_and_place");
+        f.number("stack_probability", self.stack_probability, 0.0, false, 1.0)?;
+        f.positive_length("travel_speed_m", self.travel_speed_m)?;
+        f.positive_length("fine_speed_m", self.fine_speed_m)?;
+        f.length("carry_clearance_m", self.carry_clearance_m)?;
+        f.positive_length("tolerance_m", self.tolerance_m)?;
+        // settle_steps: any count; the episode ends at max_steps regardless.
+        f.episode_steps("max_steps", self.max_steps)?;
+        f.scene(&self.scene, Robot::Iiwa14, Some(2))
+    }
     fn policy(&self, rng: ChaCha8Rng) -> Box<dyn Policy> {
-        Box::new(Placer { cfg: self.clone(), rng, plan: None, phase: Phase::Approach, stats: EpisodeStats::default() })
+        Box::new(Placer {
+            cfg: self.clone(),
+            rng,
+            plan: None,
+            phase: Phase::Approach,
+            stats: EpisodeStats::default(),
+            failure: None,
+        })
     }
 }
 
@@ -93,21 +112,27 @@ struct Placer {
     plan: Option<Plan>,
     phase: Phase,
     stats: EpisodeStats,
+    failure: Option<String>,
 }
 
+/// Free spots drawn for a placement before the episode is given up (in the default scene nearly
+/// every draw is free; only a cube area too small for the cubes' clearance exhausts them).
+const FREE_SPOT_TRIES: usize = 10_000;
+
 impl Placer {
-    fn choose(&mut self, obs: &Observation, scene: &Scene) -> Plan {
+    /// The cube to move and its target, or `None` when no free spot was found.
+    fn choose(&mut self, obs: &Observation, scene: &Scene) -> Option<Plan> {
         let cube = self.rng.random_range(0..2usize);
         let other = &obs.cubes[1 - cube];
         let size = scene.config().cube_size_m;
         if self.rng.random_bool(self.cfg.stack_probability) {
             let p = other.position_m;
-            return Plan { cube, stack: true, target: [p[0], p[1], p[2] + size] };
+            return Some(Plan { cube, stack: true, target: [p[0], p[1], p[2] + size] });
         }
         // A free spot: away from the other cube and from where the cube is now.
         let c = scene.config();
         let min_dist = size * std::f64::consts::SQRT_2 + c.cube_gap_m;
-        loop {
+        for _ in 0..FREE_SPOT_TRIES {
             let t = [
                 self.rng.random_range(c.cube_area_x_m[0]..=c.cube_area_x_m[1]),
                 self.rng.random_range(c.cube_area_y_m[0]..=c.cube_area_y_m[1]),
@@ -116,9 +141,10 @@ impl Placer {
             if horizontal_distance(t, other.position_m) >= min_dist
                 && horizontal_distance(t, obs.cubes[cube].position_m) >= min_dist
             {
-                return Plan { cube, stack: false, target: t };
+                return Some(Plan { cube, stack: false, target: t });
             }
         }
+        None
     }
 }
 
@@ -131,7 +157,14 @@ impl Policy for Placer {
         let plan = match self.plan {
             Some(p) => p,
             None => {
-                let p = self.choose(obs, scene);
+                let Some(p) = self.choose(obs, scene) else {
+                    self.failure = Some(format!(
+                        "no free spot for the cube in the cube area after {FREE_SPOT_TRIES} draws \
+                         (each must be {:.3} m from both cubes)",
+                        scene.config().cube_size_m * std::f64::consts::SQRT_2 + scene.config().cube_gap_m
+                    ));
+                    return None;
+                };
                 self.plan = Some(p);
                 p
             }
@@ -209,5 +242,9 @@ impl Policy for Placer {
 
     fn stats(&self) -> EpisodeStats {
         self.stats
+    }
+
+    fn failure(&self) -> Option<String> {
+        self.failure.clone()
     }
 }

@@ -1,5 +1,6 @@
 //! The routine (policy) interface and what an episode records.
 
+use crate::DatagenError;
 use causarm_layout::Layout;
 use causarm_sim::{Command, JointTarget, MagnetSwitch, Observation, Scene, SceneConfig};
 use rand_chacha::ChaCha8Rng;
@@ -71,6 +72,12 @@ pub trait Policy {
 
     /// What happened in the episode so far.
     fn stats(&self) -> EpisodeStats;
+
+    /// Why the policy ended its episode because it could not go on (not a normal end), if it
+    /// did: the runner then drops the episode with this reason instead of writing it.
+    fn failure(&self) -> Option<String> {
+        None
+    }
 }
 
 /// A routine: how to build the scene, what the data looks like, and a fresh policy per episode.
@@ -92,6 +99,12 @@ pub trait Routine: Send + Sync {
 
     /// The routine's own config as JSON, for the dataset metadata.
     fn config_json(&self) -> String;
+
+    /// Checks every field of the routine's config, its scene included; the error names the
+    /// first bad one as `routine.field`. [`generate`](crate::generate) calls it first; a caller
+    /// of [`run_episode`](crate::run_episode) or [`Routine::policy`] must call it itself, since a
+    /// policy of an invalid config may panic.
+    fn validate(&self) -> Result<(), DatagenError>;
 
     /// A policy for one episode, drawing its randomness from `rng`.
     fn policy(&self, rng: ChaCha8Rng) -> Box<dyn Policy>;

@@ -1,7 +1,10 @@
 //! The runner: episodes in parallel with rayon, written shard by shard, resumable.
 
+use crate::validate::Fields;
 use crate::{EpisodeStats, Routine};
 use causarm_dataset::{DatasetMeta, DatasetWriter, Episode, ShardPlan};
+use causarm_layout::atomic::write_atomic;
+use causarm_layout::seed::{SeedStream, derive_seed};
 use causarm_sim::{Scene, SimError};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -22,9 +25,35 @@ pub struct RunConfig {
     pub seed: u64,
 }
 
+impl RunConfig {
+    /// Checks every field; the error names the first bad one (`run.episodes`, ...).
+    pub fn validate(&self) -> Result<(), DatagenError> {
+        let f = Fields::new("run");
+        f.at_least_one("episodes", self.episodes)?;
+        f.at_least_one("episodes_per_shard", self.episodes_per_shard)
+    }
+}
+
 /// Errors of a data-generation run.
 #[derive(Debug, thiserror::Error)]
 pub enum DatagenError {
+    /// A routine or run config field is out of range; nothing was run.
+    #[error("invalid config: {field}: {reason}")]
+    Config {
+        /// The field, as `routine.field` (e.g. `magnet_play.manoeuvre_steps`, `run.episodes`).
+        field: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// An episode could not go on (the simulation went unstable, or the policy gave up); it is
+    /// dropped and counted, never written.
+    #[error("episode {episode}: {reason}")]
+    Episode {
+        /// The episode's index in the run.
+        episode: u64,
+        /// Why it ended.
+        reason: String,
+    },
     /// The scene could not be built.
     #[error("cannot build the scene: {0}")]
     Scene(#[from] SimError),
@@ -73,13 +102,10 @@ struct ShardSummary {
     stats: EpisodeStats,
 }
 
-/// The seed of episode `index` of a run: SplitMix64 of the pair, so neighbouring episodes get
-/// unrelated streams and no thread count or order changes them.
+/// The seed of episode `index` of a run: [`derive_seed`] of the episode stream (SplitMix64 of the
+/// pair), so neighbouring episodes get unrelated streams and no thread count or order changes them.
 pub fn episode_seed(run_seed: u64, index: u64) -> u64 {
-    let mut z = run_seed ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(0xD1B5_4A32_D192_ED03);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
+    derive_seed(run_seed, SeedStream::Episode, index)
 }
 
 /// Scenes kept for reuse across rayon tasks: building one compiles its MJCF (milliseconds), while
@@ -117,28 +143,34 @@ pub struct Recorded {
     pub stats: EpisodeStats,
 }
 
-/// Runs episode `index` of a run with `seed` on `scene`.
-pub fn run_episode(routine: &dyn Routine, scene: &mut Scene, index: u64, seed: u64) -> Result<Recorded, SimError> {
+/// Runs episode `index` of a run with `seed` on `scene`. An unstable simulation, or a policy that
+/// gives up ([`Policy::failure`](crate::Policy::failure)), is a [`DatagenError::Episode`].
+pub fn run_episode(routine: &dyn Routine, scene: &mut Scene, index: u64, seed: u64) -> Result<Recorded, DatagenError> {
+    let failed = |reason: String| DatagenError::Episode { episode: index, reason };
+    let sim = |e: SimError| failed(e.to_string());
     let layout = routine.layout();
     let episode_seed = episode_seed(seed, index);
-    let mut obs = scene.reset(episode_seed)?;
+    let mut obs = scene.reset(episode_seed).map_err(sim)?;
     // The policy's stream is separate from the scene's, so changing one never shifts the other.
     let mut policy = routine.policy(ChaCha8Rng::seed_from_u64(episode_seed ^ 0x05EE_D0FA_11CE));
-    let mut states = obs.state(&layout)?;
+    let mut states = obs.state(&layout).map_err(sim)?;
     let mut actions = Vec::new();
     let mut commands = Vec::new();
     let has_magnet = layout.action_group("magnet").is_some();
     for _ in 0..routine.max_steps() {
         let Some(action) = policy.act(scene, &obs) else { break };
-        let out = scene.step(&action.command())?;
+        let out = scene.step(&action.command()).map_err(sim)?;
         actions.extend_from_slice(&out.achieved);
         if has_magnet {
             actions.push(out.magnet_switch);
         }
         commands.extend_from_slice(&out.commanded);
-        states.extend(out.observation.state(&layout)?);
+        states.extend(out.observation.state(&layout).map_err(sim)?);
         policy.observe_step(&out.observation);
         obs = out.observation;
+    }
+    if let Some(reason) = policy.failure() {
+        return Err(failed(format!("the {} policy gave up: {reason}", routine.name())));
     }
     let stats = policy.stats();
     Ok(Recorded { episode: Episode { id: index, states, actions, commands }, stats })
@@ -147,13 +179,16 @@ pub fn run_episode(routine: &dyn Routine, scene: &mut Scene, index: u64, seed: u
 /// Generates a run into `dir`: the shards not yet complete are made (episodes in parallel on the
 /// current rayon pool), written atomically and recorded in the manifest; `progress` is called
 /// with the number of episodes finished. Returns the summary of the whole run, also written to
-/// `dir/summary.json`.
+/// `dir/summary.json`. The routine and run configs are validated first: a bad field is a
+/// [`DatagenError::Config`] before anything is built or written.
 pub fn generate(
     routine: &dyn Routine,
     dir: &Path,
     run: &RunConfig,
     progress: &(dyn Fn(u64) + Sync),
 ) -> Result<Summary, DatagenError> {
+    run.validate()?;
+    routine.validate()?;
     let scene_config = routine.scene_config();
     // Fails early, on this thread, if the scene cannot be built.
     let pool = ScenePool::new(scene_config.clone())?;
@@ -180,7 +215,7 @@ pub fn generate(
     let finished = std::sync::atomic::AtomicU64::new(done);
     for shard in writer.pending_shards() {
         let range = plan.episodes(shard);
-        let results: Vec<Result<Recorded, SimError>> = range
+        let results: Vec<Result<Recorded, DatagenError>> = range
             .clone()
             .into_par_iter()
             .map(|index| {
@@ -245,10 +280,29 @@ fn io(path: &Path, e: std::io::Error) -> DatagenError {
     DatagenError::Io { path: path.to_owned(), reason: e.to_string() }
 }
 
-/// Writes JSON through a temporary file and a rename, so a reader never sees half a file.
+/// Writes JSON atomically ([`write_atomic`]: temporary file, fsync, rename, fsync of the
+/// directory), so neither a reader nor a crash ever leaves half a file.
 fn write_json(path: &Path, value: &impl Serialize) -> Result<(), DatagenError> {
-    let tmp = path.with_extension("json.tmp");
     let text = serde_json::to_string_pretty(value).expect("serialises");
-    fs::write(&tmp, text).map_err(|e| io(&tmp, e))?;
-    fs::rename(&tmp, path).map_err(|e| io(path, e))
+    write_atomic(path, text).map_err(|e| DatagenError::Io { path: e.path, reason: e.source.to_string() })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::episode_seed;
+
+    /// The seeds all data derives from: the formula datagen shipped with before the shared
+    /// `derive_seed`, written out again, must give the same values.
+    #[test]
+    fn episode_seeds_are_the_shipped_formula() {
+        fn shipped(run_seed: u64, index: u64) -> u64 {
+            let mut z = run_seed ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(0xD1B5_4A32_D192_ED03);
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^ (z >> 31)
+        }
+        for (seed, index) in [(0, 0), (0, 1), (1, 0), (7, 3), (u64::MAX, u64::MAX), (0x4D45_4E54_414C, 4999)] {
+            assert_eq!(episode_seed(seed, index), shipped(seed, index), "seed {seed}, episode {index}");
+        }
+    }
 }
