@@ -3,7 +3,7 @@
 //! Usually started through `cargo xtask experiment-N`, which installs MuJoCo first.
 
 use anyhow::Result;
-use causarm::{ExperimentPlan, Preset, Stage, run};
+use causarm::{ExperimentPlan, Preset, Stage, Task, run};
 use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
@@ -76,18 +76,18 @@ fn real_main() -> Result<()> {
         None => ExperimentPlan::new(n, args.preset, args.seed, args.stage, &args.out)?,
     };
     if args.print_config {
-        print!("{}", toml::to_string_pretty(&plan.config)?);
+        print!("{}", plan.config.to_toml());
         return Ok(());
     }
-    let progress = |name: &str, total: u64| -> Box<dyn Fn(u64) + Sync> {
+    let progress = |task: &Task| -> Box<dyn Fn(u64) + Sync> {
+        let total = task.total;
         let bar = ProgressBar::new(total).with_style(
             ProgressStyle::with_template("{prefix:>8} [{bar:40}] {pos}/{len} {msg} {elapsed_precise} eta {eta}")
                 .expect("valid template")
                 .progress_chars("=> "),
         );
-        bar.set_prefix(name.to_owned());
-        // Data generation counts episodes; training counts epochs, summed over the models trained.
-        bar.set_message(if matches!(name, "datagen" | "mental") { "episodes" } else { "epochs" });
+        bar.set_prefix(task.name.clone());
+        bar.set_message(task.unit);
         Box::new(move |done| {
             bar.set_position(done);
             if done >= total {

@@ -1,9 +1,7 @@
 //! Reports: every figure of a run as a row beside the thesis's, written as `metrics.json` and
 //! `report.md` (atomically, like every other output of a run).
 
-use anyhow::{Context, Result};
 use serde::Serialize;
-use std::path::Path;
 
 /// The thesis's own figures (a copy of the project's reference file).
 pub const THESIS_RESULTS: &str = include_str!("../docs/thesis-results.toml");
@@ -70,13 +68,6 @@ impl Row {
     }
 }
 
-/// Writes `text` to `path` through a temporary file and a rename.
-pub fn write_atomic(path: &Path, text: &str) -> Result<()> {
-    let tmp = path.with_extension(format!("{}.tmp", path.extension().and_then(|e| e.to_str()).unwrap_or("")));
-    std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
-}
-
 fn fmt(v: f64) -> String {
     if v == 0.0 {
         "0".into()
@@ -100,6 +91,70 @@ pub fn table(rows: &[Row]) -> String {
         s.push_str(&format!("| {} | {ours} | {thesis} | {} | {} |\n", r.label, r.unit, r.verdict()));
     }
     s
+}
+
+/// A markdown report built from parts: headings, paragraphs, tables of rows or of facts, notes
+/// and figures, each added from data rather than written into one long format string.
+#[derive(Debug, Clone, Default)]
+pub struct Markdown {
+    text: String,
+}
+
+impl Markdown {
+    /// A report with a title.
+    pub fn new(title: &str) -> Self {
+        Markdown { text: format!("# {title}\n\n") }
+    }
+
+    /// A section heading (`##`).
+    pub fn section(&mut self, title: &str) -> &mut Self {
+        self.text.push_str(&format!("## {title}\n\n"));
+        self
+    }
+
+    /// A paragraph.
+    pub fn paragraph(&mut self, text: &str) -> &mut Self {
+        self.text.push_str(text.trim_end());
+        self.text.push_str("\n\n");
+        self
+    }
+
+    /// A two-column table of named facts (what was run, with what settings).
+    pub fn facts(&mut self, facts: &[(&str, String)]) -> &mut Self {
+        self.text.push_str("| setting | value |\n|---|---|\n");
+        for (name, value) in facts {
+            self.text.push_str(&format!("| {name} | {value} |\n"));
+        }
+        self.text.push('\n');
+        self
+    }
+
+    /// The table of figures beside the thesis's ([`table`]).
+    pub fn rows(&mut self, rows: &[Row]) -> &mut Self {
+        self.text.push_str(&table(rows));
+        self.text.push('\n');
+        self
+    }
+
+    /// Numbered notes.
+    pub fn notes(&mut self, notes: &[String]) -> &mut Self {
+        for (i, n) in notes.iter().enumerate() {
+            self.text.push_str(&format!("{}. {}\n", i + 1, n.trim()));
+        }
+        self.text.push('\n');
+        self
+    }
+
+    /// An embedded figure, by its path relative to the report.
+    pub fn figure(&mut self, alt: &str, path: &str) -> &mut Self {
+        self.text.push_str(&format!("![{alt}]({path})\n\n"));
+        self
+    }
+
+    /// The markdown text.
+    pub fn finish(&self) -> String {
+        format!("{}\n", self.text.trim_end())
+    }
 }
 
 /// `metrics.json`: every row by key, with value, spread, thesis value and unit.

@@ -16,7 +16,7 @@ fn smoke_datagen_of_each_experiment_writes_a_checked_dataset() {
     let root = out("smoke");
     for n in 1..=3 {
         let plan = ExperimentPlan::new(n, Preset::Smoke, 4, Stage::Datagen, &root).unwrap();
-        let summary = run(&plan, &|_, _| Box::new(|_| {})).unwrap();
+        let summary = run(&plan, &causarm::no_progress).unwrap();
         assert!(summary.steps > 0, "experiment {n}: no steps");
         assert!(plan.dir.join("config.toml").exists());
         let ds = Dataset::open(plan.dir.join("data")).unwrap();
@@ -26,7 +26,7 @@ fn smoke_datagen_of_each_experiment_writes_a_checked_dataset() {
         assert_eq!(ds.num_transitions(), summary.steps);
         ds.verify().unwrap();
         // A second run finds everything done and changes nothing.
-        let again = run(&plan, &|_, _| Box::new(|_| {})).unwrap();
+        let again = run(&plan, &causarm::no_progress).unwrap();
         assert_eq!(again, summary);
     }
     std::fs::remove_dir_all(&root).unwrap();
@@ -38,7 +38,7 @@ fn a_run_directory_with_another_config_is_refused() {
     let plan = ExperimentPlan::new(1, Preset::Smoke, 0, Stage::Datagen, &root).unwrap();
     std::fs::create_dir_all(&plan.dir).unwrap();
     std::fs::write(plan.dir.join("config.toml"), "experiment = 1\nseed = 99\n").unwrap();
-    let err = run(&plan, &|_, _| Box::new(|_| {})).unwrap_err();
+    let err = run(&plan, &causarm::no_progress).unwrap_err();
     assert!(format!("{err:#}").contains("another config"), "{err:#}");
     assert!(!plan.dir.join("data").exists(), "nothing may be written next to a foreign config");
     assert!(ExperimentPlan::new(4, Preset::Smoke, 0, Stage::Datagen, &root).is_err());
@@ -49,7 +49,7 @@ fn a_run_directory_with_another_config_is_refused() {
 fn smoke_experiment_1_writes_report_metrics_and_figure_and_its_fm_beats_no_change() {
     let root = out("exp1");
     let plan = ExperimentPlan::new(1, Preset::Smoke, 0, Stage::All, &root).unwrap();
-    run(&plan, &|_, _| Box::new(|_| {})).unwrap();
+    run(&plan, &causarm::no_progress).unwrap();
     for f in [
         "report.md",
         "metrics.json",
@@ -62,6 +62,22 @@ fn smoke_experiment_1_writes_report_metrics_and_figure_and_its_fm_beats_no_chang
     let m: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(plan.dir.join("metrics.json")).unwrap()).unwrap();
     let v = |k: &str| m["metrics"][k]["value"].as_f64().unwrap_or_else(|| panic!("{k} missing"));
+    // The figures are pinned bit for bit (seed 0, smoke preset): a refactor must not move them. A
+    // change that is meant to move them (another model, another data distribution) updates
+    // `tests/data/experiment1-smoke-seed0-metrics.json` and says by how much in its note.
+    let pinned: serde_json::Value =
+        serde_json::from_str(include_str!("data/experiment1-smoke-seed0-metrics.json")).unwrap();
+    let pinned = pinned.as_object().unwrap();
+    let ours = m["metrics"].as_object().unwrap();
+    let keys =
+        |m: &serde_json::Map<String, serde_json::Value>| m.keys().cloned().collect::<std::collections::BTreeSet<_>>();
+    assert_eq!(keys(ours), keys(pinned), "metric keys changed");
+    for (key, want) in pinned.iter().filter(|_| kernels_of_the_pin()) {
+        for field in ["value", "std"] {
+            let (a, b) = (ours[key][field].as_f64(), want[field].as_f64());
+            assert_eq!(a.map(f64::to_bits), b.map(f64::to_bits), "{key}.{field}: {a:?}, pinned {b:?}");
+        }
+    }
     for head in ["effector_position", "joints"] {
         let fm = v(&format!("fm.{head}.mae_{}", if head == "joints" { "rad" } else { "m" }));
         let base = v(&format!("baseline.no_change.{head}.mae"));
@@ -77,7 +93,7 @@ fn smoke_experiment_1_writes_report_metrics_and_figure_and_its_fm_beats_no_chang
     assert!(state_only < v("baseline.no_change.joints.mae"));
     // The stages are saved: a rerun redoes nothing and rewrites the same report.
     let fm_cv = std::fs::read(plan.dir.join("models/fm_cv.json")).unwrap();
-    run(&plan, &|_, _| Box::new(|_| {})).unwrap();
+    run(&plan, &causarm::no_progress).unwrap();
     assert_eq!(std::fs::read(plan.dir.join("models/fm_cv.json")).unwrap(), fm_cv);
     assert_eq!(std::fs::read_to_string(plan.dir.join("report.md")).unwrap(), report);
     // An interrupted stage resumes job by job: with the stage's result gone and one job's model
@@ -91,7 +107,7 @@ fn smoke_experiment_1_writes_report_metrics_and_figure_and_its_fm_beats_no_chang
     std::fs::remove_file(models.join("jobs/im-base-fold2.ckpt")).unwrap();
     std::thread::sleep(std::time::Duration::from_millis(20));
     let kept_time = std::fs::metadata(&kept).unwrap().modified().unwrap();
-    run(&plan, &|_, _| Box::new(|_| {})).unwrap();
+    run(&plan, &causarm::no_progress).unwrap();
     let after = json("im_cv.json").unwrap();
     for key in ["monolithic_adam", "monolithic_adamw", "pre_network", "assembly"] {
         assert_eq!(before[key], after[key], "{key} changed on resume");
@@ -109,12 +125,12 @@ fn a_config_file_runs_in_a_directory_named_after_it_and_bad_ones_are_refused() {
     let preset = ExperimentPlan::new(2, Preset::Smoke, 7, Stage::Datagen, &root).unwrap();
     let file = root.join("tiny.toml");
     let mut config = preset.config.clone();
-    config.datagen.episodes = 1;
+    config.datagen_mut().episodes = 1;
     std::fs::write(&file, toml::to_string_pretty(&config).unwrap()).unwrap();
     let plan = ExperimentPlan::from_config_file(2, &file, Stage::Datagen, &root).unwrap();
     assert_eq!(plan.config, config);
     assert_eq!(plan.dir, root.join("experiment-2").join("tiny"));
-    let summary = run(&plan, &|_, _| Box::new(|_| {})).unwrap();
+    let summary = run(&plan, &causarm::no_progress).unwrap();
     assert_eq!(summary.episodes_written, 1);
 
     let refused = |text: &str, expect: &str| {
@@ -129,4 +145,18 @@ fn a_config_file_runs_in_a_directory_named_after_it_and_bad_ones_are_refused() {
     refused("experiment = [", "not a valid experiment config");
     assert!(ExperimentPlan::from_config_file(2, &root.join("missing.toml"), Stage::Datagen, &root).is_err());
     std::fs::remove_dir_all(&root).unwrap();
+}
+
+/// Whether this CPU runs the matrix kernels the pinned figures were recorded with (x86-64 with
+/// AVX-512; Burn's `gemm` picks its SIMD code at run time): on another the sums may run in another
+/// order, and the pin does not apply.
+fn kernels_of_the_pin() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
 }

@@ -1,0 +1,257 @@
+//! The config of a run: one type per experiment ([`ExperimentConfig`]), each a [`Config`] of the
+//! settings every experiment has (preset, seed, data generation) plus its routine and its models.
+//! A new experiment stage adds fields to its own models type; a new experiment adds a variant.
+//!
+//! The config travels as TOML (`config.toml` in every run directory, `--print-config`,
+//! `--config FILE`); [`ExperimentConfig::from_toml`] refuses an unknown key, a wrong experiment or
+//! an impossible value with the field's name.
+
+use crate::Preset;
+use crate::experiment1::Exp1Models;
+use anyhow::{Context, Result, bail};
+use causarm_datagen::{MagnetPlay, MotorBabbling, PickAndPlace, Routine, RunConfig};
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+/// What an experiment's models section must do: validate itself, naming the field at fault.
+pub trait ModelsConfig: Serialize + DeserializeOwned + Clone + PartialEq + std::fmt::Debug + Default {
+    /// Whether the experiment has no model stages yet (its config then has no `[models]` table).
+    const DATAGEN_ONLY: bool = false;
+
+    /// Checks the settings a config file may get wrong; errors name the field (`models.folds`).
+    fn validate(&self) -> Result<()>;
+}
+
+/// The models of an experiment whose model stages are not built yet: data generation only.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DatagenOnly {}
+
+impl ModelsConfig for DatagenOnly {
+    const DATAGEN_ONLY: bool = true;
+
+    fn validate(&self) -> Result<()> {
+        Ok(())
+    }
+}
+
+fn datagen_only<M: ModelsConfig>(_: &M) -> bool {
+    M::DATAGEN_ONLY
+}
+
+/// The settings of one experiment's run: those every experiment has, its routine `R` and its
+/// models `M`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(
+    deny_unknown_fields,
+    bound(serialize = "R: Serialize, M: ModelsConfig", deserialize = "R: Deserialize<'de>, M: ModelsConfig")
+)]
+pub struct Config<R, M> {
+    /// 1, 2 or 3 (checked against the variant).
+    pub experiment: u8,
+    /// The preset it was made from.
+    pub preset: Preset,
+    /// The run seed.
+    pub seed: u64,
+    /// Data generation.
+    pub datagen: RunConfig,
+    /// The routine that explores.
+    pub routine: R,
+    /// The model stages' settings.
+    #[serde(default, skip_serializing_if = "datagen_only")]
+    pub models: M,
+}
+
+/// Experiment 1: learning kinematics (Franka Panda, motor babbling).
+pub type Exp1Config = Config<MotorBabbling, Exp1Models>;
+/// Experiment 2: simple intuitive physics (KUKA iiwa, magnet, one cube); data generation so far.
+pub type Exp2Config = Config<MagnetPlay, DatagenOnly>;
+/// Experiment 3: planning (KUKA iiwa, magnet, two cubes); data generation so far.
+pub type Exp3Config = Config<PickAndPlace, DatagenOnly>;
+
+/// The full config of a run, saved as `config.toml` in its directory.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum ExperimentConfig {
+    /// Experiment 1.
+    One(Exp1Config),
+    /// Experiment 2.
+    Two(Exp2Config),
+    /// Experiment 3.
+    Three(Exp3Config),
+}
+
+impl ExperimentConfig {
+    /// The config of experiment `n` at `preset` with `seed`.
+    pub fn new(n: u8, preset: Preset, seed: u64) -> Result<Self> {
+        let run =
+            |episodes: u64, per_shard: u64| RunConfig { episodes, episodes_per_shard: per_shard.min(episodes), seed };
+        fn size<T>(preset: Preset, smoke: T, quick: T, thesis: T) -> T {
+            match preset {
+                Preset::Smoke => smoke,
+                Preset::Quick => quick,
+                Preset::Thesis => thesis,
+            }
+        }
+        Ok(match n {
+            1 => ExperimentConfig::One(Config {
+                experiment: 1,
+                preset,
+                seed,
+                datagen: run(size(preset, 5, 50, 500), 10),
+                routine: MotorBabbling { steps_per_episode: size(preset, 100, 1000, 1000), ..Default::default() },
+                models: Exp1Models::for_preset(preset),
+            }),
+            2 => ExperimentConfig::Two(Config {
+                experiment: 2,
+                preset,
+                seed,
+                datagen: run(size(preset, 2, 40, 4000), 20),
+                routine: MagnetPlay { steps_per_episode: size(preset, 100, 500, 500), ..Default::default() },
+                models: DatagenOnly {},
+            }),
+            3 => ExperimentConfig::Three(Config {
+                experiment: 3,
+                preset,
+                seed,
+                datagen: run(size(preset, 4, 1000, 12_000), 500),
+                routine: PickAndPlace::default(),
+                models: DatagenOnly {},
+            }),
+            other => bail!("there is no experiment {other}; the thesis has experiments 1, 2 and 3"),
+        })
+    }
+
+    /// Parses a config (TOML) for experiment `n` and validates it. Errors name the key (and for
+    /// TOML errors, the line) at fault.
+    pub fn from_toml(n: u8, text: &str) -> Result<Self> {
+        #[derive(Deserialize)]
+        struct Which {
+            experiment: Option<toml::Value>,
+        }
+        let which: Which = toml::from_str(text).context("not a valid experiment config (malformed TOML)")?;
+        match which.experiment {
+            Some(toml::Value::Integer(i)) if i == i64::from(n) => {}
+            Some(toml::Value::Integer(i)) => bail!("the config is experiment {i}'s, not experiment {n}'s"),
+            Some(other) => bail!("`experiment` must be the integer {n}, is {other}"),
+            None => bail!("not a valid experiment config: missing field `experiment`"),
+        }
+        fn parse<R: DeserializeOwned, M: ModelsConfig>(text: &str) -> Result<Config<R, M>> {
+            toml::from_str(text).context("not a valid experiment config")
+        }
+        let config = match n {
+            1 => ExperimentConfig::One(parse(text)?),
+            2 => ExperimentConfig::Two(parse(text)?),
+            3 => ExperimentConfig::Three(parse(text)?),
+            other => bail!("there is no experiment {other}; the thesis has experiments 1, 2 and 3"),
+        };
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// The config as TOML (what `config.toml` holds and `--print-config` prints).
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("an experiment config serialises to TOML")
+    }
+
+    /// The experiment's number.
+    pub fn number(&self) -> u8 {
+        match self {
+            ExperimentConfig::One(c) => c.experiment,
+            ExperimentConfig::Two(c) => c.experiment,
+            ExperimentConfig::Three(c) => c.experiment,
+        }
+    }
+
+    /// The preset it was made from.
+    pub fn preset(&self) -> Preset {
+        self.common().0
+    }
+
+    /// The run seed.
+    pub fn seed(&self) -> u64 {
+        self.common().1
+    }
+
+    /// Data generation's settings.
+    pub fn datagen(&self) -> &RunConfig {
+        self.common().2
+    }
+
+    /// Data generation's settings, to edit.
+    pub fn datagen_mut(&mut self) -> &mut RunConfig {
+        match self {
+            ExperimentConfig::One(c) => &mut c.datagen,
+            ExperimentConfig::Two(c) => &mut c.datagen,
+            ExperimentConfig::Three(c) => &mut c.datagen,
+        }
+    }
+
+    /// The routine, as data generation runs it.
+    pub fn routine(&self) -> &dyn Routine {
+        match self {
+            ExperimentConfig::One(c) => &c.routine,
+            ExperimentConfig::Two(c) => &c.routine,
+            ExperimentConfig::Three(c) => &c.routine,
+        }
+    }
+
+    /// Whether the experiment has model stages (experiments 2 and 3 have data generation only so
+    /// far).
+    pub fn has_models(&self) -> bool {
+        match self {
+            ExperimentConfig::One(_) => !<Exp1Models as ModelsConfig>::DATAGEN_ONLY,
+            ExperimentConfig::Two(_) | ExperimentConfig::Three(_) => !DatagenOnly::DATAGEN_ONLY,
+        }
+    }
+
+    /// Whether this config differs from the preset it names.
+    pub fn is_edited(&self) -> Result<bool> {
+        Ok(*self != ExperimentConfig::new(self.number(), self.preset(), self.seed())?)
+    }
+
+    fn common(&self) -> (Preset, u64, &RunConfig) {
+        match self {
+            ExperimentConfig::One(c) => (c.preset, c.seed, &c.datagen),
+            ExperimentConfig::Two(c) => (c.preset, c.seed, &c.datagen),
+            ExperimentConfig::Three(c) => (c.preset, c.seed, &c.datagen),
+        }
+    }
+
+    /// Checks every field a config file may get wrong; the error names the field.
+    pub fn validate(&self) -> Result<()> {
+        match self {
+            ExperimentConfig::One(c) => c.validate(1),
+            ExperimentConfig::Two(c) => c.validate(2),
+            ExperimentConfig::Three(c) => c.validate(3),
+        }
+    }
+}
+
+impl<R: Routine + ValidateRoutine, M: ModelsConfig> Config<R, M> {
+    fn validate(&self, n: u8) -> Result<()> {
+        if self.experiment != n {
+            bail!("the config is experiment {}'s, not experiment {n}'s", self.experiment);
+        }
+        self.datagen.validate().context("in [datagen]")?;
+        self.routine.validate_routine().context("in [routine]")?;
+        self.models.validate()
+    }
+}
+
+/// A routine config's own validation, whatever its type (each names its fields).
+pub trait ValidateRoutine {
+    /// Checks the routine's settings.
+    fn validate_routine(&self) -> Result<()>;
+}
+
+macro_rules! validate_routine {
+    ($($t:ty),*) => {$(
+        impl ValidateRoutine for $t {
+            fn validate_routine(&self) -> Result<()> {
+                Ok(self.validate()?)
+            }
+        }
+    )*};
+}
+validate_routine!(MotorBabbling, MagnetPlay, PickAndPlace);

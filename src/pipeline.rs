@@ -1,0 +1,199 @@
+//! What every experiment's stages share: the run directory, cached stage results that are reused
+//! when present and *refused* when present but unusable, progress counters, and atomic writes.
+//!
+//! A cache here is never a silent fallback: a file that exists but does not parse, or a checkpoint
+//! that belongs to another layout, is an error naming the file and saying how to redo it. The run
+//! directory's `config.toml` (checked by [`crate::run`]) guarantees that every file in it was made
+//! under the same config.
+
+use anyhow::{Context, Result};
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+use std::path::{Path, PathBuf};
+
+/// A run directory `runs/<experiment>/<run name>/` and the places of its parts.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunDir {
+    root: PathBuf,
+}
+
+impl RunDir {
+    /// The run directory at `root` (nothing is created yet).
+    pub fn new(root: impl Into<PathBuf>) -> Self {
+        RunDir { root: root.into() }
+    }
+
+    /// The directory itself.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    /// The run's name: the directory's own name (`quick-seed0`, or a config file's stem).
+    pub fn name(&self) -> &str {
+        self.root.file_name().and_then(|n| n.to_str()).unwrap_or("?")
+    }
+
+    /// A file or folder directly in the run directory.
+    pub fn join(&self, name: &str) -> PathBuf {
+        self.root.join(name)
+    }
+
+    /// `data/`: the Parquet shards of the experiment's routine.
+    pub fn data(&self) -> PathBuf {
+        self.root.join("data")
+    }
+
+    /// `models/`: stage results and checkpoints (created on first use).
+    pub fn models(&self) -> Result<PathBuf> {
+        self.dir("models")
+    }
+
+    /// `models/jobs/`: one file per finished training job, so an interrupted stage resumes job by
+    /// job (created on first use).
+    pub fn jobs(&self) -> Result<PathBuf> {
+        self.dir("models/jobs")
+    }
+
+    /// `figures/` (created on first use).
+    pub fn figures(&self) -> Result<PathBuf> {
+        self.dir("figures")
+    }
+
+    fn dir(&self, rel: &str) -> Result<PathBuf> {
+        let d = self.root.join(rel);
+        std::fs::create_dir_all(&d).with_context(|| format!("cannot create {}", d.display()))?;
+        Ok(d)
+    }
+}
+
+/// The advice every refused cache gives.
+fn redo_hint(path: &Path) -> String {
+    format!("delete {} to redo that stage (or delete the run directory to redo the run)", path.display())
+}
+
+/// A saved stage result: `None` if the file is absent; an error naming the file if it is present
+/// but unreadable or not this type (never a silent redo that would overwrite it).
+pub fn load_json<T: DeserializeOwned>(path: &Path) -> Result<Option<T>> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(e).with_context(|| format!("cannot read {}; {}", path.display(), redo_hint(path))),
+    };
+    let value = serde_json::from_str(&text).with_context(|| {
+        format!(
+            "{} holds no usable stage result (damaged, or made by another version); {}",
+            path.display(),
+            redo_hint(path)
+        )
+    })?;
+    tracing::info!(path = %path.display(), "stage done before; reused");
+    Ok(Some(value))
+}
+
+/// Writes a stage result as pretty JSON, atomically; returns it.
+pub fn save_json<T: Serialize>(path: &Path, value: T) -> Result<T> {
+    let text = serde_json::to_string_pretty(&value).context("a stage result serialises")?;
+    write_atomic(path, text)?;
+    Ok(value)
+}
+
+/// A stage result from `path` if it was saved before (refusing an unusable file), else `make`'s,
+/// saved there.
+pub fn cached_json<T: Serialize + DeserializeOwned>(path: &Path, make: impl FnOnce() -> Result<T>) -> Result<T> {
+    match load_json(path)? {
+        Some(v) => Ok(v),
+        None => save_json(path, make()?),
+    }
+}
+
+/// A model saved before at `path`, loaded by `load` (which checks it against the run's layout):
+/// `None` if absent; an error naming the file if present but unusable.
+pub fn load_model<M, E>(path: &Path, load: impl FnOnce(&Path) -> Result<M, E>) -> Result<Option<M>>
+where
+    E: std::error::Error + Send + Sync + 'static,
+{
+    if !path.exists() {
+        return Ok(None);
+    }
+    let model = load(path).with_context(|| format!("{} cannot be used; {}", path.display(), redo_hint(path)))?;
+    tracing::info!(path = %path.display(), "model trained before; reused");
+    Ok(Some(model))
+}
+
+/// Writes `contents` to `path` atomically (temporary file, fsync, rename, fsync of the directory).
+pub fn write_atomic(path: &Path, contents: impl AsRef<[u8]>) -> Result<()> {
+    Ok(causarm_layout::atomic::write_atomic(path, contents)?)
+}
+
+/// Makes a progress callback for a task of that name, size and unit: the callback takes the number
+/// done so far.
+pub type Progress<'a> = &'a dyn Fn(&Task) -> Box<dyn Fn(u64) + Sync>;
+
+/// A long piece of work, as a progress bar shows it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Task {
+    /// Short name (`datagen`, `FM`, `IMs`).
+    pub name: String,
+    /// How many units in all.
+    pub total: u64,
+    /// What one unit is (`episodes`, `epochs`).
+    pub unit: &'static str,
+}
+
+impl Task {
+    /// A task of `total` `unit`s.
+    pub fn new(name: &str, total: u64, unit: &'static str) -> Self {
+        Task { name: name.into(), total, unit }
+    }
+}
+
+/// A progress callback for units finished in any order (jobs side by side): each call counts one.
+pub fn counter(bar: Box<dyn Fn(u64) + Sync>) -> impl Fn() + Sync {
+    let done = std::sync::atomic::AtomicU64::new(0);
+    move || bar(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1)
+}
+
+/// A progress callback that shows nothing (for tests and library use).
+pub fn no_progress(_: &Task) -> Box<dyn Fn(u64) + Sync> {
+    Box::new(|_| {})
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn dir(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("causarm-pipeline-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    #[test]
+    fn a_cached_result_is_reused_and_a_damaged_one_refused_by_name() {
+        let d = dir("cache");
+        let p = d.join("stage.json");
+        assert_eq!(cached_json(&p, || Ok(vec![1.5f64, 2.0])).unwrap(), vec![1.5, 2.0]);
+        let again: Vec<f64> = cached_json(&p, || panic!("must not be redone")).unwrap();
+        assert_eq!(again, vec![1.5, 2.0]);
+        std::fs::write(&p, "{ half").unwrap();
+        let err = format!("{:#}", cached_json(&p, || Ok(vec![0.0f64])).unwrap_err());
+        assert!(err.contains("stage.json") && err.contains("delete"), "{err}");
+        // Refused, not overwritten.
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "{ half");
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn an_unusable_model_is_an_error_naming_it() {
+        let d = dir("model");
+        let p = d.join("fm.ckpt");
+        let none: Option<u8> = load_model(&p, |_| Ok::<u8, std::io::Error>(1)).unwrap();
+        assert!(none.is_none());
+        std::fs::write(&p, "x").unwrap();
+        let err = load_model(&p, |_| Err::<u8, _>(std::io::Error::other("another layout"))).unwrap_err();
+        let err = format!("{err:#}");
+        assert!(err.contains("fm.ckpt") && err.contains("another layout"), "{err}");
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+}
