@@ -156,7 +156,7 @@ pub fn run_episode(routine: &dyn Routine, scene: &mut Scene, index: u64, seed: u
     let mut states = obs.state(&layout).map_err(sim)?;
     let mut actions = Vec::new();
     let mut commands = Vec::new();
-    let has_magnet = layout.action_group("magnet").is_some();
+    let has_magnet = layout.action_group(causarm_layout::groups::MAGNET).is_some();
     for _ in 0..routine.max_steps() {
         let Some(action) = policy.act(scene, &obs) else { break };
         let out = scene.step(&action.command()).map_err(sim)?;

@@ -162,19 +162,20 @@ impl Transitions {
         self.episode.is_empty()
     }
 
-    /// The `s(t)` columns of a state group, e.g. `"joints"`.
-    pub fn state_group(&self, group: &str) -> Option<Matrix> {
-        self.layout.state_range(group).map(|r| self.states.columns(r))
+    /// The `s(t)` columns of a state group, e.g. [`causarm_layout::groups::JOINTS`]; a group the
+    /// layout lacks is an error naming it.
+    pub fn state_group(&self, group: &str) -> Result<Matrix, causarm_layout::LayoutError> {
+        self.layout.require_state(group).map(|(_, r)| self.states.columns(r))
     }
 
     /// The `s(t+1)` columns of a state group (a model head's target).
-    pub fn next_state_group(&self, group: &str) -> Option<Matrix> {
-        self.layout.state_range(group).map(|r| self.next_states.columns(r))
+    pub fn next_state_group(&self, group: &str) -> Result<Matrix, causarm_layout::LayoutError> {
+        self.layout.require_state(group).map(|(_, r)| self.next_states.columns(r))
     }
 
     /// The `a(t)` columns of an action group.
-    pub fn action_group(&self, group: &str) -> Option<Matrix> {
-        self.layout.action_range(group).map(|r| self.actions.columns(r))
+    pub fn action_group(&self, group: &str) -> Result<Matrix, causarm_layout::LayoutError> {
+        self.layout.require_action(group).map(|(_, r)| self.actions.columns(r))
     }
 
     /// The given transitions, in the given order (e.g. a [`crate::Fold`]'s `train` indices).

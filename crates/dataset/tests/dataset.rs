@@ -382,6 +382,8 @@ fn transitions_follow_episodes_and_never_cross_them() {
     assert_eq!((joints.rows(), joints.cols()), (t.len(), 7));
     assert_eq!(joints.row(3), &t.next_states.row(3)[9..16]);
     assert_eq!(t.action_group("magnet").unwrap().row(0), &t.actions.row(0)[7..8]);
+    let missing = t.state_group("efector_position").unwrap_err().to_string();
+    assert!(missing.contains("efector_position") && missing.contains("effector_position"), "{missing}");
 
     // Trajectories: T + 1 states and T actions per episode.
     let trajs = ds.trajectories().unwrap();

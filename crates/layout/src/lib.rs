@@ -54,6 +54,10 @@ pub mod groups {
     pub const OBJECT1_POSITION: &str = "object1_position";
     /// The first cube's orientation (experiment 3).
     pub const OBJECT1_ROTATION: &str = "object1_rotation";
+    /// The first cube's colour (a two-cube layout that records colours).
+    pub const OBJECT1_COLOUR: &str = "object1_colour";
+    /// The second cube's colour (a two-cube layout that records colours).
+    pub const OBJECT2_COLOUR: &str = "object2_colour";
     /// The second cube's position (experiment 3).
     pub const OBJECT2_POSITION: &str = "object2_position";
     /// The second cube's orientation (experiment 3).

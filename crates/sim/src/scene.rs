@@ -92,21 +92,22 @@ impl Observation {
     /// [`Layout::experiment_1`] and its siblings: `joints`, `effector_position`,
     /// `effector_rotation`, `magnet`, `object_*` (the first cube) and `object1_*`, `object2_*`.
     pub fn state(&self, layout: &Layout) -> Result<Vec<f64>, SimError> {
+        use causarm_layout::groups::*;
         let mut out = Vec::with_capacity(layout.state_dim());
         for group in &layout.state {
             let missing = || SimError::MissingObject { kind: "state group source for", name: group.name.clone() };
             let cube = |i: usize| self.cubes.get(i).ok_or_else(missing);
             match group.name.as_str() {
-                "joints" => out.extend_from_slice(&self.joints),
-                "effector_position" => out.extend_from_slice(&self.effector_position_m),
-                "effector_rotation" => out.extend_from_slice(&self.effector_rotation_rad),
-                "magnet" => out.push(if self.magnet_on { 1.0 } else { 0.0 }),
-                "object_position" | "object1_position" => out.extend_from_slice(&cube(0)?.position_m),
-                "object_rotation" | "object1_rotation" => out.extend_from_slice(&cube(0)?.rotation_rad),
-                "object_colour" | "object1_colour" => out.extend_from_slice(&cube(0)?.colour),
-                "object2_position" => out.extend_from_slice(&cube(1)?.position_m),
-                "object2_rotation" => out.extend_from_slice(&cube(1)?.rotation_rad),
-                "object2_colour" => out.extend_from_slice(&cube(1)?.colour),
+                JOINTS => out.extend_from_slice(&self.joints),
+                EFFECTOR_POSITION => out.extend_from_slice(&self.effector_position_m),
+                EFFECTOR_ROTATION => out.extend_from_slice(&self.effector_rotation_rad),
+                MAGNET => out.push(if self.magnet_on { 1.0 } else { 0.0 }),
+                OBJECT_POSITION | OBJECT1_POSITION => out.extend_from_slice(&cube(0)?.position_m),
+                OBJECT_ROTATION | OBJECT1_ROTATION => out.extend_from_slice(&cube(0)?.rotation_rad),
+                OBJECT_COLOUR | OBJECT1_COLOUR => out.extend_from_slice(&cube(0)?.colour),
+                OBJECT2_POSITION => out.extend_from_slice(&cube(1)?.position_m),
+                OBJECT2_ROTATION => out.extend_from_slice(&cube(1)?.rotation_rad),
+                OBJECT2_COLOUR => out.extend_from_slice(&cube(1)?.colour),
                 _ => return Err(missing()),
             }
             if out.len() != layout.state_range(&group.name).map_or(0, |r| r.end) {
