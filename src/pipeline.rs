@@ -7,9 +7,15 @@
 //! under the same config.
 
 use anyhow::{Context, Result};
-use serde::Serialize;
+use causarm_dataset::{Fold, Transitions};
+use causarm_models::{
+    CvReport, Device, FmConfig, ForwardModel, ImConfig, ImKind, InverseModel, TrainConfig, TrainReport, cpu_threads,
+    fold_data, fold_seed, run_jobs,
+};
 use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 /// A run directory `runs/<experiment>/<run name>/` and the places of its parts.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -156,6 +162,150 @@ pub fn counter(bar: Box<dyn Fn(u64) + Sync>) -> impl Fn() + Sync {
 /// A progress callback that shows nothing (for tests and library use).
 pub fn no_progress(_: &Task) -> Box<dyn Fn(u64) + Sync> {
     Box::new(|_| {})
+}
+
+/// What every experiment's model stages read: the run directory, the data, the cross-validation
+/// folds, the device and the progress callback. An experiment's own context adds its config.
+pub struct StageContext<'a> {
+    /// The run directory.
+    pub run: &'a RunDir,
+    /// Every transition of the run's data.
+    pub data: &'a Transitions,
+    /// The folds the models are cross-validated on.
+    pub folds: &'a [Fold],
+    /// Where the models train.
+    pub device: &'a Device,
+    /// Progress bars.
+    pub progress: Progress<'a>,
+}
+
+impl std::fmt::Debug for StageContext<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("StageContext")
+            .field("run", self.run)
+            .field("transitions", &self.data.len())
+            .field("folds", &self.folds.len())
+            .finish_non_exhaustive()
+    }
+}
+
+/// The FM's cross-validation (`models/fm_cv.json`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct FmResults {
+    /// Test metrics and training reports per fold.
+    pub cv: CvReport,
+    /// Wall time of the stage (s).
+    pub wall_s: f64,
+}
+
+/// The checkpoint of the FM trained on fold `index`'s training split.
+pub fn fold_fm_path(run: &RunDir, index: usize) -> Result<PathBuf> {
+    Ok(run.jobs()?.join(format!("fm-fold{index}.ckpt")))
+}
+
+/// The FM stage's jobs: a fold's test metrics, or the model trained on all data.
+enum FmJob {
+    Fold(causarm_models::Metrics, TrainReport),
+    All(Box<ForwardModel>),
+}
+
+/// The FM over the folds (test metrics, `models/fm_cv.json`; each fold's model is kept as
+/// [`fold_fm_path`]) and the FM trained on all data (`models/fm.ckpt`, `models/fm.safetensors`),
+/// side by side, each reused when saved before.
+pub fn fm_stage(cx: &StageContext, fm_config: &FmConfig, fm_train: &TrainConfig) -> Result<(ForwardModel, FmResults)> {
+    let models = cx.run.models()?;
+    let jobs_dir = cx.run.jobs()?;
+    let cv_path = models.join("fm_cv.json");
+    let fm_path = models.join("fm.ckpt");
+    let cached_cv: Option<FmResults> = load_json(&cv_path)?;
+    let cached_fm = load_model(&fm_path, |p| ForwardModel::load_for(p, &cx.data.layout, cx.device))?;
+    let fold_jobs = if cached_cv.is_some() { 0 } else { cx.folds.len() };
+    let jobs = fold_jobs + usize::from(cached_fm.is_none());
+    let t = Instant::now();
+    let epochs = fm_train.epochs;
+    let tick = counter((cx.progress)(&Task::new("FM", (jobs * epochs) as u64, "epochs")));
+    let mut trained = run_jobs(jobs, cpu_threads(), |j| -> Result<FmJob> {
+        let on_epoch = |_: usize, _: f64| tick();
+        if j < fold_jobs {
+            let fold = &cx.folds[j];
+            let path = jobs_dir.join(format!("fm-fold{}.json", fold.index));
+            if let Some((metrics, report)) = load_json(&path)? {
+                (0..epochs).for_each(|_| tick());
+                return Ok(FmJob::Fold(metrics, report));
+            }
+            let (tr, te) = fold_data(cx.data, fold)?;
+            let train = TrainConfig { seed: fold_seed(fm_train.seed, fold.index), ..fm_train.clone() };
+            let (fm, report) = ForwardModel::train(&tr, fm_config, &train, cx.device, &on_epoch)?;
+            fm.save(fold_fm_path(cx.run, fold.index)?)?;
+            let (metrics, report) = save_json(&path, (fm.evaluate(&te)?, report))?;
+            Ok(FmJob::Fold(metrics, report))
+        } else {
+            let (fm, _) = ForwardModel::train(cx.data, fm_config, fm_train, cx.device, &on_epoch)?;
+            Ok(FmJob::All(Box::new(fm)))
+        }
+    })?;
+    let fm = match cached_fm {
+        Some(fm) => fm,
+        None => {
+            let Some(FmJob::All(fm)) = trained.pop() else { unreachable!("the last job trains on all data") };
+            fm.save(&fm_path)?;
+            fm.export_safetensors(models.join("fm.safetensors"))?;
+            *fm
+        }
+    };
+    let cv = match cached_cv {
+        Some(cv) => cv,
+        None => {
+            let (metrics, reports) = trained
+                .into_iter()
+                .map(|job| match job {
+                    FmJob::Fold(m, r) => (m, r),
+                    FmJob::All(_) => unreachable!("fold jobs come first"),
+                })
+                .unzip();
+            save_json(&cv_path, FmResults { cv: CvReport::new(metrics, reports), wall_s: t.elapsed().as_secs_f64() })?
+        }
+    };
+    Ok((fm, cv))
+}
+
+/// One inverse model trained on every fold: its name (in the jobs' file names), kind,
+/// architecture and training.
+#[derive(Debug, Clone, Copy)]
+pub struct ImVariant<'a> {
+    /// Names the jobs' files: `models/jobs/im-<name>-fold<i>.ckpt` and `.json`.
+    pub name: &'a str,
+    /// Which inverse network.
+    pub kind: ImKind,
+    /// Its architecture.
+    pub config: &'a ImConfig,
+    /// Its training.
+    pub train: &'a TrainConfig,
+}
+
+/// Trains every variant on every fold's training split, side by side (one job per fold and
+/// variant, each saved under `models/jobs/` and reused on a rerun): the models and their training
+/// reports, fold-major (`[fold 0: variants..., fold 1: ...]`).
+pub fn im_fold_jobs(cx: &StageContext, variants: &[ImVariant]) -> Result<Vec<(InverseModel, TrainReport)>> {
+    let n = variants.len();
+    let total: usize = cx.folds.len() * variants.iter().map(|v| v.train.epochs).sum::<usize>();
+    let tick = counter((cx.progress)(&Task::new("IMs", total as u64, "epochs")));
+    let jobs_dir = cx.run.jobs()?;
+    run_jobs(cx.folds.len() * n, cpu_threads(), |j| -> Result<_> {
+        let (fold, v) = (&cx.folds[j / n], &variants[j % n]);
+        let ckpt = jobs_dir.join(format!("im-{}-fold{}.ckpt", v.name, fold.index));
+        let report_path = ckpt.with_extension("json");
+        let cached_im = load_model(&ckpt, |p| InverseModel::load_for(p, &cx.data.layout, cx.device))?;
+        if let (Some(im), Some(report)) = (cached_im, load_json::<TrainReport>(&report_path)?) {
+            (0..v.train.epochs).for_each(|_| tick());
+            return Ok((im, report));
+        }
+        let (tr, _) = fold_data(cx.data, fold)?;
+        let train = TrainConfig { seed: fold_seed(v.train.seed, fold.index), ..v.train.clone() };
+        let (im, report) = InverseModel::train(v.kind, &tr, v.config, &train, cx.device, &|_, _| tick())?;
+        im.save(&ckpt)?;
+        Ok((im, save_json(&report_path, report)?))
+    })
 }
 
 #[cfg(test)]

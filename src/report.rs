@@ -1,6 +1,9 @@
 //! Reports: every figure of a run as a row beside the thesis's, written as `metrics.json` and
 //! `report.md` (atomically, like every other output of a run).
 
+use anyhow::{Context, Result};
+use causarm_dataset::Transitions;
+use causarm_models::CvReport;
 use serde::Serialize;
 
 /// The thesis's own figures (a copy of the project's reference file).
@@ -172,6 +175,38 @@ pub fn metrics_json(rows: &[Row], extra: serde_json::Value) -> String {
     root.insert("metrics".into(), serde_json::Value::Object(map));
     root.insert("run".into(), extra);
     serde_json::to_string_pretty(&serde_json::Value::Object(root)).expect("serialises")
+}
+
+/// A figure's mean and spread over the folds of a cross-validation, for one head (state group or
+/// action group).
+pub fn over_folds(cv: &CvReport, group: &str) -> Result<(f64, f64)> {
+    let s = cv.group(group).with_context(|| format!("the cross-validation has no `{group}` head"))?;
+    Ok((s.mean_mae, s.std_mae))
+}
+
+/// The trivial forward model s(t+1) = s(t), per state group (angles on wrapped differences), over
+/// every transition of `data`: the FM must beat it by far. Keys `baseline.no_change.<group>.mae`.
+pub fn no_change_rows(data: &Transitions) -> Vec<Row> {
+    let mut rows = Vec::new();
+    for (group, range) in data.layout.state_groups() {
+        let (mut sum, mut n) = (0.0, 0usize);
+        for r in 0..data.len() {
+            let (s, s1) = (data.states.row(r), data.next_states.row(r));
+            for c in range.clone() {
+                sum += causarm_layout::feature_error(group.kind, f64::from(s1[c]), f64::from(s[c])).abs();
+                n += 1;
+            }
+        }
+        rows.push(Row::new(
+            &format!("baseline.no_change.{}.mae", group.name),
+            &format!("baseline s(t+1) = s(t): {}", group.name),
+            sum / n.max(1) as f64,
+            None,
+            None,
+            &group.unit,
+        ));
+    }
+    rows
 }
 
 #[cfg(test)]

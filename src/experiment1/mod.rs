@@ -16,7 +16,7 @@ pub use config::Exp1Models;
 pub use floor::{ImFloor, im_floor};
 
 use crate::config::Exp1Config;
-use crate::pipeline::{Progress, RunDir};
+use crate::pipeline::{Progress, RunDir, StageContext};
 use anyhow::{Context, Result};
 use causarm_dataset::Dataset;
 use causarm_models::{FoldSplit, default_device};
@@ -28,7 +28,8 @@ pub fn run_models(run: &RunDir, config: &Exp1Config, progress: Progress) -> Resu
     let data = Dataset::open(run.data()).context("opening the experiment's data")?.transitions()?;
     let folds = FoldSplit::five_by_episode(config.seed).folds(&data)?;
     let folds = &folds[..config.models.folds.min(folds.len())];
-    let cx = stages::Context { run, config, data: &data, folds, device: &device, progress };
+    let stage = StageContext { run, data: &data, folds, device: &device, progress };
+    let cx = stages::Context { stage, config };
     let results = stages::run_stages(&cx)?;
     report::write(run, config, &data, &results)
 }

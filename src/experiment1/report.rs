@@ -3,8 +3,8 @@
 use super::Exp1Config;
 use super::stages::{AssemblyColumn, Results};
 use crate::pipeline::{RunDir, write_atomic};
-use crate::report::{Markdown, Row, metrics_json};
-use anyhow::{Context, Result};
+use crate::report::{Markdown, Row, metrics_json, no_change_rows, over_folds};
+use anyhow::Result;
 use causarm_dataset::Transitions;
 use causarm_explain::{LinePanel, Series, write_line_panels};
 use causarm_layout::groups::{EFFECTOR_POSITION, JOINTS};
@@ -13,12 +13,6 @@ use causarm_models::CvReport;
 
 /// The thesis's keys (`docs/thesis-results.toml`, `[experiment_1]`).
 const THESIS: &str = "experiment_1";
-
-/// A figure's mean and spread over the folds of a cross-validation.
-fn over_folds(cv: &CvReport, group: &str) -> Result<(f64, f64)> {
-    let s = cv.group(group).with_context(|| format!("the cross-validation has no `{group}` head"))?;
-    Ok((s.mean_mae, s.std_mae))
-}
 
 /// The table rows of Table 5.2 and the FM, in report order.
 fn model_rows(results: &Results) -> Result<Vec<Row>> {
@@ -113,30 +107,6 @@ fn model_rows(results: &Results) -> Result<Vec<Row>> {
         "rad",
     ));
     Ok(rows)
-}
-
-/// The trivial forward model s(t+1) = s(t), per state group: the FM must beat it by far.
-fn no_change_rows(data: &Transitions) -> Vec<Row> {
-    let mut rows = Vec::new();
-    for (group, range) in data.layout.state_groups() {
-        let (mut sum, mut n) = (0.0, 0usize);
-        for r in 0..data.len() {
-            let (s, s1) = (data.states.row(r), data.next_states.row(r));
-            for c in range.clone() {
-                sum += causarm_layout::feature_error(group.kind, f64::from(s1[c]), f64::from(s[c])).abs();
-                n += 1;
-            }
-        }
-        rows.push(Row::new(
-            &format!("baseline.no_change.{}.mae", group.name),
-            &format!("baseline s(t+1) = s(t): {}", group.name),
-            sum / n.max(1) as f64,
-            None,
-            None,
-            &group.unit,
-        ));
-    }
-    rows
 }
 
 /// E(1), E(5), E(10) per head.
