@@ -8,6 +8,7 @@
 
 use crate::Preset;
 use crate::experiment1::Exp1Models;
+use crate::experiment2::Exp2Models;
 use anyhow::{Context, Result, bail};
 use causarm_datagen::{MagnetPlay, MotorBabbling, PickAndPlace, Routine, RunConfig};
 use serde::de::DeserializeOwned;
@@ -64,8 +65,8 @@ pub struct Config<R, M> {
 
 /// Experiment 1: learning kinematics (Franka Panda, motor babbling).
 pub type Exp1Config = Config<MotorBabbling, Exp1Models>;
-/// Experiment 2: simple intuitive physics (KUKA iiwa, magnet, one cube); data generation so far.
-pub type Exp2Config = Config<MagnetPlay, DatagenOnly>;
+/// Experiment 2: simple intuitive physics (KUKA iiwa, magnet, one cube).
+pub type Exp2Config = Config<MagnetPlay, Exp2Models>;
 /// Experiment 3: planning (KUKA iiwa, magnet, two cubes); data generation so far.
 pub type Exp3Config = Config<PickAndPlace, DatagenOnly>;
 
@@ -106,9 +107,9 @@ impl ExperimentConfig {
                 experiment: 2,
                 preset,
                 seed,
-                datagen: run(size(preset, 2, 40, 4000), 20),
+                datagen: run(size(preset, 10, 40, 4000), 20),
                 routine: MagnetPlay { steps_per_episode: size(preset, 100, 500, 500), ..Default::default() },
-                models: DatagenOnly {},
+                models: Exp2Models::for_preset(preset),
             }),
             3 => ExperimentConfig::Three(Config {
                 experiment: 3,
@@ -196,12 +197,12 @@ impl ExperimentConfig {
         }
     }
 
-    /// Whether the experiment has model stages (experiments 2 and 3 have data generation only so
-    /// far).
+    /// Whether the experiment has model stages (experiment 3 has data generation only so far).
     pub fn has_models(&self) -> bool {
         match self {
             ExperimentConfig::One(_) => !<Exp1Models as ModelsConfig>::DATAGEN_ONLY,
-            ExperimentConfig::Two(_) | ExperimentConfig::Three(_) => !DatagenOnly::DATAGEN_ONLY,
+            ExperimentConfig::Two(_) => !<Exp2Models as ModelsConfig>::DATAGEN_ONLY,
+            ExperimentConfig::Three(_) => !DatagenOnly::DATAGEN_ONLY,
         }
     }
 

@@ -11,12 +11,15 @@
 //! * [`pipeline`]: what every experiment's stages share: [`pipeline::RunDir`], cached stage
 //!   results that are refused (never silently redone) when unusable, progress [`pipeline::Task`]s.
 //! * [`report`]: rows beside the thesis's figures, `metrics.json`, markdown built from data.
-//! * [`experiment1`]: experiment 1's models config, stages, report and analysis; experiments 2 and 3
-//!   get folders of the same shape.
-//! * [`shap`]: the exported FM explained by DeepSHAP (for experiment 2).
+//! * [`experiment1`]: experiment 1's models config, stages, report and analysis; [`experiment2`]
+//!   the same for experiment 2; experiment 3 gets a folder of the same shape.
+//! * [`shap`]: the exported FM explained by DeepSHAP and KernelSHAP (its linear part exactly).
+//! * [`intervention`]: recorded states restored in the simulator, intervened on, re-simulated.
 
 pub mod config;
 pub mod experiment1;
+pub mod experiment2;
+pub mod intervention;
 pub mod pipeline;
 pub mod report;
 pub mod shap;
@@ -119,7 +122,8 @@ pub fn run(plan: &ExperimentPlan, progress: Progress) -> Result<Summary> {
     }
     match &plan.config {
         ExperimentConfig::One(c) => experiment1::run_models(&dir, c, progress)?,
-        ExperimentConfig::Two(_) | ExperimentConfig::Three(_) => {
+        ExperimentConfig::Two(c) => experiment2::run_models(&dir, c, progress)?,
+        ExperimentConfig::Three(_) => {
             tracing::warn!("experiment {}: only data generation is built so far", plan.config.number())
         }
     }

@@ -189,6 +189,23 @@ impl std::fmt::Debug for StageContext<'_> {
     }
 }
 
+/// An experiment's stage context: the [`StageContext`] every experiment has (reached through
+/// `Deref`) and the experiment's own config.
+#[derive(Debug)]
+pub struct ExperimentContext<'a, C> {
+    /// What every experiment's stages read.
+    pub stage: StageContext<'a>,
+    /// The experiment's config.
+    pub config: &'a C,
+}
+
+impl<'a, C> std::ops::Deref for ExperimentContext<'a, C> {
+    type Target = StageContext<'a>;
+    fn deref(&self) -> &StageContext<'a> {
+        &self.stage
+    }
+}
+
 /// The FM's cross-validation (`models/fm_cv.json`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct FmResults {

@@ -160,8 +160,42 @@ impl Markdown {
     }
 }
 
+/// A finding checked by a measurement: a number, the rule it is judged by, and whether it holds.
+#[derive(Debug, Clone, Serialize)]
+pub struct Check {
+    /// Machine-readable key in `metrics.json`'s `checks` (documented in `docs/metrics.md`).
+    pub key: String,
+    /// The finding, for the report.
+    pub label: String,
+    /// The measured number.
+    pub value: f64,
+    /// The rule (`< 0.01`).
+    pub rule: String,
+    /// Whether the finding holds by that rule.
+    pub holds: bool,
+}
+
+impl Markdown {
+    /// A table of checked findings.
+    pub fn checks(&mut self, checks: &[Check]) -> &mut Self {
+        self.text.push_str("| finding | measured | rule | holds |\n|---|---|---|---|\n");
+        for c in checks {
+            let holds = if c.holds { "yes" } else { "no" };
+            self.text.push_str(&format!("| {} | {} | {} | {holds} |\n", c.label, fmt(c.value), c.rule));
+        }
+        self.text.push('\n');
+        self
+    }
+}
+
 /// `metrics.json`: every row by key, with value, spread, thesis value and unit.
 pub fn metrics_json(rows: &[Row], extra: serde_json::Value) -> String {
+    metrics_json_with_checks(rows, &[], extra)
+}
+
+/// `metrics.json` with checked findings under `checks` (by key: value, rule, holds); without
+/// checks it is [`metrics_json`]'s.
+pub fn metrics_json_with_checks(rows: &[Row], checks: &[Check], extra: serde_json::Value) -> String {
     let mut map = serde_json::Map::new();
     for r in rows {
         map.insert(
@@ -173,6 +207,13 @@ pub fn metrics_json(rows: &[Row], extra: serde_json::Value) -> String {
     }
     let mut root = serde_json::Map::new();
     root.insert("metrics".into(), serde_json::Value::Object(map));
+    if !checks.is_empty() {
+        let checks = checks
+            .iter()
+            .map(|c| (c.key.clone(), serde_json::json!({"value": c.value, "rule": c.rule, "holds": c.holds})))
+            .collect();
+        root.insert("checks".into(), serde_json::Value::Object(checks));
+    }
     root.insert("run".into(), extra);
     serde_json::to_string_pretty(&serde_json::Value::Object(root)).expect("serialises")
 }

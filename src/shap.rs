@@ -7,7 +7,9 @@
 //! model's prediction and base value.
 
 use anyhow::{Context, Result, ensure};
-use causarm_explain::{Activation, Attributions, DeepExplainer, DenseChain, DenseLayer, Matrix};
+use causarm_explain::{
+    Activation, Attributions, DeepExplainer, DenseChain, DenseLayer, KernelExplainer, KernelOptions, Matrix,
+};
 use causarm_models::{DenseChainExport, DenseLayerExport};
 
 fn activation(a: causarm_models::Activation) -> Activation {
@@ -35,8 +37,33 @@ pub fn dense_chain(export: &DenseChainExport) -> Result<DenseChain> {
 pub fn deep_shap(export: &DenseChainExport, rows: &Matrix, background: &Matrix) -> Result<Attributions> {
     let chain = dense_chain(export)?;
     let deep = DeepExplainer::new(&chain, background)?.explain(rows)?;
-    let Some(linear) = &export.linear else { return Ok(deep) };
-    let (n, ni, no) = (deep.rows(), deep.inputs(), deep.outputs());
+    with_linear(export, deep, rows, background)
+}
+
+/// KernelSHAP attributions of the whole exported model: `layers` by KernelSHAP (in `f32`, as the
+/// trained model computes) against `background`, plus the exact values of `linear`. Shapley values
+/// are linear in the model, so the sum is the whole model's attribution.
+pub fn kernel_shap(
+    export: &DenseChainExport,
+    rows: &Matrix,
+    background: &Matrix,
+    options: &KernelOptions,
+) -> Result<Attributions> {
+    let chain = dense_chain(export)?.to_f32();
+    let kernel = KernelExplainer::new(&chain, background)?.explain(rows, options)?;
+    with_linear(export, kernel, rows, background)
+}
+
+/// Adds the exact Shapley values of the export's linear part (against the mean of `background`)
+/// to attributions of its layers, and the linear part to their predictions and base values.
+fn with_linear(
+    export: &DenseChainExport,
+    layers: Attributions,
+    rows: &Matrix,
+    background: &Matrix,
+) -> Result<Attributions> {
+    let Some(linear) = &export.linear else { return Ok(layers) };
+    let (n, ni, no) = (layers.rows(), layers.inputs(), layers.outputs());
     ensure!(
         linear.inputs == ni && linear.outputs == no,
         "the export's linear part is {} x {}, its layers {no} x {ni}",
@@ -45,8 +72,8 @@ pub fn deep_shap(export: &DenseChainExport, rows: &Matrix, background: &Matrix) 
     );
     let w = |o: usize, i: usize| f64::from(linear.weights[o * ni + i]);
     let mean: Vec<f64> = (0..ni).map(|i| background.column(i).iter().sum::<f64>() / background.rows() as f64).collect();
-    let mut values = deep.as_slice().to_vec();
-    let mut predictions = deep.predictions().to_vec();
+    let mut values = layers.as_slice().to_vec();
+    let mut predictions = layers.predictions().to_vec();
     for r in 0..n {
         let x = rows.row(r);
         for i in 0..ni {
@@ -59,7 +86,7 @@ pub fn deep_shap(export: &DenseChainExport, rows: &Matrix, background: &Matrix) 
         }
     }
     let base: Vec<f64> =
-        (0..no).map(|o| deep.base_values()[o] + (0..ni).map(|i| w(o, i) * mean[i]).sum::<f64>()).collect();
+        (0..no).map(|o| layers.base_values()[o] + (0..ni).map(|i| w(o, i) * mean[i]).sum::<f64>()).collect();
     Ok(Attributions::new(n, ni, no, values, base, predictions)?)
 }
 

@@ -42,4 +42,6 @@ pub use babbling::{MotorBabbling, TABLE_5_1_MAX_RAD, TABLE_5_1_MIN_RAD};
 pub use magnet_play::MagnetPlay;
 pub use pick_place::PickAndPlace;
 pub use routine::{Action, EpisodeStats, Policy, Routine};
-pub use runner::{DatagenError, Recorded, RunConfig, ScenePool, Summary, episode_seed, generate, run_episode};
+pub use runner::{
+    DatagenError, Recorded, RunConfig, ScenePool, Summary, episode_seed, generate, replay_episode, run_episode,
+};

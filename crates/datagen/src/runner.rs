@@ -146,6 +146,22 @@ pub struct Recorded {
 /// Runs episode `index` of a run with `seed` on `scene`. An unstable simulation, or a policy that
 /// gives up ([`Policy::failure`](crate::Policy::failure)), is a [`DatagenError::Episode`].
 pub fn run_episode(routine: &dyn Routine, scene: &mut Scene, index: u64, seed: u64) -> Result<Recorded, DatagenError> {
+    replay_episode(routine, scene, index, seed, &mut |_, _, _| true)
+}
+
+/// Runs episode `index` of a run with `seed` as [`run_episode`] does, calling `visit(t, scene,
+/// action)` just before step `t` is simulated, with the scene in the state `s(t)` was observed
+/// in and the action the policy chose: a caller can [`Scene::snapshot`] there and re-simulate the
+/// step (an intervention) from the very state the data recorded. `visit` returning `false` ends
+/// the replay before that step (the recorded episode is then cut short). The steps are the same,
+/// bit for bit, as those [`run_episode`] and [`generate`] record.
+pub fn replay_episode(
+    routine: &dyn Routine,
+    scene: &mut Scene,
+    index: u64,
+    seed: u64,
+    visit: &mut dyn FnMut(usize, &Scene, &crate::Action) -> bool,
+) -> Result<Recorded, DatagenError> {
     let failed = |reason: String| DatagenError::Episode { episode: index, reason };
     let sim = |e: SimError| failed(e.to_string());
     let layout = routine.layout();
@@ -157,8 +173,11 @@ pub fn run_episode(routine: &dyn Routine, scene: &mut Scene, index: u64, seed: u
     let mut actions = Vec::new();
     let mut commands = Vec::new();
     let has_magnet = layout.action_group(causarm_layout::groups::MAGNET).is_some();
-    for _ in 0..routine.max_steps() {
+    for t in 0..routine.max_steps() {
         let Some(action) = policy.act(scene, &obs) else { break };
+        if !visit(t, scene, &action) {
+            break;
+        }
         let out = scene.step(&action.command()).map_err(sim)?;
         actions.extend_from_slice(&out.achieved);
         if has_magnet {

@@ -1,0 +1,120 @@
+//! Experiment 2's model settings: the `[models]` table of its `config.toml`.
+
+use crate::Preset;
+use crate::config::ModelsConfig;
+use anyhow::{Context, Result, ensure};
+use causarm_models::{FmConfig, ImConfig, TrainConfig};
+use serde::{Deserialize, Serialize};
+
+/// Experiment 2's model settings (part of the run's `config.toml`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Exp2Models {
+    /// Forward model architecture (seven heads: one per state group of the layout).
+    pub fm: FmConfig,
+    /// Forward model training.
+    pub fm_train: TrainConfig,
+    /// Monolithic inverse model architecture (outputs the joint actions and a_mgt).
+    pub im: ImConfig,
+    /// Monolithic inverse model training (AdamW, as the thesis).
+    pub im_train: TrainConfig,
+    /// Cross-validation folds (of a 5-fold split by episode).
+    pub folds: usize,
+    /// Knowledge extraction.
+    pub explain: ExplainConfig,
+}
+
+/// Knowledge extraction (Section 4.3) on the FM of fold 0: rows of its held-out split explained
+/// against a background of its training rows.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExplainConfig {
+    /// Held-out rows explained by DeepSHAP (thesis: 200), evenly spaced over fold 0's test split.
+    pub rows: usize,
+    /// Background rows for DeepSHAP, drawn from fold 0's training split (thesis: 10,000).
+    pub background_rows: usize,
+    /// The first this many of the explained rows are also explained by KernelSHAP.
+    pub kernel_rows: usize,
+    /// KernelSHAP's background, drawn from DeepSHAP's.
+    pub kernel_background_rows: usize,
+    /// KernelSHAP's coalitions per row (`None`: shap's "auto", 2 M + 2048).
+    pub kernel_samples: Option<usize>,
+    /// Seeds the background draws and KernelSHAP's coalitions.
+    pub seed: u64,
+}
+
+impl Exp2Models {
+    /// The settings of a preset. `thesis`: the thesis's 100 FM epochs (Adam 1e-3) and 1,000 IM
+    /// epochs (AdamW 1e-3, 0.004), 10,000 background rows; `quick` fits in 15 minutes on 2 cores
+    /// with this crate's FM recipe; `smoke` runs in seconds.
+    pub fn for_preset(preset: Preset) -> Self {
+        use Preset::*;
+        let size = |smoke: usize, quick: usize, thesis: usize| match preset {
+            Smoke => smoke,
+            Quick => quick,
+            Thesis => thesis,
+        };
+        // Below the thesis preset: this crate's FM recipe (Adam 3e-3, cosine decay), and the
+        // thesis's AdamW for the IM with batches of 256, which suit the shorter runs.
+        let (fm_train, im_train) = match preset {
+            Thesis => (TrainConfig { epochs: 100, ..TrainConfig::thesis_fm() }, TrainConfig::thesis_im_monolithic()),
+            _ => (
+                TrainConfig { epochs: size(40, 60, 0), ..TrainConfig::default() },
+                TrainConfig { epochs: size(2, 100, 0), batch_size: 256, ..TrainConfig::thesis_im_monolithic() },
+            ),
+        };
+        Exp2Models {
+            fm: FmConfig::default(),
+            fm_train,
+            im: ImConfig::default(),
+            im_train,
+            folds: 5,
+            explain: ExplainConfig {
+                rows: size(40, 200, 200),
+                background_rows: size(100, 2000, 10_000),
+                kernel_rows: size(2, 50, 200),
+                kernel_background_rows: size(10, 100, 100),
+                kernel_samples: if preset == Smoke { Some(64) } else { None },
+                seed: 0,
+            },
+        }
+    }
+}
+
+impl Default for Exp2Models {
+    /// The `quick` preset's settings.
+    fn default() -> Self {
+        Exp2Models::for_preset(Preset::Quick)
+    }
+}
+
+impl ModelsConfig for Exp2Models {
+    fn validate(&self) -> Result<()> {
+        ensure!(
+            (2..=5).contains(&self.folds),
+            "models.folds must be 2 to 5 (folds of a 5-fold split), is {}",
+            self.folds
+        );
+        self.fm.validate().context("in models.fm")?;
+        self.im.validate().context("in models.im")?;
+        self.fm_train.validate().context("in models.fm_train")?;
+        self.im_train.validate().context("in models.im_train")?;
+        let e = &self.explain;
+        ensure!(e.rows >= 2, "models.explain.rows must be at least 2, is {}", e.rows);
+        ensure!(e.background_rows >= 1, "models.explain.background_rows must be at least 1");
+        ensure!(
+            (1..=e.rows).contains(&e.kernel_rows),
+            "models.explain.kernel_rows must be 1 to models.explain.rows ({}), is {}",
+            e.rows,
+            e.kernel_rows
+        );
+        ensure!(
+            (1..=e.background_rows).contains(&e.kernel_background_rows),
+            "models.explain.kernel_background_rows must be 1 to models.explain.background_rows ({}), is {}",
+            e.background_rows,
+            e.kernel_background_rows
+        );
+        ensure!(e.kernel_samples != Some(0), "models.explain.kernel_samples must be at least 1 (or absent)");
+        Ok(())
+    }
+}

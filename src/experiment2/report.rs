@@ -1,0 +1,427 @@
+//! Experiment 2's report: Table 5.3 and the IM beside the thesis, knowledge extraction (heat maps,
+//! dependence plots, DeepSHAP against KernelSHAP), the thesis's findings as checks, and the SHAP
+//! maps scored against the simulator's interventional map.
+
+use super::Exp2Config;
+use super::stages::{ExplainResults, InterventionResults, Results};
+use crate::pipeline::{RunDir, write_atomic};
+use crate::report::{Check, Markdown, Row, metrics_json_with_checks, no_change_rows, over_folds};
+use anyhow::{Context, Result};
+use causarm_dataset::Transitions;
+use causarm_explain::{
+    Attributions, DependenceStyle, FeatureNames, HeatMap, HeatMapStyle, Matrix, heat_map_agreement,
+    write_dependence_grid, write_heat_map,
+};
+use causarm_layout::groups::{JOINTS, MAGNET};
+use std::path::Path;
+
+/// The thesis's keys (`docs/thesis-results.toml`, `[experiment_2]`).
+const THESIS: &str = "experiment_2";
+
+/// The threshold rule of every relation verdict, relative to the scale of the map it is read
+/// from (the largest cell of the action rows): a cell below `NONE_SHARE` of it is no relation, a
+/// cell at or above `STRONG_SHARE` of it a strong one.
+pub(super) const NONE_SHARE: f64 = 0.01;
+/// See [`NONE_SHARE`].
+pub(super) const STRONG_SHARE: f64 = 0.10;
+
+/// The figure's axis labels: the model's input and output columns.
+pub(super) fn names(inputs: &[String], outputs: &[String]) -> FeatureNames {
+    FeatureNames::new(inputs.iter().cloned(), outputs.iter().cloned())
+}
+
+fn index(columns: &[String], name: &str) -> Result<usize> {
+    columns.iter().position(|c| c == name).with_context(|| format!("the model has no column `{name}`"))
+}
+
+/// The input columns of the actions: those after the state's.
+fn action_inputs(inputs: &[String], outputs: &[String]) -> std::ops::Range<usize> {
+    outputs.len()..inputs.len()
+}
+
+/// The thesis's four value-vs-contribution pairs (Fig. 5.5), by column name.
+const THESIS_PAIRS: [(&str, &str); 4] =
+    [("a_0", "theta_0_next"), ("a_0", "obj_x_next"), ("a_2", "obj_b_next"), ("a_mgt", "obj_z_next")];
+
+fn both(figures: &Path, stem: &str, write: impl Fn(&Path) -> Result<()>) -> Result<()> {
+    for ext in ["png", "svg"] {
+        write(&figures.join(format!("{stem}.{ext}")))?;
+    }
+    Ok(())
+}
+
+fn heat(figures: &Path, stem: &str, map: &HeatMap, title: &str, bar: &str) -> Result<()> {
+    let style = HeatMapStyle { title: title.into(), colour_bar_label: bar.into(), ..HeatMapStyle::default() };
+    both(figures, stem, |p| Ok(write_heat_map(map, p, &style)?))
+}
+
+/// The figures of knowledge extraction: the full heat map (Fig. 5.4), its action crop (Fig. 5.2),
+/// the thesis's four dependence plots (Fig. 5.5) and one grid per action over every output
+/// (Appendix A).
+pub(super) fn explanation_figures(figures: &Path, deep: &Attributions, x: &Matrix, names: &FeatureNames) -> Result<()> {
+    let (inputs, outputs) = (names.inputs(), names.outputs());
+    let full = deep.mean_abs().with_names(names.clone())?;
+    heat(figures, "shap_heat_map", &full, "DeepSHAP: mean |phi| of s(t), a(t) on s(t+1)", "mean |SHAP value|")?;
+    let actions = action_inputs(inputs, outputs);
+    let crop = full.crop_inputs(actions.clone())?;
+    heat(figures, "shap_actions", &crop, "DeepSHAP: actions a(t) on s(t+1)", "mean |SHAP value|")?;
+    let pairs =
+        THESIS_PAIRS.iter().map(|(i, o)| Ok((index(inputs, i)?, index(outputs, o)?))).collect::<Result<Vec<_>>>()?;
+    let style =
+        DependenceStyle { title: "Fig. 5.5: value against contribution".into(), columns: 2, ..Default::default() };
+    both(figures, "shap_dependence_thesis", |p| {
+        Ok(write_dependence_grid(deep, x, &pairs, names, p, &style).map(drop)?)
+    })?;
+    for a in actions {
+        let pairs: Vec<(usize, usize)> = (0..outputs.len()).map(|o| (a, o)).collect();
+        let style = DependenceStyle {
+            title: format!("{}: value against contribution", inputs[a]),
+            columns: 6,
+            ..Default::default()
+        };
+        both(figures, &format!("shap_dependence_{}", inputs[a]), |p| {
+            Ok(write_dependence_grid(deep, x, &pairs, names, p, &style).map(drop)?)
+        })?;
+    }
+    Ok(())
+}
+
+/// The action rows of a `[input][output]` map.
+fn action_rows(map: &[f64], e: &ExplainResults) -> Vec<f64> {
+    let no = e.outputs.len();
+    map[action_inputs(&e.inputs, &e.outputs).start * no..].to_vec()
+}
+
+/// The action crop as a labelled heat map.
+fn crop_map(values: Vec<f64>, e: &ExplainResults) -> Result<HeatMap> {
+    let actions = &e.inputs[action_inputs(&e.inputs, &e.outputs)];
+    Ok(HeatMap::new(values, names(actions, &e.outputs))?)
+}
+
+/// A relation map read by the threshold rule: shares of its largest cell.
+struct Relations<'a> {
+    map: &'a HeatMap,
+    max: f64,
+}
+
+impl<'a> Relations<'a> {
+    fn new(map: &'a HeatMap) -> Self {
+        Relations { map, max: map.max() }
+    }
+    fn share(&self, input: &str, output: &str) -> Result<f64> {
+        let (i, o) = (index(self.map.names().inputs(), input)?, index(self.map.names().outputs(), output)?);
+        Ok(if self.max > 0.0 { self.map.get(i, o) / self.max } else { 0.0 })
+    }
+    /// The largest share of a row (input against every output) or of some outputs.
+    fn row_share(&self, input: &str, outputs: &[&str]) -> Result<f64> {
+        outputs.iter().map(|o| self.share(input, o)).try_fold(0.0, |m, s| Ok(f64::max(m, s?)))
+    }
+    fn present(&self) -> Vec<bool> {
+        self.map.as_slice().iter().map(|&v| self.max > 0.0 && v >= NONE_SHARE * self.max).collect()
+    }
+}
+
+/// The thesis's findings checked on one map (`method`: `deep`, `kernel` or `sim`).
+fn findings(map: &HeatMap, method: &str, label: &str) -> Result<Vec<Check>> {
+    let r = Relations::new(map);
+    let outputs: Vec<&str> = map.names().outputs().iter().map(String::as_str).collect();
+    let actions: Vec<&str> = map.names().inputs().iter().map(String::as_str).collect();
+    let colour = ["obj_r_next", "obj_g_next", "obj_b_next"];
+    let none = format!("< {NONE_SHARE} of the map's max");
+    let strong = format!(">= {STRONG_SHARE} of the map's max");
+    let mut a6_or_theta6 = r.row_share("a_6", &outputs)?;
+    for a in &actions {
+        a6_or_theta6 = a6_or_theta6.max(r.share(a, "theta_6_next")?);
+    }
+    let mut colour_share: f64 = 0.0;
+    for a in &actions {
+        colour_share = colour_share.max(r.row_share(a, &colour)?);
+    }
+    let c = |key: &str, finding: &str, value: f64, rule: &str, holds: bool| Check {
+        key: format!("check.{key}.{method}"),
+        label: format!("{finding} ({label})"),
+        value,
+        rule: rule.into(),
+        holds,
+    };
+    let strong_check = |key: &str, finding: &str, a: &str, o: &str| -> Result<Check> {
+        let v = r.share(a, o)?;
+        Ok(c(key, finding, v, &strong, v >= STRONG_SHARE))
+    };
+    Ok(vec![
+        c("theta6_a6_unrelated", "theta_6 / a_6 related to nothing", a6_or_theta6, &none, a6_or_theta6 < NONE_SHARE),
+        c("colour_unaffected", "object colour affected by no action", colour_share, &none, colour_share < NONE_SHARE),
+        strong_check("a0_theta0_strong", "a_0 strong on theta_0", "a_0", "theta_0_next")?,
+        strong_check("a0_ox_strong", "a_0 strong on o_x", "a_0", "obj_x_next")?,
+        strong_check("amgt_oz_strong", "a_mgt strong on o_z", "a_mgt", "obj_z_next")?,
+        {
+            let v = r.share("a_2", "obj_b_next")?;
+            c("a2_ob_none", "a_2 none on o_B", v, &none, v < NONE_SHARE)
+        },
+    ])
+}
+
+/// A SHAP action crop scored against the interventional map: rank and linear correlation of the
+/// cells, and precision / recall / F1 of the relations present (the threshold rule on each map).
+fn scores(shap: &HeatMap, sim: &HeatMap, method: &str, label: &str) -> Result<Vec<Row>> {
+    let a = heat_map_agreement(shap, sim)?;
+    let (p, s) = (Relations::new(shap).present(), Relations::new(sim).present());
+    let tp = p.iter().zip(&s).filter(|(a, b)| **a && **b).count() as f64;
+    let (np, ns) = (p.iter().filter(|v| **v).count() as f64, s.iter().filter(|v| **v).count() as f64);
+    let precision = if np > 0.0 { tp / np } else { 0.0 };
+    let recall = if ns > 0.0 { tp / ns } else { 0.0 };
+    let f1 = if precision + recall > 0.0 { 2.0 * precision * recall / (precision + recall) } else { 0.0 };
+    let row = |k: &str, what: &str, v: f64| Row {
+        lower_is_better: false,
+        ..Row::new(&format!("vs_sim.{method}.{k}"), &format!("{label} vs simulator: {what}"), v, None, None, "1")
+    };
+    Ok(vec![
+        row("spearman", "Spearman of the cells", a.spearman),
+        row("pearson", "Pearson of the cells", a.pearson),
+        row("precision", "precision of relations", precision),
+        row("recall", "recall of relations", recall),
+        row("f1", "F1 of relations", f1),
+    ])
+}
+
+/// Where SHAP and the simulator disagree on a relation, largest first.
+fn disagreements(shap: &HeatMap, sim: &HeatMap) -> Vec<String> {
+    let (rs, ri) = (Relations::new(shap), Relations::new(sim));
+    let (p, s) = (rs.present(), ri.present());
+    let no = shap.outputs();
+    let mut cells: Vec<(f64, String)> = Vec::new();
+    for (k, (a, b)) in p.iter().zip(&s).enumerate() {
+        if a != b {
+            let (i, o) = (k / no, k % no);
+            let (si, ss) =
+                (shap.get(i, o) / rs.max.max(f64::MIN_POSITIVE), sim.get(i, o) / ri.max.max(f64::MIN_POSITIVE));
+            let what = if *a { "SHAP only" } else { "simulator only" };
+            let name = format!("{} -> {}", shap.names().inputs()[i], shap.names().outputs()[o]);
+            cells.push((si.max(ss), format!("{name}: {what} (SHAP {si:.3}, simulator {ss:.3} of their maxima)")));
+        }
+    }
+    cells.sort_by(|a, b| b.0.total_cmp(&a.0));
+    cells.into_iter().take(8).map(|c| c.1).collect()
+}
+
+/// Table 5.3 per head, and the IM.
+fn model_rows(results: &Results, data: &Transitions) -> Result<Vec<Row>> {
+    let mut rows = Vec::new();
+    for (group, _) in data.layout.state_groups() {
+        let suffix = match group.unit.as_str() {
+            "m" => "_m",
+            "rad" => "_rad",
+            _ => "",
+        };
+        let (m, s) = over_folds(&results.fm.cv, &group.name)?;
+        let thesis = format!("{THESIS}.fm_mae_{}{suffix}", group.name);
+        let key = format!("fm.{}.mae{suffix}", group.name);
+        rows.push(Row::new(&key, &format!("FM {} MAE", group.name), m, Some(s), Some(&thesis), &group.unit));
+    }
+    let im = &results.im.cv;
+    let (m, s) = over_folds(im, JOINTS)?;
+    rows.push(Row::new(
+        "im.joints.mae_rad",
+        "IM joint actions MAE",
+        m,
+        Some(s),
+        Some(&format!("{THESIS}.im_mae_joints_rad")),
+        "rad",
+    ));
+    let (m, s) = over_folds(im, MAGNET)?;
+    rows.push(Row::new(
+        "im.magnet.mae",
+        "IM magnet action MAE",
+        m,
+        Some(s),
+        Some(&format!("{THESIS}.im_mae_magnet")),
+        "1",
+    ));
+    Ok(rows)
+}
+
+fn explain_rows(e: &ExplainResults) -> Vec<Row> {
+    let a = &e.agreement;
+    let higher = |r: Row| Row { lower_is_better: false, ..r };
+    vec![
+        Row::new(
+            "shap.deep.wall_s",
+            &format!("DeepSHAP wall time, {} rows x {} background", e.rows.len(), e.background_rows),
+            e.deep_wall_s,
+            None,
+            Some(&format!("{THESIS}.deepshap_seconds")),
+            "s",
+        ),
+        Row::new(
+            "shap.kernel.wall_s",
+            &format!(
+                "KernelSHAP wall time, {} rows x {} background (thesis: 200 rows)",
+                e.kernel_rows, e.kernel_background_rows
+            ),
+            e.kernel_wall_s,
+            None,
+            Some(&format!("{THESIS}.kernelshap_seconds")),
+            "s",
+        ),
+        Row::new(
+            "shap.deep.efficiency_gap",
+            "DeepSHAP largest efficiency gap",
+            e.deep_efficiency_gap,
+            None,
+            None,
+            "output units",
+        ),
+        higher(Row::new(
+            "shap.agreement.spearman",
+            "DeepSHAP vs KernelSHAP heat maps: Spearman",
+            a.spearman,
+            None,
+            None,
+            "1",
+        )),
+        higher(Row::new(
+            "shap.agreement.pearson",
+            "DeepSHAP vs KernelSHAP heat maps: Pearson",
+            a.pearson,
+            None,
+            None,
+            "1",
+        )),
+        Row::new(
+            "shap.agreement.max_abs_diff",
+            "DeepSHAP vs KernelSHAP: largest cell difference",
+            a.max_abs_diff,
+            None,
+            None,
+            "output units",
+        ),
+        Row::new(
+            "shap.agreement.max_rel_diff",
+            "DeepSHAP vs KernelSHAP: largest cell difference / max",
+            a.max_rel_diff,
+            None,
+            None,
+            "1",
+        ),
+    ]
+}
+
+/// Writes `metrics.json`, `report.md` and the comparison figures of experiment 2.
+pub(super) fn write(run: &RunDir, config: &Exp2Config, data: &Transitions, results: &Results) -> Result<()> {
+    let (e, iv): (&ExplainResults, &InterventionResults) = (&results.explain, &results.interventions);
+    let m = &config.models;
+    let mut rows = model_rows(results, data)?;
+    let baselines = no_change_rows(data);
+    let xrows = explain_rows(e);
+
+    let deep = crop_map(action_rows(&e.deep, e), e)?;
+    let kernel = crop_map(action_rows(&e.kernel, e), e)?;
+    let n_actions = deep.inputs();
+    let no = e.outputs.len();
+    let sim_names = names(&iv.labels[..n_actions], &e.outputs);
+    let sim = HeatMap::new(iv.map[..n_actions * no].to_vec(), sim_names.clone())?;
+    let sim_k = HeatMap::new(iv.map_kernel_rows[..n_actions * no].to_vec(), sim_names)?;
+    let figures = run.figures()?;
+    heat(&figures, "kernel_actions", &kernel, "KernelSHAP: actions a(t) on s(t+1)", "mean |SHAP value|")?;
+    let full_sim = HeatMap::new(iv.map.clone(), names(&iv.labels, &e.outputs))?;
+    heat(
+        &figures,
+        "interventions",
+        &full_sim,
+        "simulator: mean |change of s(t+1)| under intervention",
+        "mean |change|",
+    )?;
+
+    let mut checks = findings(&deep, "deep", "DeepSHAP")?;
+    checks.extend(findings(&kernel, "kernel", "KernelSHAP")?);
+    checks.extend(findings(&sim, "sim", "simulator")?);
+    let control = iv.map[n_actions * no..]
+        .iter()
+        .zip(&e.outputs)
+        .filter(|(_, c)| !c.starts_with("obj_r") && !c.starts_with("obj_g") && !c.starts_with("obj_b"))
+        .map(|(v, _)| *v)
+        .fold(0.0, f64::max);
+    checks.push(Check {
+        key: "check.colour_control_moves_nothing.sim".into(),
+        label: "recolouring the cube changes no non-colour output (simulator)".into(),
+        value: control,
+        rule: "= 0".into(),
+        holds: control == 0.0,
+    });
+    let exact = iv.exact_restores as f64 / iv.steps.max(1) as f64;
+    checks.push(Check {
+        key: "check.restore_exact.sim".into(),
+        label: "restored states reproduce the recorded s(t+1) bit for bit (share of steps)".into(),
+        value: exact,
+        rule: "= 1".into(),
+        holds: iv.exact_restores == iv.steps,
+    });
+
+    let mut sim_rows = scores(&deep, &sim, "deep", "DeepSHAP")?;
+    sim_rows.extend(scores(&kernel, &sim_k, "kernel", &format!("KernelSHAP ({} rows)", e.kernel_rows))?);
+    sim_rows.push(Row::new(
+        "interventions.wall_s",
+        &format!("re-simulating {} states x {} interventions", iv.steps, iv.labels.len()),
+        iv.wall_s,
+        None,
+        None,
+        "s",
+    ));
+    sim_rows.push(Row::new(
+        "interventions.capture_wall_s",
+        "replaying the episodes to the recorded states",
+        iv.capture_wall_s,
+        None,
+        None,
+        "s",
+    ));
+
+    let edited = crate::ExperimentConfig::Two(config.clone()).is_edited()?;
+    let all: Vec<Row> = rows.iter().chain(&baselines).chain(&xrows).chain(&sim_rows).cloned().collect();
+    let run_info = serde_json::json!({
+        "experiment": 2, "run": run.name(), "preset": config.preset, "preset_edited": edited, "seed": config.seed,
+        "transitions": data.len(), "episodes": config.datagen.episodes, "fm_epochs": m.fm_train.epochs,
+        "im_epochs": m.im_train.epochs, "fm_wall_s": results.fm.wall_s, "im_wall_s": results.im.wall_s,
+        "threads": causarm_models::cpu_threads(), "none_share": NONE_SHARE, "strong_share": STRONG_SHARE,
+    });
+    write_atomic(&run.join("metrics.json"), metrics_json_with_checks(&all, &checks, run_info))?;
+
+    let mut md = Markdown::new("Experiment 2: simple intuitive physics (KUKA iiwa, magnet, one cube)");
+    md.facts(&[
+        ("run", format!("`{}`", run.name())),
+        ("config", format!("the `{}` preset{}", config.preset.name(), if edited { ", edited" } else { "" })),
+        ("seed", config.seed.to_string()),
+        ("data", format!("{} transitions from {} magnet-play episodes (thesis: 4,000 x 500)", data.len(), config.datagen.episodes)),
+        ("validation", format!("{}-fold cross-validation by episode", m.folds)),
+        ("FM", format!("trunk {:?}, heads {:?}, {:?}; {} epochs ({:.0} s for all folds and the all-data FM)", m.fm.trunk, m.fm.head, m.fm.activation, m.fm_train.epochs, results.fm.wall_s)),
+        ("IM", format!("monolithic, hidden {:?}, {} epochs of {:?} ({:.0} s)", m.im.hidden, m.im_train.epochs, m.im_train.optimizer.kind, results.im.wall_s)),
+        ("knowledge extraction", format!("fold 0's FM; {} held-out rows; DeepSHAP against {} training rows; KernelSHAP on the first {} rows against {}", e.rows.len(), e.background_rows, e.kernel_rows, e.kernel_background_rows)),
+    ]);
+    rows.extend(baselines);
+    md.section("Forward and inverse models (Table 5.3; MAE, mean ± sd over folds)")
+        .paragraph(
+            "Rotation errors are on wrapped differences. The baselines predict s(t+1) = s(t) over all transitions.",
+        )
+        .rows(&rows);
+    md.section("Knowledge extraction (Figs. 5.2, 5.4, 5.5)")
+        .rows(&xrows)
+        .figure("full heat map", "figures/shap_heat_map.png")
+        .figure("action crop", "figures/shap_actions.png")
+        .figure("KernelSHAP action crop", "figures/kernel_actions.png")
+        .figure("dependence plots", "figures/shap_dependence_thesis.png")
+        .paragraph("One grid per action over every output: `figures/shap_dependence_<action>.png`. The attribution tensors are `models/shap_deep.npy` and `models/shap_kernel.npy` (`[row, input, output]`, labels in `.labels.json`).");
+    md.section("The thesis's findings, measured")
+        .paragraph(&format!("Each number is a cell (or the largest of some cells) of the action rows of a map, as a share of that map's largest cell. The rule, the same for every map: below {NONE_SHARE} is no relation, {STRONG_SHARE} or more a strong one. Maps mix units (m, rad, colour), as the thesis's did."))
+        .checks(&checks);
+    let mut notes = disagreements(&deep, &sim);
+    if notes.is_empty() {
+        notes.push("DeepSHAP and the simulator agree on every relation by the threshold rule.".into());
+    }
+    md.section("Beyond the thesis: SHAP against the simulator")
+        .paragraph(&format!("The {} explained states were restored in the simulator (by replaying their episodes from the seed); each action was set to its value in a training transition drawn at random, as interventional SHAP replaces a feature by background values (a joint target shifted by the difference, the magnet switch replaced) and the cube recoloured as the control, and one step re-simulated. The interventional map is the mean |change| of s(t+1). {} of {} restored states reproduced the recorded s(t+1) bit for bit.", iv.steps, iv.exact_restores, iv.steps))
+        .rows(&sim_rows)
+        .figure("interventional map", "figures/interventions.png")
+        .paragraph("Relations on which DeepSHAP and the simulator disagree (largest first); a SHAP-only relation is a correlation through the data (the policy's actions depend on the state), a simulator-only one a relation the model did not learn or the data rarely show:")
+        .notes(&notes);
+    write_atomic(&run.join("report.md"), md.finish())
+}

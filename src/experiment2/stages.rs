@@ -1,0 +1,346 @@
+//! Experiment 2's model stages: the FM over the folds and on all data, the monolithic IM over the
+//! folds, knowledge extraction (DeepSHAP and KernelSHAP of fold 0's FM, with its figures) and the
+//! interventions in the simulator. Each stage's result is saved under `models/` and reused on a
+//! rerun ([`crate::pipeline`]); training jobs are saved under `models/jobs/`.
+
+use super::Exp2Config;
+use crate::intervention::{CapturedStep, Intervention, capture_steps, interventional_map, resimulate_all};
+use crate::pipeline::{
+    ExperimentContext, FmResults, ImVariant, Task, cached_json, fm_stage, fold_fm_path, im_fold_jobs, load_model,
+    write_atomic,
+};
+use crate::shap::{deep_shap, kernel_shap};
+use anyhow::{Context as _, Result, bail, ensure};
+use causarm_dataset::{Fold, Transitions};
+use causarm_explain::{Attributions, FeatureNames, KernelOptions, Matrix, heat_map_agreement};
+use causarm_layout::groups::{JOINTS, MAGNET};
+use causarm_models::{CvReport, ForwardModel, ImKind, fold_data};
+use causarm_sim::MagnetSwitch;
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+
+/// The stages' inputs: those every experiment has, and experiment 2's config.
+pub(super) type Context<'a> = ExperimentContext<'a, Exp2Config>;
+
+/// The monolithic IM's cross-validation.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(super) struct ImResults {
+    pub(super) cv: CvReport,
+    pub(super) wall_s: f64,
+}
+
+/// Knowledge extraction on fold 0's FM.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(super) struct ExplainResults {
+    /// The explained rows: `(episode, step)` of held-out transitions, in order.
+    pub(super) rows: Vec<(u64, u32)>,
+    /// The model's input and output column names.
+    pub(super) inputs: Vec<String>,
+    pub(super) outputs: Vec<String>,
+    /// Background rows of DeepSHAP and of KernelSHAP.
+    pub(super) background_rows: usize,
+    pub(super) kernel_background_rows: usize,
+    /// DeepSHAP's mean |phi| over all explained rows, `[input][output]`.
+    pub(super) deep: Vec<f64>,
+    /// DeepSHAP's largest efficiency gap (|sum phi - (f(x) - E f)|).
+    pub(super) deep_efficiency_gap: f64,
+    pub(super) deep_wall_s: f64,
+    /// On the first `kernel_rows` rows against KernelSHAP's background: KernelSHAP's and
+    /// DeepSHAP's mean |phi|, and their agreement.
+    pub(super) kernel_rows: usize,
+    pub(super) kernel: Vec<f64>,
+    pub(super) deep_on_kernel_rows: Vec<f64>,
+    pub(super) kernel_wall_s: f64,
+    pub(super) agreement: AgreementRecord,
+}
+
+/// [`causarm_explain::Agreement`], saved.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+pub(super) struct AgreementRecord {
+    pub(super) spearman: f64,
+    pub(super) pearson: f64,
+    pub(super) max_abs_diff: f64,
+    pub(super) max_rel_diff: f64,
+}
+
+/// The interventions in the simulator on the explained rows.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(super) struct InterventionResults {
+    /// One label per intervention (`a_0` ... `a_6`, `a_mgt`, then the colour control).
+    pub(super) labels: Vec<String>,
+    /// Mean |change| of each output, `[intervention][output]`, over all explained rows.
+    pub(super) map: Vec<f64>,
+    /// The same over the KernelSHAP rows.
+    pub(super) map_kernel_rows: Vec<f64>,
+    /// Steps whose un-intervened re-simulation reproduced the recorded s(t+1) bit for bit.
+    pub(super) exact_restores: usize,
+    pub(super) steps: usize,
+    pub(super) capture_wall_s: f64,
+    pub(super) wall_s: f64,
+}
+
+/// What the stages found, for the report.
+pub(super) struct Results {
+    pub(super) fm: FmResults,
+    pub(super) im: ImResults,
+    pub(super) explain: ExplainResults,
+    pub(super) interventions: InterventionResults,
+}
+
+/// Runs every stage (each reused when done before).
+pub(super) fn run_stages(cx: &Context) -> Result<Results> {
+    let m = &cx.config.models;
+    let (_fm, fm) = fm_stage(cx, &m.fm, &m.fm_train)?;
+    let models = cx.run.models()?;
+    let im = cached_json(&models.join("im_cv.json"), || im_stage(cx))?;
+    let explain = cached_json(&models.join("explain.json"), || explain_stage(cx))?;
+    let interventions = cached_json(&models.join("interventions.json"), || intervention_stage(cx, &explain))?;
+    Ok(Results { fm, im, explain, interventions })
+}
+
+fn im_stage(cx: &Context) -> Result<ImResults> {
+    let m = &cx.config.models;
+    let t = Instant::now();
+    let variant = ImVariant { name: "monolithic_adamw", kind: ImKind::Monolithic, config: &m.im, train: &m.im_train };
+    let trained = im_fold_jobs(cx, &[variant])?;
+    let mut metrics = Vec::new();
+    let mut reports = Vec::new();
+    for (fold, (im, report)) in cx.folds.iter().zip(trained) {
+        let (_, te) = fold_data(cx.data, fold)?;
+        metrics.push(im.evaluate(&te)?);
+        reports.push(report);
+    }
+    let cv = CvReport::new(metrics, reports);
+    // Both heads must be there (a layout without the magnet is another experiment's).
+    for head in [JOINTS, MAGNET] {
+        cv.group(head).with_context(|| format!("the IM has no `{head}` head"))?;
+    }
+    Ok(ImResults { cv, wall_s: t.elapsed().as_secs_f64() })
+}
+
+/// The model inputs `[s(t), a(t)]` of the transitions at `indices`, in `f64`.
+pub fn inputs(data: &Transitions, indices: &[usize]) -> Result<Matrix> {
+    let (ns, na) = (data.layout.state_dim(), data.layout.action_dim());
+    let mut v = Vec::with_capacity(indices.len() * (ns + na));
+    for &i in indices {
+        ensure!(i < data.len(), "row {i} is out of range: the data have {} transitions", data.len());
+        v.extend(data.states.row(i).iter().chain(data.actions.row(i)).map(|&x| f64::from(x)));
+    }
+    Ok(Matrix::new(indices.len(), ns + na, v)?)
+}
+
+/// `n` indices spread evenly over `of` (all of them if `n` is larger).
+fn evenly_spaced(of: &[usize], n: usize) -> Vec<usize> {
+    let n = n.min(of.len());
+    (0..n).map(|k| of[k * of.len() / n]).collect()
+}
+
+/// The explanation's background: `n` rows drawn from the training rows, refused when there are
+/// fewer.
+pub fn background(data: &Transitions, train: &[usize], n: usize, seed: u64) -> Result<Matrix> {
+    ensure!(
+        n <= train.len(),
+        "a background of {n} rows was asked for, but the training split has only {} transitions; lower \
+         models.explain.background_rows",
+        train.len()
+    );
+    Ok(inputs(data, train)?.sample_rows(n, seed))
+}
+
+fn explain_fold<'a>(cx: &'a Context) -> Result<&'a Fold> {
+    cx.folds.first().context("knowledge extraction needs fold 0, and there are no folds")
+}
+
+/// The FM of fold 0 (trained on its training split by the FM stage).
+fn fold0_fm(cx: &Context) -> Result<ForwardModel> {
+    let path = fold_fm_path(cx.run, explain_fold(cx)?.index)?;
+    match load_model(&path, |p| ForwardModel::load_for(p, &cx.data.layout, cx.device))? {
+        Some(fm) => Ok(fm),
+        None => bail!(
+            "{} is missing (the FM stage keeps each fold's model); delete {} to retrain that fold",
+            path.display(),
+            path.with_extension("json").display()
+        ),
+    }
+}
+
+fn explain_stage(cx: &Context) -> Result<ExplainResults> {
+    let e = &cx.config.models.explain;
+    let fold = explain_fold(cx)?;
+    let fm = fold0_fm(cx)?;
+    let export = fm.export_dense_chain();
+    let rows = evenly_spaced(&fold.test, e.rows);
+    ensure!(rows.len() >= 2, "fold 0's held-out split has {} transitions; at least 2 are needed", rows.len());
+    let x = inputs(cx.data, &rows)?;
+    let bg = background(cx.data, &fold.train, e.background_rows, e.seed)?;
+    let bar = (cx.progress)(&Task::new("SHAP", 2, "methods"));
+
+    let t = Instant::now();
+    let deep = deep_shap(&export, &x, &bg)?;
+    let deep_wall_s = t.elapsed().as_secs_f64();
+    bar(1);
+    let k = e.kernel_rows.min(rows.len());
+    let xk = x.select_rows(&(0..k).collect::<Vec<_>>())?;
+    let bgk = bg.sample_rows(e.kernel_background_rows, e.seed);
+    let t = Instant::now();
+    let options = KernelOptions { n_samples: e.kernel_samples, seed: e.seed };
+    let kernel = kernel_shap(&export, &xk, &bgk, &options)?;
+    let kernel_wall_s = t.elapsed().as_secs_f64();
+    bar(2);
+    let deep_k = deep_shap(&export, &xk, &bgk)?;
+    let a = heat_map_agreement(&deep_k.mean_abs(), &kernel.mean_abs())?;
+
+    let names = super::report::names(&export.input_columns, &export.output_columns);
+    let figures = cx.run.figures()?;
+    super::report::explanation_figures(&figures, &deep, &x, &names)?;
+    save_tensor(cx, "shap_deep", &deep, &rows, &names)?;
+    save_tensor(cx, "shap_kernel", &kernel, &rows[..k], &names)?;
+    let episode_step = |i: &usize| (cx.data.episode[*i], cx.data.step[*i]);
+    Ok(ExplainResults {
+        rows: rows.iter().map(episode_step).collect(),
+        inputs: export.input_columns.clone(),
+        outputs: export.output_columns.clone(),
+        background_rows: bg.rows(),
+        kernel_background_rows: bgk.rows(),
+        deep: deep.mean_abs().as_slice().to_vec(),
+        deep_efficiency_gap: deep.efficiency_gap(),
+        deep_wall_s,
+        kernel_rows: k,
+        kernel: kernel.mean_abs().as_slice().to_vec(),
+        deep_on_kernel_rows: deep_k.mean_abs().as_slice().to_vec(),
+        kernel_wall_s,
+        agreement: AgreementRecord {
+            spearman: a.spearman,
+            pearson: a.pearson,
+            max_abs_diff: a.max_abs_diff,
+            max_rel_diff: a.max_rel_diff,
+        },
+    })
+}
+
+/// Writes an attribution tensor as `models/<name>.npy` (`[rows, inputs, outputs]`, little-endian
+/// f64) and its labels as `models/<name>.labels.json` (inputs, outputs, the rows' episode and step).
+fn save_tensor(cx: &Context, name: &str, phi: &Attributions, rows: &[usize], names: &FeatureNames) -> Result<()> {
+    let models = cx.run.models()?;
+    let shape = [phi.rows(), phi.inputs(), phi.outputs()];
+    write_atomic(&models.join(format!("{name}.npy")), npy_f64(&shape, phi.as_slice()))?;
+    let labels = serde_json::json!({
+        "shape": shape,
+        "axes": ["row", "input", "output"],
+        "inputs": names.inputs(),
+        "outputs": names.outputs(),
+        "episode": rows.iter().map(|&i| cx.data.episode[i]).collect::<Vec<_>>(),
+        "step": rows.iter().map(|&i| cx.data.step[i]).collect::<Vec<_>>(),
+        "base_values": phi.base_values(),
+    });
+    write_atomic(&models.join(format!("{name}.labels.json")), serde_json::to_string_pretty(&labels)?)
+}
+
+/// A NumPy `.npy` file (format 1.0) of little-endian f64 values in C order.
+pub fn npy_f64(shape: &[usize], values: &[f64]) -> Vec<u8> {
+    let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
+    let tuple = if dims.len() == 1 { format!("{},", dims[0]) } else { dims.join(", ") };
+    let mut header = format!("{{'descr': '<f8', 'fortran_order': False, 'shape': ({tuple}), }}");
+    // Magic (6) + version (2) + length (2) + header + '\n', padded to a multiple of 64.
+    let unpadded = 10 + header.len() + 1;
+    header.push_str(&" ".repeat(unpadded.next_multiple_of(64) - unpadded));
+    header.push('\n');
+    let mut out = b"\x93NUMPY\x01\x00".to_vec();
+    out.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    out.extend_from_slice(header.as_bytes());
+    values.iter().for_each(|v| out.extend_from_slice(&v.to_le_bytes()));
+    out
+}
+
+/// The interventions of each explained step, as interventional SHAP reads its model: every action
+/// set to its value in a training transition drawn at random (a joint target shifted by the
+/// difference, the magnet switch replaced), and the colour control (every channel shifted by 0.5).
+fn interventions(
+    data: &Transitions,
+    train: &[usize],
+    steps: &[CapturedStep],
+    seed: u64,
+) -> Result<(Vec<String>, Vec<Vec<Intervention>>)> {
+    use causarm_layout::seed::{SeedStream, derive_seed};
+    ensure!(!train.is_empty(), "fold 0 has no training transitions to draw interventions from");
+    let (_, joints) = data.layout.require_action(JOINTS)?;
+    let (_, magnet) = data.layout.require_action(MAGNET)?;
+    let columns = data.layout.action_columns();
+    let mut labels: Vec<String> = joints.clone().chain(magnet.clone()).map(|c| columns[c].to_string()).collect();
+    labels.push("obj_rgb (control)".into());
+    let lists = steps
+        .iter()
+        .enumerate()
+        .map(|(j, step)| {
+            let mut list = Vec::new();
+            for (k, c) in joints.clone().chain(magnet.clone()).enumerate() {
+                let index = (j * labels.len() + k) as u64;
+                let pick = derive_seed(seed ^ INTERVENTION_SALT, SeedStream::Episode, index) as usize % train.len();
+                let drawn = f64::from(data.actions.row(train[pick])[c]);
+                let recorded = f64::from(data.actions.row(step_row(data, step)?)[c]);
+                list.push(if k < joints.len() {
+                    Intervention::Joint { joint: k, delta_rad: drawn - recorded }
+                } else {
+                    let switch = match drawn {
+                        v if v > 0.5 => MagnetSwitch::On,
+                        v if v < -0.5 => MagnetSwitch::Off,
+                        _ => MagnetSwitch::Keep,
+                    };
+                    Intervention::Magnet(switch)
+                });
+            }
+            list.push(Intervention::Colour { shift: 0.5 });
+            Ok(list)
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok((labels, lists))
+}
+
+/// Keeps the draws of the interventions apart from every other stream of the run seed.
+const INTERVENTION_SALT: u64 = 0x494E_5445_5256;
+
+/// The data row of a captured step.
+fn step_row(data: &Transitions, step: &CapturedStep) -> Result<usize> {
+    (0..data.len())
+        .find(|&i| data.episode[i] == step.episode && data.step[i] as usize == step.step)
+        .with_context(|| format!("the data have no step {} of episode {}", step.step, step.episode))
+}
+
+fn intervention_stage(cx: &Context, explain: &ExplainResults) -> Result<InterventionResults> {
+    let fold = explain_fold(cx)?;
+    let rows = evenly_spaced(&fold.test, cx.config.models.explain.rows);
+    let wanted: Vec<(u64, usize)> = rows.iter().map(|&i| (cx.data.episode[i], cx.data.step[i] as usize)).collect();
+    ensure!(
+        wanted.iter().map(|&(e, s)| (e, s as u32)).eq(explain.rows.iter().copied()),
+        "the explained rows in explain.json are not this run's; delete it to redo knowledge extraction"
+    );
+    let bar = (cx.progress)(&Task::new("interventions", 2, "phases"));
+    let t = Instant::now();
+    let captured: Vec<CapturedStep> = capture_steps(&cx.config.routine, cx.config.seed, &wanted)?;
+    let capture_wall_s = t.elapsed().as_secs_f64();
+    bar(1);
+    let (labels, lists) = interventions(cx.data, &fold.train, &captured, cx.config.models.explain.seed)?;
+    let t = Instant::now();
+    let resimulated = resimulate_all(&cx.config.routine, &captured, &lists)?;
+    let wall_s = t.elapsed().as_secs_f64();
+    bar(2);
+    let exact_restores = rows
+        .iter()
+        .zip(&resimulated)
+        .filter(|(i, (base, _))| {
+            let recorded = cx.data.next_states.row(**i);
+            base.len() == recorded.len() && base.iter().zip(recorded).all(|(b, r)| (*b as f32).to_bits() == r.to_bits())
+        })
+        .count();
+    let layout = &cx.data.layout;
+    let k = explain.kernel_rows.min(resimulated.len());
+    Ok(InterventionResults {
+        labels,
+        map: interventional_map(layout, &resimulated),
+        map_kernel_rows: interventional_map(layout, &resimulated[..k]),
+        exact_restores,
+        steps: resimulated.len(),
+        capture_wall_s,
+        wall_s,
+    })
+}
