@@ -3,13 +3,25 @@
 //! Three models, each on synthetic data of experiment 1's layout (19 inputs, heads of 8 and 3):
 //! the forward model and the monolithic inverse model at this crate's default sizes (the quick
 //! preset's), the thesis's FM, and the reference MLP `19 -> 256 -> 256 -> [8], [3]` at batch 256
-//! with Adam, on which the design notes measured flex at ~1.0-1.2x PyTorch 2.15's CPU speed.
-//! PyTorch is not installed here, so that ratio is quoted, not re-measured. Each figure is the best
-//! of three timed one-epoch trainings (32,768 transitions, including normalisation and
-//! initialisation) after a warm-up. `RAYON_NUM_THREADS` sets the thread count.
+//! with Adam. Each figure is the best of three timed one-epoch trainings (32,768 transitions,
+//! including normalisation and initialisation) after a warm-up. `RAYON_NUM_THREADS` sets the
+//! thread count.
+//!
+//! Then (issue 11) the reference MLP in a plain Burn loop with each tanh of
+//! `causarm_models::activation` (Burn's, the sigmoid form, the fused exact one, the fused
+//! approximation), interleaved round by round; and the recurrent stacks of the trajectory model
+//! (LSTM 1 x 100, LSTM 2 x 200, GRU 2 x 200; sequence 40, batch 64, input 52; forward, backward
+//! and an Adam step) with this crate's fused layers beside Burn's own `nn::Lstm` / `nn::Gru`
+//! stacked, interleaved, best of three rounds, and their ratio. PyTorch is not part of the
+//! project; issue 11's note gives its figures on the same shapes.
 
+use burn::module::Module;
+use burn::nn::{GruConfig, Linear, LinearConfig, LstmConfig};
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::{Tensor, TensorData};
 use causarm_dataset::{Matrix, Transitions};
 use causarm_layout::Layout;
+use causarm_models::activation::{fast_tanh, fused_tanh, sigmoid_tanh};
 use causarm_models::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -89,8 +101,193 @@ fn main() {
     let sps = measure("reference 19 -> 256 -> 256 -> [8], [3] batch 256 Adam", 3, || {
         ForwardModel::train(&d, &reference, &r_train, &device, &quiet).unwrap().1
     });
+    println!("reference model: {:.0} steps/s", sps / 256.0);
+
+    tanh_variants();
+    recurrent();
+}
+
+// --- Issue 11: the reference MLP's tanh -------------------------------------------------------
+
+/// The reference MLP in a plain Burn loop: trunk 19 -> 256 -> 256, heads [8], [3].
+#[derive(Module, Debug)]
+struct Mlp {
+    trunk: Vec<Linear>,
+    heads: Vec<Linear>,
+}
+
+type Act = fn(Tensor<2>) -> Tensor<2>;
+
+fn mlp_epoch(act: Act, x: &[f32], y: &[Vec<f32>], device: &Device) -> f64 {
+    let (n, din, batch) = (x.len() / 19, 19, 256);
+    let ad = device.clone().autodiff();
+    let lin = |i, o| LinearConfig::new(i, o).init(&ad);
+    let mut net = Mlp { trunk: vec![lin(19, 256), lin(256, 256)], heads: vec![lin(256, 8), lin(256, 3)] };
+    let mut optim = AdamConfig::new().init();
+    let t = Instant::now();
+    for s in (0..n).step_by(batch) {
+        let b = batch.min(n - s);
+        let mut h = Tensor::<2>::from_data(TensorData::new(x[s * din..(s + b) * din].to_vec(), [b, din]), &ad);
+        for l in &net.trunk {
+            h = act(l.forward(h));
+        }
+        let mut loss: Option<Tensor<1>> = None;
+        for (head, yv) in net.heads.iter().zip(y) {
+            let k = yv.len() / n;
+            let target = Tensor::<2>::from_data(TensorData::new(yv[s * k..(s + b) * k].to_vec(), [b, k]), &ad);
+            let d = head.forward(h.clone()) - target;
+            let mse = (d.clone() * d).mean();
+            loss = Some(match loss {
+                None => mse,
+                Some(l) => l + mse,
+            });
+        }
+        let loss = loss.expect("two heads").div_scalar(2.0);
+        let grads = GradientsParams::from_grads(loss.backward(), &net);
+        net = optim.step(1e-3, net, grads);
+    }
+    n as f64 / t.elapsed().as_secs_f64()
+}
+
+fn tanh_variants() {
+    let device = default_device();
+    let n = 32_768;
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut m = |k: usize| (0..n * k).map(|_| rng.random_range(-1.0..1.0f32)).collect::<Vec<f32>>();
+    let x = m(19);
+    let y = vec![m(8), m(3)];
+    let variants: [(&str, Act); 5] = [
+        ("relu (for scale)", burn::tensor::activation::relu),
+        ("Burn's tanh", |x| x.tanh()),
+        ("sigmoid_tanh: 2 sigmoid(2x) - 1", sigmoid_tanh),
+        ("fused_tanh: exact, fused fwd + bwd, threaded", fused_tanh),
+        ("fast_tanh: rational approx., fused, SIMD, threaded", fast_tanh),
+    ];
+    println!();
+    println!("reference MLP in a plain Burn loop, batch 256, Adam, one epoch of {n}; best of 3 interleaved rounds");
+    // Warm-up: an eighth of an epoch each.
+    let small = [y[0][..8 * 4096].to_vec(), y[1][..3 * 4096].to_vec()];
+    for v in &variants {
+        mlp_epoch(v.1, &x[..19 * 4096], &small, &device);
+    }
+    let mut best = [0.0f64; 5];
+    for _ in 0..3 {
+        for (v, b) in variants.iter().zip(best.iter_mut()) {
+            *b = b.max(mlp_epoch(v.1, &x, &y, &device));
+        }
+    }
+    for (v, b) in variants.iter().zip(best) {
+        println!("  {:<58} {b:>12.0} samples/s  {:>5.2}x Burn's tanh", v.0, b / best[1]);
+    }
+}
+
+// --- Issue 11: recurrent stacks ---------------------------------------------------------------
+
+const SEQ: usize = 40;
+const BATCH: usize = 64;
+const INPUT: usize = 52;
+
+/// Milliseconds of one training step (forward, MSE to a target, backward, Adam), best over
+/// `rounds` rounds of `steps` steps; `model` is trained in place.
+struct StepTimer<M: Module> {
+    model: Option<M>,
+    optim: ModuleOptimizer,
+    best_ms: f64,
+}
+
+impl<M: Module> StepTimer<M> {
+    fn new(model: M) -> Self {
+        StepTimer { model: Some(model), optim: AdamConfig::new().init(), best_ms: f64::INFINITY }
+    }
+
+    fn run(&mut self, steps: usize, x: &Tensor<3>, target: &Tensor<3>, forward: impl Fn(&M, Tensor<3>) -> Tensor<3>) {
+        let t = Instant::now();
+        for _ in 0..steps {
+            let model = self.model.take().expect("a model");
+            let d = forward(&model, x.clone()) - target.clone();
+            let loss = (d.clone() * d).mean();
+            let grads = GradientsParams::from_grads(loss.backward(), &model);
+            self.model = Some(self.optim.step(1e-3, model, grads));
+        }
+        self.best_ms = self.best_ms.min(t.elapsed().as_secs_f64() * 1e3 / steps as f64);
+    }
+}
+
+/// Best ms per step of two models trained side by side: a warm-up step each, then three rounds
+/// of `steps.0` steps of the first and `steps.1` of the second.
+fn interleaved<A: Module, B: Module>(
+    a: (A, impl Fn(&A, Tensor<3>) -> Tensor<3> + Copy),
+    b: (B, impl Fn(&B, Tensor<3>) -> Tensor<3> + Copy),
+    steps: (usize, usize),
+    x: &Tensor<3>,
+    target: &Tensor<3>,
+) -> (f64, f64) {
+    let (mut ta, mut tb) = (StepTimer::new(a.0), StepTimer::new(b.0));
+    ta.run(1, x, target, a.1);
+    tb.run(1, x, target, b.1);
+    (ta.best_ms, tb.best_ms) = (f64::INFINITY, f64::INFINITY);
+    for _ in 0..3 {
+        ta.run(steps.0, x, target, a.1);
+        tb.run(steps.1, x, target, b.1);
+    }
+    (ta.best_ms, tb.best_ms)
+}
+
+fn recurrent() {
+    let device = default_device();
+    let ad = device.clone().autodiff();
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    println!();
     println!(
-        "reference model: {:.0} steps/s; PyTorch 2.15 CPU baseline (design notes, not re-measured): flex/PyTorch ~1.0-1.2x",
-        sps / 256.0
+        "recurrent stacks, sequence {SEQ}, batch {BATCH}, input {INPUT}: forward + backward + Adam, ms per step (best of 3 interleaved rounds)"
     );
+    for (cell, layers, hidden) in [("LSTM", 1, 100), ("LSTM", 2, 200), ("GRU", 2, 200)] {
+        let x = Tensor::<3>::from_data(
+            TensorData::new(
+                (0..BATCH * SEQ * INPUT).map(|_| rng.random_range(-1.0..1.0f32)).collect::<Vec<f32>>(),
+                [BATCH, SEQ, INPUT],
+            ),
+            &ad,
+        );
+        let target = Tensor::<3>::from_data(
+            TensorData::new(
+                (0..BATCH * SEQ * hidden).map(|_| rng.random_range(-0.5..0.5f32)).collect::<Vec<f32>>(),
+                [BATCH, SEQ, hidden],
+            ),
+            &ad,
+        );
+        let config = RecurrentConfig::new(INPUT, hidden, layers);
+        let sizes = |l: usize| if l == 0 { INPUT } else { hidden };
+        // Steps per round: Burn's layers are several times slower.
+        let (ours_steps, burn_steps) = if hidden >= 200 { (6, 2) } else { (20, 5) };
+        let steps = (ours_steps, burn_steps);
+        let (ours, burn) = if cell == "LSTM" {
+            interleaved(
+                (config.init_lstm(&mut rng, &ad).expect("a valid config"), |m: &Lstm, x| m.forward(x, None).0),
+                (
+                    (0..layers).map(|l| LstmConfig::new(sizes(l), hidden, true).init(&ad)).collect::<Vec<_>>(),
+                    |m: &Vec<burn::nn::Lstm>, x| m.iter().fold(x, |x, l| l.forward(x, None).0),
+                ),
+                steps,
+                &x,
+                &target,
+            )
+        } else {
+            interleaved(
+                (config.init_gru(&mut rng, &ad).expect("a valid config"), |m: &Gru, x| m.forward(x, None).0),
+                (
+                    (0..layers).map(|l| GruConfig::new(sizes(l), hidden, true).init(&ad)).collect::<Vec<_>>(),
+                    |m: &Vec<burn::nn::Gru>, x| m.iter().fold(x, |x, l| l.forward(x, None)),
+                ),
+                steps,
+                &x,
+                &target,
+            )
+        };
+        println!(
+            "  {cell} {layers} x {hidden:<4} ours {ours:>8.1} ms   Burn nn::{} {burn:>8.1} ms   {:>5.1}x",
+            if cell == "LSTM" { "Lstm" } else { "Gru " },
+            burn / ours
+        );
+    }
 }

@@ -117,6 +117,8 @@
 #![deny(missing_docs)]
 
 mod backend;
+// Issue 11: fused tanh and recurrent layers (own files).
+pub mod activation;
 mod checkpoint;
 mod config;
 mod cv;
@@ -128,6 +130,7 @@ mod mental;
 mod metrics;
 mod model;
 mod net;
+mod recurrent;
 mod regressor;
 mod trainer;
 
@@ -143,3 +146,5 @@ pub use mental::{MentalSimHead, MentalSimReport, mental_simulation};
 pub use metrics::{GroupError, Metrics};
 pub use model::{Model, ModelSpec};
 pub use trainer::TrainReport;
+// Issue 11: fused recurrent layers.
+pub use recurrent::{Gru, Lstm, LstmState, NamedTensor, RecurrentConfig, RecurrentLayer, write_safetensors};
