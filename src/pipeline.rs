@@ -179,6 +179,22 @@ pub struct StageContext<'a> {
     pub progress: Progress<'a>,
 }
 
+/// Opens the run's data, splits it 5-fold by episode (seeded by `seed`; the first `folds` folds
+/// are used) and runs `f` on the stage context: how every experiment's model stages start.
+pub fn with_stage_context<T>(
+    run: &RunDir,
+    seed: u64,
+    folds: usize,
+    progress: Progress,
+    f: impl FnOnce(StageContext) -> Result<T>,
+) -> Result<T> {
+    let device = causarm_models::default_device();
+    let data = causarm_dataset::Dataset::open(run.data()).context("opening the experiment's data")?.transitions()?;
+    let all = causarm_models::FoldSplit::five_by_episode(seed).folds(&data)?;
+    let folds = &all[..folds.min(all.len())];
+    f(StageContext { run, data: &data, folds, device: &device, progress })
+}
+
 impl std::fmt::Debug for StageContext<'_> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("StageContext")

@@ -15,20 +15,15 @@ pub use config::{Exp2Models, ExplainConfig};
 pub use stages::{background, inputs, npy_f64};
 
 use crate::config::Exp2Config;
-use crate::pipeline::{Progress, RunDir, StageContext};
-use anyhow::{Context, Result};
-use causarm_dataset::Dataset;
-use causarm_models::{FoldSplit, default_device};
+use crate::pipeline::{Progress, RunDir, with_stage_context};
+use anyhow::Result;
 
 /// Runs the model stages of experiment 2 on the data already in the run's `data/`, and writes the
 /// report.
 pub fn run_models(run: &RunDir, config: &Exp2Config, progress: Progress) -> Result<()> {
-    let device = default_device();
-    let data = Dataset::open(run.data()).context("opening the experiment's data")?.transitions()?;
-    let folds = FoldSplit::five_by_episode(config.seed).folds(&data)?;
-    let folds = &folds[..config.models.folds.min(folds.len())];
-    let stage = StageContext { run, data: &data, folds, device: &device, progress };
-    let cx = stages::Context { stage, config };
-    let results = stages::run_stages(&cx)?;
-    report::write(run, config, &data, &results)
+    with_stage_context(run, config.seed, config.models.folds, progress, |stage| {
+        let cx = stages::Context { stage, config };
+        let results = stages::run_stages(&cx)?;
+        report::write(run, config, cx.data, &results)
+    })
 }
