@@ -4,7 +4,7 @@
 //! `models/jobs/`, so an interrupted stage resumes job by job.
 
 use super::{Exp1Config, ImFloor, im_floor};
-use crate::pipeline::{FmResults, ImVariant, StageContext, Task, cached_json, fm_stage, im_fold_jobs};
+use crate::pipeline::{ExperimentContext, FmResults, ImVariant, Task, cached_json, fm_stage, im_fold_jobs};
 use anyhow::Result;
 use causarm_datagen::{MotorBabbling, RunConfig, generate};
 use causarm_dataset::Dataset;
@@ -52,17 +52,7 @@ pub(super) struct Results {
 }
 
 /// The stages' inputs: those every experiment has, and experiment 1's config.
-pub(super) struct Context<'a> {
-    pub(super) stage: StageContext<'a>,
-    pub(super) config: &'a Exp1Config,
-}
-
-impl<'a> std::ops::Deref for Context<'a> {
-    type Target = StageContext<'a>;
-    fn deref(&self) -> &StageContext<'a> {
-        &self.stage
-    }
-}
+pub(super) type Context<'a> = ExperimentContext<'a, Exp1Config>;
 
 /// Runs every stage (each reused when done before).
 pub(super) fn run_stages(cx: &Context) -> Result<Results> {
