@@ -149,7 +149,9 @@ pub(crate) fn activate(act: Activation, x: Tensor<2>) -> Tensor<2> {
     match act {
         Activation::Identity => x,
         Activation::Relu => burn::tensor::activation::relu(x),
-        Activation::Tanh => x.tanh(),
+        // Burn flex's own tanh runs forward and backward on one core; this one is the same
+        // function, bit for bit, multi-threaded and vectorised (1.5-1.7x on the reference MLP).
+        Activation::Tanh => crate::activation::fused_tanh(x),
         Activation::Sigmoid => burn::tensor::activation::sigmoid(x),
     }
 }
