@@ -21,6 +21,23 @@ pub struct Attributions {
 }
 
 impl Attributions {
+    /// Assembles a tensor from one `([input][output] values, [output] prediction)` pair per row.
+    pub(crate) fn from_rows(
+        inputs: usize,
+        outputs: usize,
+        per_row: Vec<(Vec<f64>, Vec<f64>)>,
+        base_values: Vec<f64>,
+    ) -> Result<Self> {
+        let rows = per_row.len();
+        let mut values = Vec::with_capacity(rows * inputs * outputs);
+        let mut predictions = Vec::with_capacity(rows * outputs);
+        for (v, p) in per_row {
+            values.extend_from_slice(&v);
+            predictions.extend_from_slice(&p);
+        }
+        Attributions::new(rows, inputs, outputs, values, base_values, predictions)
+    }
+
     /// Assembles a tensor: `values` is `[row][input][output]`, `base_values` has one value per
     /// output, `predictions` is `[row][output]`.
     pub fn new(

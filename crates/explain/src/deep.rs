@@ -280,13 +280,7 @@ impl<'a> DeepExplainer<'a> {
                 (out, ax.last().expect("non-empty").clone())
             })
             .collect();
-        let mut values = Vec::with_capacity(rows.rows() * d * o);
-        let mut predictions = Vec::with_capacity(rows.rows() * o);
-        for (v, p) in per_row {
-            values.extend_from_slice(&v);
-            predictions.extend_from_slice(&p);
-        }
-        Attributions::new(rows.rows(), d, o, values, self.base_values.clone(), predictions)
+        Attributions::from_rows(d, o, per_row, self.base_values.clone())
     }
 
     /// Pre-activations and activations of every layer for one row.

@@ -65,13 +65,7 @@ impl<'m, M: BatchModel + ?Sized> KernelExplainer<'m, M> {
         }
         let per_row: Vec<(Vec<f64>, Vec<f64>)> =
             (0..rows.rows()).into_par_iter().map(|r| self.explain_row(rows.row(r), r as u64, options)).collect();
-        let mut values = Vec::with_capacity(rows.rows() * d * o);
-        let mut predictions = Vec::with_capacity(rows.rows() * o);
-        for (v, p) in per_row {
-            values.extend_from_slice(&v);
-            predictions.extend_from_slice(&p);
-        }
-        Attributions::new(rows.rows(), d, o, values, self.base_values.clone(), predictions)
+        Attributions::from_rows(d, o, per_row, self.base_values.clone())
     }
 
     /// `([input][output] attributions, f(x))` of one row.

@@ -207,6 +207,20 @@ fn joint_command(n: usize) -> Group {
     Group::indexed(JOINTS_COMMANDED, "cmd_", n, FeatureKind::Joint, "rad")
 }
 
+/// The state groups of the iiwa with its magnet, after the objects' groups (experiments 2 and 3).
+fn magnet_arm_state() -> [Group; 4] {
+    [joints(7), position(EFFECTOR_POSITION, "ef_"), rotation(EFFECTOR_ROTATION, "ef_"), magnet(MAGNET_STATE_COLUMN)]
+}
+
+/// The actions and commands of the iiwa with its magnet (experiments 2 and 3); no state.
+fn magnet_arm_actions() -> Layout {
+    Layout {
+        state: vec![],
+        action: vec![joint_action(7), magnet(MAGNET_ACTION_COLUMN)],
+        command: vec![joint_command(7)],
+    }
+}
+
 impl Layout {
     /// Experiment 1 (kinematics, Franka Panda, motor babbling): `joints` (seven arm joints and the
     /// gripper, 8) and `effector_position` (3); actions a_0..a_7.
@@ -225,13 +239,11 @@ impl Layout {
                 position(OBJECT_POSITION, "obj_"),
                 rotation(OBJECT_ROTATION, "obj_"),
                 Group::suffixed(OBJECT_COLOUR, "obj_", &["r", "g", "b"], FeatureKind::Colour, "1"),
-                joints(7),
-                position(EFFECTOR_POSITION, "ef_"),
-                rotation(EFFECTOR_ROTATION, "ef_"),
-                magnet(MAGNET_STATE_COLUMN),
-            ],
-            action: vec![joint_action(7), magnet(MAGNET_ACTION_COLUMN)],
-            command: vec![joint_command(7)],
+            ]
+            .into_iter()
+            .chain(magnet_arm_state())
+            .collect(),
+            ..magnet_arm_actions()
         }
     }
 
@@ -243,13 +255,11 @@ impl Layout {
                 rotation(OBJECT1_ROTATION, "obj1_"),
                 position(OBJECT2_POSITION, "obj2_"),
                 rotation(OBJECT2_ROTATION, "obj2_"),
-                joints(7),
-                position(EFFECTOR_POSITION, "ef_"),
-                rotation(EFFECTOR_ROTATION, "ef_"),
-                magnet(MAGNET_STATE_COLUMN),
-            ],
-            action: vec![joint_action(7), magnet(MAGNET_ACTION_COLUMN)],
-            command: vec![joint_command(7)],
+            ]
+            .into_iter()
+            .chain(magnet_arm_state())
+            .collect(),
+            ..magnet_arm_actions()
         }
     }
 
