@@ -9,6 +9,8 @@
 
 use anyhow::{Context, Result, bail, ensure};
 use causarm_datagen::{Action, Routine, ScenePool, replay_episode};
+use causarm_dataset::Transitions;
+use causarm_layout::groups::{JOINTS, MAGNET};
 use causarm_layout::{FeatureKind, Layout, feature_error};
 use causarm_sim::{MagnetSwitch, Scene, SceneState};
 use std::collections::BTreeMap;
@@ -158,4 +160,58 @@ pub fn interventional_map(layout: &Layout, resimulated: &[Resimulated]) -> Vec<f
     let n = resimulated.len().max(1) as f64;
     map.iter_mut().for_each(|v| *v /= n);
     map
+}
+
+/// The interventions of each explained step, as interventional SHAP reads its model: every action
+/// set to its value in a training transition drawn at random (a joint target shifted by the
+/// difference, the magnet switch replaced), and the colour control (every channel shifted by 0.5).
+pub fn draw_interventions(
+    data: &Transitions,
+    train: &[usize],
+    steps: &[CapturedStep],
+    seed: u64,
+) -> Result<(Vec<String>, Vec<Vec<Intervention>>)> {
+    use causarm_layout::seed::{SeedStream, derive_seed};
+    ensure!(!train.is_empty(), "there are no training transitions to draw interventions from");
+    let (_, joints) = data.layout.require_action(JOINTS)?;
+    let (_, magnet) = data.layout.require_action(MAGNET)?;
+    let columns = data.layout.action_columns();
+    let mut labels: Vec<String> = joints.clone().chain(magnet.clone()).map(|c| columns[c].to_string()).collect();
+    labels.push("obj_rgb (control)".into());
+    let lists = steps
+        .iter()
+        .enumerate()
+        .map(|(j, step)| {
+            let mut list = Vec::new();
+            for (k, c) in joints.clone().chain(magnet.clone()).enumerate() {
+                let index = (j * labels.len() + k) as u64;
+                let pick = derive_seed(seed ^ INTERVENTION_SALT, SeedStream::Episode, index) as usize % train.len();
+                let drawn = f64::from(data.actions.row(train[pick])[c]);
+                let recorded = f64::from(data.actions.row(step_row(data, step)?)[c]);
+                list.push(if k < joints.len() {
+                    Intervention::Joint { joint: k, delta_rad: drawn - recorded }
+                } else {
+                    let switch = match drawn {
+                        v if v > 0.5 => MagnetSwitch::On,
+                        v if v < -0.5 => MagnetSwitch::Off,
+                        _ => MagnetSwitch::Keep,
+                    };
+                    Intervention::Magnet(switch)
+                });
+            }
+            list.push(Intervention::Colour { shift: 0.5 });
+            Ok(list)
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok((labels, lists))
+}
+
+/// Keeps the draws of the interventions apart from every other stream of the run seed.
+const INTERVENTION_SALT: u64 = 0x494E_5445_5256;
+
+/// The data row of a captured step.
+pub fn step_row(data: &Transitions, step: &CapturedStep) -> Result<usize> {
+    (0..data.len())
+        .find(|&i| data.episode[i] == step.episode && data.step[i] as usize == step.step)
+        .with_context(|| format!("the data have no step {} of episode {}", step.step, step.episode))
 }

@@ -2,7 +2,9 @@
 //! a recorded state restored exactly; DeepSHAP efficiency on the trained FM; bad inputs refused.
 
 use causarm::config::ExperimentConfig;
-use causarm::intervention::{Intervention, capture_steps, resimulate};
+use causarm::intervention::{
+    Intervention, capture_steps, draw_interventions, interventional_map, resimulate, resimulate_all,
+};
 use causarm::{ExperimentPlan, Preset, Stage, run};
 use causarm_dataset::Dataset;
 use causarm_models::{ForwardModel, default_device};
@@ -138,6 +140,25 @@ fn a_recorded_state_restored_reproduces_the_recorded_next_state_bit_for_bit() {
             assert_eq!(changed[0][c] == base[c], !colour.contains(&c), "column {c}");
         }
     }
+    // a_6 locked: in data where every a_6 is the same value (as a policy that never moves joint 6
+    // records), each a_6 intervention drawn from the data shifts its target by exactly 0, and the
+    // interventional map's a_6 row is exactly zero; the other joints' rows are not.
+    let mut locked = data.clone();
+    let a6 = data.layout.action_columns().iter().position(|c| *c == "a_6").unwrap();
+    let na = data.layout.action_dim();
+    let mut actions = locked.actions.as_slice().to_vec();
+    actions.iter_mut().skip(a6).step_by(na).for_each(|a| *a = 0.25);
+    locked.actions = causarm_dataset::Matrix::new(data.len(), na, actions).unwrap();
+    let train: Vec<usize> = (0..data.len()).collect();
+    let (labels, lists) = draw_interventions(&locked, &train, &steps, 7).unwrap();
+    assert_eq!(labels[6], "a_6");
+    assert!(lists.iter().all(|l| l[6] == Intervention::Joint { joint: 6, delta_rad: 0.0 }));
+    let resimulated = resimulate_all(&config.routine, &steps, &lists).unwrap();
+    let map = interventional_map(&data.layout, &resimulated);
+    let no = data.layout.state_dim();
+    assert!(map[6 * no..7 * no].iter().all(|v| *v == 0.0), "a_6 row: {:?}", &map[6 * no..7 * no]);
+    assert!((0..6).all(|j| map[j * no..(j + 1) * no].iter().any(|v| *v > 0.0)), "a joint moved nothing");
+
     // A step past an episode's end is refused by name.
     let last = *data.step.iter().max().unwrap() as usize;
     let err = format!("{:#}", capture_steps(&config.routine, config.seed, &[(0, last + 10)]).unwrap_err());

@@ -4,7 +4,7 @@
 //! rerun ([`crate::pipeline`]); training jobs are saved under `models/jobs/`.
 
 use super::Exp2Config;
-use crate::intervention::{CapturedStep, Intervention, capture_steps, interventional_map, resimulate_all};
+use crate::intervention::{CapturedStep, capture_steps, draw_interventions, interventional_map, resimulate_all};
 use crate::pipeline::{
     ExperimentContext, FmResults, ImVariant, Task, cached_json, fm_stage, fold_fm_path, im_fold_jobs, load_model,
     write_atomic,
@@ -15,7 +15,6 @@ use causarm_dataset::{Fold, Transitions};
 use causarm_explain::{Attributions, FeatureNames, KernelOptions, Matrix, heat_map_agreement};
 use causarm_layout::groups::{JOINTS, MAGNET};
 use causarm_models::{CvReport, ForwardModel, ImKind, fold_data};
-use causarm_sim::MagnetSwitch;
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
@@ -252,60 +251,6 @@ pub fn npy_f64(shape: &[usize], values: &[f64]) -> Vec<u8> {
     out
 }
 
-/// The interventions of each explained step, as interventional SHAP reads its model: every action
-/// set to its value in a training transition drawn at random (a joint target shifted by the
-/// difference, the magnet switch replaced), and the colour control (every channel shifted by 0.5).
-fn interventions(
-    data: &Transitions,
-    train: &[usize],
-    steps: &[CapturedStep],
-    seed: u64,
-) -> Result<(Vec<String>, Vec<Vec<Intervention>>)> {
-    use causarm_layout::seed::{SeedStream, derive_seed};
-    ensure!(!train.is_empty(), "fold 0 has no training transitions to draw interventions from");
-    let (_, joints) = data.layout.require_action(JOINTS)?;
-    let (_, magnet) = data.layout.require_action(MAGNET)?;
-    let columns = data.layout.action_columns();
-    let mut labels: Vec<String> = joints.clone().chain(magnet.clone()).map(|c| columns[c].to_string()).collect();
-    labels.push("obj_rgb (control)".into());
-    let lists = steps
-        .iter()
-        .enumerate()
-        .map(|(j, step)| {
-            let mut list = Vec::new();
-            for (k, c) in joints.clone().chain(magnet.clone()).enumerate() {
-                let index = (j * labels.len() + k) as u64;
-                let pick = derive_seed(seed ^ INTERVENTION_SALT, SeedStream::Episode, index) as usize % train.len();
-                let drawn = f64::from(data.actions.row(train[pick])[c]);
-                let recorded = f64::from(data.actions.row(step_row(data, step)?)[c]);
-                list.push(if k < joints.len() {
-                    Intervention::Joint { joint: k, delta_rad: drawn - recorded }
-                } else {
-                    let switch = match drawn {
-                        v if v > 0.5 => MagnetSwitch::On,
-                        v if v < -0.5 => MagnetSwitch::Off,
-                        _ => MagnetSwitch::Keep,
-                    };
-                    Intervention::Magnet(switch)
-                });
-            }
-            list.push(Intervention::Colour { shift: 0.5 });
-            Ok(list)
-        })
-        .collect::<Result<Vec<_>>>()?;
-    Ok((labels, lists))
-}
-
-/// Keeps the draws of the interventions apart from every other stream of the run seed.
-const INTERVENTION_SALT: u64 = 0x494E_5445_5256;
-
-/// The data row of a captured step.
-fn step_row(data: &Transitions, step: &CapturedStep) -> Result<usize> {
-    (0..data.len())
-        .find(|&i| data.episode[i] == step.episode && data.step[i] as usize == step.step)
-        .with_context(|| format!("the data have no step {} of episode {}", step.step, step.episode))
-}
-
 fn intervention_stage(cx: &Context, explain: &ExplainResults) -> Result<InterventionResults> {
     let fold = explain_fold(cx)?;
     let rows = evenly_spaced(&fold.test, cx.config.models.explain.rows);
@@ -319,7 +264,7 @@ fn intervention_stage(cx: &Context, explain: &ExplainResults) -> Result<Interven
     let captured: Vec<CapturedStep> = capture_steps(&cx.config.routine, cx.config.seed, &wanted)?;
     let capture_wall_s = t.elapsed().as_secs_f64();
     bar(1);
-    let (labels, lists) = interventions(cx.data, &fold.train, &captured, cx.config.models.explain.seed)?;
+    let (labels, lists) = draw_interventions(cx.data, &fold.train, &captured, cx.config.models.explain.seed)?;
     let t = Instant::now();
     let resimulated = resimulate_all(&cx.config.routine, &captured, &lists)?;
     let wall_s = t.elapsed().as_secs_f64();
