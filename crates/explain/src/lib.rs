@@ -84,6 +84,7 @@ pub use model::{
     Activation, BatchModel, DenseChain, DenseChainF32, DenseLayer, FnModel, RESCALE_EPS, synthetic_coalition_means,
 };
 pub use plot::{
-    DependenceStyle, HeatMapStyle, LinePanel, Series, viridis, write_dependence_grid, write_heat_map, write_line_panels,
+    DependenceStyle, GraphStyle, HeatMapStyle, LinePanel, RelationEdge, RelationGraph, Series, viridis,
+    write_dependence_grid, write_heat_map, write_line_panels, write_relation_graph,
 };
 pub use stats::{pearson, ranks, spearman};

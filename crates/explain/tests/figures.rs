@@ -126,3 +126,32 @@ fn line_panels_are_written_as_png_and_svg_and_bad_input_is_refused() {
     assert!(!dir.join("x.png").exists());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn relation_graphs_in_both_formats_and_bad_edges_refused() {
+    use causarm_explain::{GraphStyle, RelationEdge, RelationGraph, write_relation_graph};
+    let dir = temp_dir("graph");
+    let edge = |from, to, strength, kind| RelationEdge { from, to, strength, kind };
+    let mut graph = RelationGraph {
+        left: vec!["a_0".into(), "a_mgt".into()],
+        right: vec!["theta_0_next".into(), "obj_x_next".into(), "mgt_next".into()],
+        edges: vec![edge(0, 0, 1.0, 0), edge(0, 1, 0.3, 1), edge(1, 2, 0.05, 0)],
+        kinds: vec![("both".into(), (0, 0, 0)), ("SHAP only".into(), (230, 120, 0))],
+    };
+    let style = GraphStyle { title: "actions on s(t+1)".into(), ..GraphStyle::default() };
+    write_relation_graph(&graph, dir.join("g.svg"), &style).unwrap();
+    write_relation_graph(&graph, dir.join("g.png"), &style).unwrap();
+    let svg = std::fs::read_to_string(dir.join("g.svg")).unwrap();
+    assert!(svg.contains("a_mgt") && svg.contains("obj_x_next") && svg.contains("SHAP only"));
+    let (w, h) = png_size(&std::fs::read(dir.join("g.png")).unwrap());
+    assert!(w > 300 && h > 100, "{w} x {h}");
+    no_temporaries(&dir);
+    graph.edges.push(edge(2, 0, 0.5, 0));
+    let err = write_relation_graph(&graph, dir.join("bad.svg"), &style).unwrap_err();
+    assert!(matches!(err, ExplainError::InvalidArgument(_)), "{err}");
+    graph.edges.pop();
+    graph.edges.push(edge(0, 0, f64::NAN, 0));
+    assert!(write_relation_graph(&graph, dir.join("bad.svg"), &style).is_err());
+    assert!(!dir.join("bad.svg").exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
