@@ -59,6 +59,17 @@ fn measure(name: &str, reps: usize, mut epoch: impl FnMut() -> TrainReport) -> f
 }
 
 fn main() {
+    // `cargo bench --bench train -- recurrent`: the recurrent stacks only; `-- profile <lstm|gru>`:
+    // our 2 x 200 stack alone for a while (for `perf`).
+    let args: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
+    if args.first().map(String::as_str) == Some("recurrent") {
+        recurrent();
+        return;
+    }
+    if args.first().map(String::as_str) == Some("profile") {
+        profile(args.get(1).map(String::as_str).unwrap_or("lstm"));
+        return;
+    }
     let device = default_device();
     println!("causarm-models training throughput: backend flex, {} threads (RAYON_NUM_THREADS)", cpu_threads());
     let n = 32_768;
@@ -233,6 +244,15 @@ fn interleaved<A: Module, B: Module>(
     (ta.best_ms, tb.best_ms)
 }
 
+/// A random input `[BATCH, SEQ, INPUT]` and target `[BATCH, SEQ, hidden]`.
+fn sequences(rng: &mut ChaCha8Rng, hidden: usize, device: &Device) -> (Tensor<3>, Tensor<3>) {
+    let mut draw = |features: usize, scale: f32| {
+        let v: Vec<f32> = (0..BATCH * SEQ * features).map(|_| rng.random_range(-scale..scale)).collect();
+        Tensor::<3>::from_data(TensorData::new(v, [BATCH, SEQ, features]), device)
+    };
+    (draw(INPUT, 1.0), draw(hidden, 0.5))
+}
+
 fn recurrent() {
     let device = default_device();
     let ad = device.clone().autodiff();
@@ -242,20 +262,7 @@ fn recurrent() {
         "recurrent stacks, sequence {SEQ}, batch {BATCH}, input {INPUT}: forward + backward + Adam, ms per step (best of 3 interleaved rounds)"
     );
     for (cell, layers, hidden) in [("LSTM", 1, 100), ("LSTM", 2, 200), ("GRU", 2, 200)] {
-        let x = Tensor::<3>::from_data(
-            TensorData::new(
-                (0..BATCH * SEQ * INPUT).map(|_| rng.random_range(-1.0..1.0f32)).collect::<Vec<f32>>(),
-                [BATCH, SEQ, INPUT],
-            ),
-            &ad,
-        );
-        let target = Tensor::<3>::from_data(
-            TensorData::new(
-                (0..BATCH * SEQ * hidden).map(|_| rng.random_range(-0.5..0.5f32)).collect::<Vec<f32>>(),
-                [BATCH, SEQ, hidden],
-            ),
-            &ad,
-        );
+        let (x, target) = sequences(&mut rng, hidden, &ad);
         let config = RecurrentConfig::new(INPUT, hidden, layers);
         let sizes = |l: usize| if l == 0 { INPUT } else { hidden };
         // Steps per round: Burn's layers are several times slower.
@@ -289,5 +296,23 @@ fn recurrent() {
             if cell == "LSTM" { "Lstm" } else { "Gru " },
             burn / ours
         );
+    }
+}
+
+/// Our 2 x 200 stack (`lstm` or `gru`) alone, 30 training steps, for a profiler.
+fn profile(cell: &str) {
+    let ad = default_device().autodiff();
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let hidden = 200;
+    let (x, target) = sequences(&mut rng, hidden, &ad);
+    let config = RecurrentConfig::new(INPUT, hidden, 2);
+    if cell == "lstm" {
+        let mut t = StepTimer::new(config.init_lstm(&mut rng, &ad).expect("a valid config"));
+        t.run(30, &x, &target, |m: &Lstm, x| m.forward(x, None).0);
+        println!("LSTM 2 x 200: {:.1} ms per step", t.best_ms);
+    } else {
+        let mut t = StepTimer::new(config.init_gru(&mut rng, &ad).expect("a valid config"));
+        t.run(30, &x, &target, |m: &Gru, x| m.forward(x, None).0);
+        println!("GRU 2 x 200: {:.1} ms per step", t.best_ms);
     }
 }

@@ -16,16 +16,21 @@
 //! `h_n`, `c_n`).
 //!
 //! # How it runs
-//! Each layer's input projection `x W_ih^T + b` is one matrix product over all steps (Burn's
-//! operations, so autodiff handles it). On Burn's flex backend (plain, or under autodiff without
-//! gradient checkpointing) the recurrence over time is then one custom autodiff operation per
-//! layer: the forward runs the steps with one matrix product `h W_hh^T` and one fused, vectorised
-//! pointwise pass each, keeping the gate activations; the backward is hand-written
-//! backpropagation through time (one product per step for the hidden state's gradient, then one
-//! product over all steps for `dW_hh`). The gate nonlinearities there are the rational
-//! approximations of [`crate::activation`] (within 3e-7 of the exact ones). On other backends
-//! (and in [`Lstm::forward_unfused`] / [`Gru::forward_unfused`]) each step is plain Burn
-//! operations; the per-step outputs are collected and stacked once (no `slice_assign`).
+//! On Burn's flex backend (plain, or under autodiff without gradient checkpointing) each layer is
+//! one custom autodiff operation on its input and parameters. The forward projects every step's
+//! input at once (`x W_ih^T`, one blocked product), then runs the steps: per step one product
+//! `h W_hh^T` accumulated onto that projection and one fused, vectorised pointwise pass, keeping
+//! the gate activations. The batch rows never interact, so the batch is split into one range per
+//! rayon thread and each range runs the whole sequence on its own thread. The backward is
+//! hand-written backpropagation through time (per step, per batch range, one product for the
+//! hidden state's gradient), then one product each over all steps for `dW_hh`, `dW_ih` and the
+//! input's gradient. All products go through [`gemm`] (an AVX-512 kernel where the CPU has it,
+//! a portable one elsewhere); each output entry is summed in the same order whatever the thread
+//! count, so results are the same bit for bit on any number of threads. The gate
+//! nonlinearities are the rational approximations of [`crate::activation`] (within 3e-7 of the
+//! exact ones). On other backends (and in [`Lstm::forward_unfused`] / [`Gru::forward_unfused`])
+//! each step is plain Burn operations; the per-step outputs are collected and stacked once (no
+//! `slice_assign`).
 //!
 //! Weights are drawn from a caller's ChaCha8 generator (PyTorch's `U(-1/sqrt(H), 1/sqrt(H))`, in
 //! PyTorch's order), never from Burn's global generator, and the parameters are numbered in module
@@ -35,6 +40,7 @@ mod gemm;
 
 use crate::activation::{flex_from, flex_values, sigmoid_approx, tanh_approx, with_simd};
 use crate::error::{ModelError, Result};
+use burn::backend::autodiff::NodeId;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
@@ -44,7 +50,7 @@ use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, Flex};
 use burn::module::{Module, Param, ParamId};
 use burn::tensor::{DType, Device, Tensor, TensorData};
-use gemm::{Rhs, matmul_tn};
+use gemm::{Packed, Rhs, View, gemm};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -110,6 +116,13 @@ impl RecurrentConfig {
             })
             .collect();
         Ok(layers)
+    }
+
+    /// Forces (`true`) the portable matrix kernel of the fused layers even where the AVX-512 one
+    /// runs, or releases it (`false`); process-wide. For tests of the fallback path.
+    #[doc(hidden)]
+    pub fn force_portable_kernel(on: bool) {
+        gemm::set_portable(on);
     }
 
     /// An LSTM stack with weights drawn from `rng`, parameters numbered from 0.
@@ -382,8 +395,7 @@ impl Lstm {
                 Some(s) => (layer_state(&s.h, l), layer_state(&s.c, l)),
                 None => (Tensor::zeros([b, h], &device), Tensor::zeros([b, h], &device)),
             };
-            let xp = project(seq, layer, true);
-            let fast = if fused { lstm_fused(xp.clone(), layer.weight_hh.val(), h0.clone(), c0.clone()) } else { None };
+            let fast = if fused { lstm_layer_fused(&seq, layer, &h0, &c0) } else { None };
             let (out, hn, cn) = match fast {
                 Some(ext) => {
                     // `ext` is `[batch, time + 1, H]`: the outputs, then the final cell state.
@@ -392,7 +404,7 @@ impl Lstm {
                     let cn = ext.narrow(1, t, 1).reshape([b, h]);
                     (out, hn, cn)
                 }
-                None => lstm_steps(xp, layer.weight_hh.val(), h0, c0),
+                None => lstm_steps(project(seq, layer, true), layer.weight_hh.val(), h0, c0),
             };
             hs.push(hn);
             cs.push(cn);
@@ -426,18 +438,13 @@ impl Gru {
                 Some(s) => layer_state(s, l),
                 None => Tensor::zeros([b, h], &device),
             };
-            let xp = project(seq, layer, false);
-            let fast = if fused {
-                gru_fused(xp.clone(), layer.weight_hh.val(), layer.bias_hh.val(), h0.clone())
-            } else {
-                None
-            };
+            let fast = if fused { gru_layer_fused(&seq, layer, &h0) } else { None };
             let (out, hn) = match fast {
                 Some(out) => {
                     let hn = out.clone().narrow(1, t - 1, 1).reshape([b, h]);
                     (out, hn)
                 }
-                None => gru_steps(xp, layer.weight_hh.val(), layer.bias_hh.val(), h0),
+                None => gru_steps(project(seq, layer, false), layer.weight_hh.val(), layer.bias_hh.val(), h0),
             };
             hs.push(hn);
             seq = out;
@@ -492,57 +499,161 @@ fn gru_steps(xp: Tensor<3>, w_hh: Tensor<2>, b_hh: Tensor<1>, h0: Tensor<2>) -> 
 }
 
 // ---------------------------------------------------------------------------------------------
-// The fused recurrence on flex.
+// The fused layers on flex.
 
-/// Sizes of one layer's recurrence.
+/// Sizes of one layer.
 #[derive(Debug, Clone, Copy)]
 struct Dims {
     batch: usize,
     time: usize,
+    inputs: usize,
     hidden: usize,
 }
 
-/// The right-hand side `W_hh^T` (`[H, G H]`) of the forward's per-step products.
-fn rhs_forward(w_hh: &FlexTensor, g: usize, nh: usize) -> Rhs {
-    Rhs::new(&flex_values(w_hh), nh, g, 1, nh, || w_hh.transpose(0, 1))
+/// Contiguous batch ranges `(first, rows)` of the recurrence, one per rayon thread (at least
+/// [`gemm::MR`] rows each): the batch rows never interact, so each range runs the whole sequence
+/// on its own thread. Every row's arithmetic is the same whatever the split.
+fn chunks(nb: usize) -> Vec<(usize, usize)> {
+    let threads = rayon::current_num_threads().max(1);
+    let per = nb.div_ceil(threads).div_ceil(gemm::MR).max(1) * gemm::MR;
+    (0..nb).step_by(per).map(|b0| (b0, per.min(nb - b0))).collect()
 }
 
-/// The right-hand side `W_hh` (`[G H, H]`) of the backward's per-step products.
-fn rhs_backward(w_hh: &FlexTensor, g: usize, nh: usize) -> Rhs {
-    Rhs::new(&flex_values(w_hh), g, nh, nh, 1, || w_hh.clone())
+/// Splits a time-major `[steps, nb, w]` buffer into, per chunk, its rows at every step.
+fn split<'a>(buf: &'a mut [f32], nb: usize, w: usize, chunks: &[(usize, usize)]) -> Vec<Vec<&'a mut [f32]>> {
+    let mut out: Vec<Vec<&mut [f32]>> = chunks.iter().map(|_| Vec::new()).collect();
+    for step in buf.chunks_mut(nb * w) {
+        let mut rest = step;
+        for (part, &(_, rows)) in out.iter_mut().zip(chunks) {
+            let (head, tail) = rest.split_at_mut(rows * w);
+            part.push(head);
+            rest = tail;
+        }
+    }
+    out
 }
 
-/// What the LSTM backward needs, time-major.
+/// Runs `job` on every chunk, in parallel when there are several.
+fn each_chunk<T: Send>(parts: Vec<T>, job: impl Fn(T) + Sync + Send) {
+    use rayon::prelude::*;
+    if parts.len() > 1 { parts.into_par_iter().for_each(job) } else { parts.into_iter().for_each(job) }
+}
+
+/// `[B, T, F]` to `[T, B, F]`.
+fn batch_to_time_major(v: &[f32], nb: usize, nt: usize, f: usize) -> Vec<f32> {
+    let mut out = vec![0.0f32; nb * nt * f];
+    for b in 0..nb {
+        for t in 0..nt {
+            out[(t * nb + b) * f..(t * nb + b + 1) * f].copy_from_slice(&v[(b * nt + t) * f..(b * nt + t + 1) * f]);
+        }
+    }
+    out
+}
+
+/// `[T, B, F]` to `[B, T, F]`.
+fn time_to_batch_major(v: &[f32], nt: usize, nb: usize, f: usize) -> Vec<f32> {
+    let mut out = vec![0.0f32; v.len()];
+    for t in 0..nt {
+        for b in 0..nb {
+            out[(b * nt + t) * f..(b * nt + t + 1) * f].copy_from_slice(&v[(t * nb + b) * f..(t * nb + b + 1) * f]);
+        }
+    }
+    out
+}
+
+/// Column sums of a row-major `[rows, w]` matrix.
+fn column_sums(v: &[f32], w: usize) -> Vec<f32> {
+    let mut s = vec![0.0f32; w];
+    for row in v.chunks_exact(w) {
+        for (d, &x) in s.iter_mut().zip(row) {
+            *d += x;
+        }
+    }
+    s
+}
+
+/// The input projection of every step, time-major: `x_tm W_ih^T` (`[T B, G H]`, no bias).
+fn input_projection(x_tm: &[f32], w_ih: &[f32], rows: usize, d: Dims, g: usize) -> Vec<f32> {
+    let mut xp = vec![0.0f32; rows * g];
+    gemm(View::rows(x_tm, rows, d.inputs), Rhs::View(View::transposed(w_ih, d.inputs, g)), &mut xp, false, true);
+    xp
+}
+
+/// A gradient, if asked for.
+type Grad = Option<Vec<f32>>;
+
+/// The gradients every layer shares from the pre-activation gradients `dx` (of the input
+/// projection, `[T B, G H]`) and `dr` (of the recurrent product, the same as `dx` for the LSTM):
+/// `(dx_in [B, T, in], dw_ih [G H, in], dw_hh [G H, H])`, each only if `want`ed.
+fn weight_grads(s: &SavedCommon, dx: &[f32], dr: &[f32], g: usize, want: [bool; 3]) -> (Grad, Grad, Grad) {
+    let Dims { batch: nb, time: nt, inputs: nin, hidden: nh } = s.dims;
+    let rows = nt * nb;
+    let d_in = want[0].then(|| {
+        let mut out = vec![0.0f32; rows * nin];
+        gemm(View::rows(dx, rows, g), Rhs::View(View::rows(&s.w_ih, g, nin)), &mut out, false, true);
+        time_to_batch_major(&out, nt, nb, nin)
+    });
+    let dw_ih = want[1].then(|| {
+        let mut out = vec![0.0f32; nin * g];
+        gemm(View::transposed(&s.x_tm, nin, rows), Rhs::View(View::rows(dx, rows, g)), &mut out, false, true);
+        gemm::transpose(&out, nin, g)
+    });
+    let dw_hh = want[2].then(|| {
+        let mut out = vec![0.0f32; nh * g];
+        gemm(
+            View::transposed(&s.hiddens[..rows * nh], nh, rows),
+            Rhs::View(View::rows(dr, rows, g)),
+            &mut out,
+            false,
+            true,
+        );
+        gemm::transpose(&out, nh, g)
+    });
+    (d_in, dw_ih, dw_hh)
+}
+
+/// What every layer's backward keeps.
+#[derive(Debug)]
+struct SavedCommon {
+    dims: Dims,
+    /// `[T B, in]`: the input, time-major.
+    x_tm: Vec<f32>,
+    /// `[G H, in]`.
+    w_ih: Vec<f32>,
+    /// `[G H, H]`.
+    w_hh: Vec<f32>,
+    /// `[T + 1, B, H]`: `h_{t-1}` at index `t` (`h0` first).
+    hiddens: Vec<f32>,
+}
+
+/// What the LSTM backward needs besides [`SavedCommon`], time-major.
 #[derive(Debug)]
 struct LstmSaved {
-    dims: Dims,
-    /// `[4H, H]`.
-    w_hh: FlexTensor,
+    common: SavedCommon,
     /// `[T, B, 4H]`: i, f, g, o after their nonlinearities.
     acts: Vec<f32>,
     /// `[T + 1, B, H]`: `c_{t-1}` at index `t` (`c0` first).
     cells: Vec<f32>,
     /// `[T, B, H]`: `tanh(c_t)`.
     tanh_cells: Vec<f32>,
-    /// `[T + 1, B, H]`: `h_{t-1}` at index `t` (`h0` first).
-    hiddens: Vec<f32>,
 }
 
+/// One step of one batch row: `a` holds the pre-activations without bias and gets the
+/// activations (in place).
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn lstm_cell(x: &[f32], r: &[f32], c_prev: &[f32], act: &mut [f32], c: &mut [f32], tc: &mut [f32], h: &mut [f32]) {
+fn lstm_cell(a: &mut [f32], bias: &[f32], c_prev: &[f32], c: &mut [f32], tc: &mut [f32], h: &mut [f32]) {
     let n = c.len();
-    let (x, r, act) = (&x[..4 * n], &r[..4 * n], &mut act[..4 * n]);
+    let (a, bias) = (&mut a[..4 * n], &bias[..4 * n]);
     let (c_prev, tc, h) = (&c_prev[..n], &mut tc[..n], &mut h[..n]);
     for j in 0..n {
-        let i = sigmoid_approx(x[j] + r[j]);
-        let f = sigmoid_approx(x[n + j] + r[n + j]);
-        let g = tanh_approx(x[2 * n + j] + r[2 * n + j]);
-        let o = sigmoid_approx(x[3 * n + j] + r[3 * n + j]);
-        act[j] = i;
-        act[n + j] = f;
-        act[2 * n + j] = g;
-        act[3 * n + j] = o;
+        let i = sigmoid_approx(a[j] + bias[j]);
+        let f = sigmoid_approx(a[n + j] + bias[n + j]);
+        let g = tanh_approx(a[2 * n + j] + bias[2 * n + j]);
+        let o = sigmoid_approx(a[3 * n + j] + bias[3 * n + j]);
+        a[j] = i;
+        a[n + j] = f;
+        a[2 * n + j] = g;
+        a[3 * n + j] = o;
         let cn = f * c_prev[j] + i * g;
         c[j] = cn;
         let t = tanh_approx(cn);
@@ -571,164 +682,170 @@ fn lstm_cell_back(act: &[f32], c_prev: &[f32], tc: &[f32], dh: &[f32], dc: &mut 
     }
 }
 
-/// The LSTM over time: `xp` `[B, T, 4H]` (biases included), `w_hh` `[4H, H]`. Returns
-/// `[B, T + 1, H]` (the hidden states, then the final cell state) and, if `save`, what the
-/// backward needs.
-fn lstm_forward(
-    xp: &[f32],
-    w_hh: &FlexTensor,
-    h0: &[f32],
-    c0: &[f32],
-    d: Dims,
-    save: bool,
-) -> (Vec<f32>, Option<LstmSaved>) {
-    let Dims { batch: nb, time: nt, hidden: nh } = d;
-    let g = 4 * nh;
-    let bh = nb * nh;
-    let wt = rhs_forward(w_hh, g, nh);
-    let mut hw = vec![0.0f32; nb * g];
-    let mut out = vec![0.0f32; nb * (nt + 1) * nh];
-    let mut acts = vec![0.0f32; if save { nt * nb * g } else { nb * g }];
+/// Flat values of one layer's operands (`c0` empty for the GRU).
+struct LayerArgs<'a> {
+    x: &'a [f32],
+    w_ih: &'a [f32],
+    b_ih: &'a [f32],
+    b_hh: &'a [f32],
+    w_hh: &'a [f32],
+    h0: &'a [f32],
+    c0: &'a [f32],
+}
+
+/// One LSTM layer over time. Returns `[B, T + 1, H]` (the hidden states, then the final cell
+/// state) and, if `save`, what the backward needs.
+fn lstm_forward(a: LayerArgs, d: Dims, save: bool) -> (Vec<f32>, Option<LstmSaved>) {
+    let Dims { batch: nb, time: nt, inputs: nin, hidden: nh } = d;
+    let (g, bh, rows) = (4 * nh, nb * nh, nt * nb);
+    let x_tm = batch_to_time_major(a.x, nb, nt, nin);
+    let mut acts = input_projection(&x_tm, a.w_ih, rows, d, g);
+    let bias: Vec<f32> = a.b_ih.iter().zip(a.b_hh).map(|(x, y)| x + y).collect();
+    let wt = Packed::new(View::transposed(a.w_hh, nh, g));
     let mut cells = vec![0.0f32; (nt + 1) * bh];
-    let mut tanh_cells = vec![0.0f32; if save { nt * bh } else { bh }];
     let mut hiddens = vec![0.0f32; (nt + 1) * bh];
-    cells[..bh].copy_from_slice(c0);
-    hiddens[..bh].copy_from_slice(h0);
-    for t in 0..nt {
-        wt.mul_into(&hiddens[t * bh..(t + 1) * bh], nb, nh, &mut hw);
-        let (done, rest) = cells.split_at_mut((t + 1) * bh);
-        let (c_prev, c_new) = (&done[t * bh..], &mut rest[..bh]);
-        let (done, rest) = hiddens.split_at_mut((t + 1) * bh);
-        let h_new = &mut rest[..bh];
-        let _ = done;
-        let act = if save { &mut acts[t * nb * g..(t + 1) * nb * g] } else { &mut acts[..] };
-        let tc = if save { &mut tanh_cells[t * bh..(t + 1) * bh] } else { &mut tanh_cells[..] };
-        with_simd(|| {
-            for b in 0..nb {
-                let row = (b * nt + t) * g;
-                lstm_cell(
-                    &xp[row..row + g],
-                    &hw[b * g..(b + 1) * g],
-                    &c_prev[b * nh..(b + 1) * nh],
-                    &mut act[b * g..(b + 1) * g],
-                    &mut c_new[b * nh..(b + 1) * nh],
-                    &mut tc[b * nh..(b + 1) * nh],
-                    &mut h_new[b * nh..(b + 1) * nh],
-                );
-            }
-        });
-        for b in 0..nb {
-            let o = (b * (nt + 1) + t) * nh;
-            out[o..o + nh].copy_from_slice(&h_new[b * nh..(b + 1) * nh]);
+    let mut tanh_cells = vec![0.0f32; nt * bh];
+    cells[..bh].copy_from_slice(a.c0);
+    hiddens[..bh].copy_from_slice(a.h0);
+    let ch = chunks(nb);
+    let parts: Vec<_> = split(&mut acts, nb, g, &ch)
+        .into_iter()
+        .zip(split(&mut cells, nb, nh, &ch))
+        .zip(split(&mut hiddens, nb, nh, &ch).into_iter().zip(split(&mut tanh_cells, nb, nh, &ch)))
+        .collect();
+    each_chunk(parts, |((mut gs, mut cs), (mut hs, mut tcs))| {
+        for t in 0..nt {
+            let (hp, hn) = hs.split_at_mut(t + 1);
+            let (cp, cn) = cs.split_at_mut(t + 1);
+            let (h_prev, h_new, c_prev, c_new) = (&*hp[t], &mut *hn[0], &*cp[t], &mut *cn[0]);
+            let nr = h_prev.len() / nh;
+            let (gt, tc) = (&mut *gs[t], &mut *tcs[t]);
+            gemm(View::rows(h_prev, nr, nh), Rhs::Packed(&wt), gt, true, false);
+            with_simd(|| {
+                for b in 0..nr {
+                    lstm_cell(
+                        &mut gt[b * g..(b + 1) * g],
+                        &bias,
+                        &c_prev[b * nh..(b + 1) * nh],
+                        &mut c_new[b * nh..(b + 1) * nh],
+                        &mut tc[b * nh..(b + 1) * nh],
+                        &mut h_new[b * nh..(b + 1) * nh],
+                    );
+                }
+            });
         }
-    }
+    });
+    let mut out = vec![0.0f32; nb * (nt + 1) * nh];
     for b in 0..nb {
+        for t in 0..nt {
+            let o = (b * (nt + 1) + t) * nh;
+            out[o..o + nh].copy_from_slice(&hiddens[(t + 1) * bh + b * nh..(t + 1) * bh + (b + 1) * nh]);
+        }
         let o = (b * (nt + 1) + nt) * nh;
         out[o..o + nh].copy_from_slice(&cells[nt * bh + b * nh..nt * bh + (b + 1) * nh]);
     }
-    let saved = save.then(|| LstmSaved { dims: d, w_hh: w_hh.clone(), acts, cells, tanh_cells, hiddens });
+    let saved = save.then(|| LstmSaved {
+        common: SavedCommon { dims: d, x_tm, w_ih: a.w_ih.to_vec(), w_hh: a.w_hh.to_vec(), hiddens },
+        acts,
+        cells,
+        tanh_cells,
+    });
     (out, saved)
 }
 
-/// Gradients of the LSTM recurrence from the gradient of its `[B, T + 1, H]` output:
-/// `(dxp [B, T, 4H], dw_hh [4H, H], dh0 [B, H], dc0 [B, H])`.
-fn lstm_backward(s: &LstmSaved, grad: &[f32]) -> (Vec<f32>, FlexTensor, Vec<f32>, Vec<f32>) {
-    let Dims { batch: nb, time: nt, hidden: nh } = s.dims;
-    let g = 4 * nh;
-    let bh = nb * nh;
-    let mut dh = vec![0.0f32; bh];
-    let mut dc = vec![0.0f32; bh];
-    for b in 0..nb {
-        let o = (b * (nt + 1) + nt) * nh;
-        dc[b * nh..(b + 1) * nh].copy_from_slice(&grad[o..o + nh]);
-    }
+/// The LSTM layer's gradients from the gradient of its `[B, T + 1, H]` output:
+/// `[dx, dw_ih, db (both biases), dw_hh, dh0, dc0]`, each only if `want`ed.
+fn lstm_backward(s: &LstmSaved, grad: &[f32], want: [bool; 6]) -> [Grad; 6] {
+    let Dims { batch: nb, time: nt, hidden: nh, .. } = s.common.dims;
+    let (g, bh) = (4 * nh, nb * nh);
     let mut da = vec![0.0f32; nt * nb * g];
-    let w = rhs_backward(&s.w_hh, g, nh);
-    for t in (0..nt).rev() {
-        for b in 0..nb {
-            let o = (b * (nt + 1) + t) * nh;
-            for (d, &gr) in dh[b * nh..(b + 1) * nh].iter_mut().zip(&grad[o..o + nh]) {
-                *d += gr;
-            }
+    let mut dh0 = vec![0.0f32; bh];
+    let mut dc0 = vec![0.0f32; bh];
+    let w = Packed::new(View::rows(&s.common.w_hh, g, nh));
+    let ch = chunks(nb);
+    let parts: Vec<_> = ch
+        .iter()
+        .copied()
+        .zip(split(&mut da, nb, g, &ch))
+        .zip(split(&mut dh0, nb, nh, &ch).into_iter().zip(split(&mut dc0, nb, nh, &ch)))
+        .collect();
+    each_chunk(parts, |(((b0, nr), mut das), (mut dh_out, mut dc_out))| {
+        let mut dh = vec![0.0f32; nr * nh];
+        let mut dc = vec![0.0f32; nr * nh];
+        for b in 0..nr {
+            let o = ((b0 + b) * (nt + 1) + nt) * nh;
+            dc[b * nh..(b + 1) * nh].copy_from_slice(&grad[o..o + nh]);
         }
-        let da_t = &mut da[t * nb * g..(t + 1) * nb * g];
-        with_simd(|| {
-            for b in 0..nb {
-                lstm_cell_back(
-                    &s.acts[(t * nb + b) * g..(t * nb + b + 1) * g],
-                    &s.cells[t * bh + b * nh..t * bh + (b + 1) * nh],
-                    &s.tanh_cells[t * bh + b * nh..t * bh + (b + 1) * nh],
-                    &dh[b * nh..(b + 1) * nh],
-                    &mut dc[b * nh..(b + 1) * nh],
-                    &mut da_t[b * g..(b + 1) * g],
-                );
+        for t in (0..nt).rev() {
+            for b in 0..nr {
+                let o = ((b0 + b) * (nt + 1) + t) * nh;
+                for (d, &gr) in dh[b * nh..(b + 1) * nh].iter_mut().zip(&grad[o..o + nh]) {
+                    *d += gr;
+                }
             }
-        });
-        w.mul_into(da_t, nb, g, &mut dh);
-    }
-    let dw = flex_from(matmul_tn(&da, nt * nb, g, &s.hiddens[..nt * bh], nh), vec![g, nh]);
-    (time_to_batch_major(&da, nt, nb, g), dw, dh, dc)
+            let da_t = &mut *das[t];
+            let (acts, cells, tcs) = (&s.acts[t * nb * g..], &s.cells[t * bh..], &s.tanh_cells[t * bh..]);
+            with_simd(|| {
+                for b in 0..nr {
+                    let (r, q) = ((b0 + b) * g, (b0 + b) * nh);
+                    lstm_cell_back(
+                        &acts[r..r + g],
+                        &cells[q..q + nh],
+                        &tcs[q..q + nh],
+                        &dh[b * nh..(b + 1) * nh],
+                        &mut dc[b * nh..(b + 1) * nh],
+                        &mut da_t[b * g..(b + 1) * g],
+                    );
+                }
+            });
+            gemm(View::rows(da_t, nr, g), Rhs::Packed(&w), &mut dh, false, false);
+        }
+        dh_out[0].copy_from_slice(&dh);
+        dc_out[0].copy_from_slice(&dc);
+    });
+    let (dx, dw_ih, dw_hh) = weight_grads(&s.common, &da, &da, g, [want[0], want[1], want[3]]);
+    let db = want[2].then(|| column_sums(&da, g));
+    [dx, dw_ih, db, dw_hh, want[4].then_some(dh0), want[5].then_some(dc0)]
 }
 
-/// `[T, B, F]` to `[B, T, F]`.
-fn time_to_batch_major(v: &[f32], nt: usize, nb: usize, f: usize) -> Vec<f32> {
-    let mut out = vec![0.0f32; v.len()];
-    for t in 0..nt {
-        for b in 0..nb {
-            out[(b * nt + t) * f..(b * nt + t + 1) * f].copy_from_slice(&v[(t * nb + b) * f..(t * nb + b + 1) * f]);
-        }
-    }
-    out
-}
-
-/// What the GRU backward needs, time-major.
+/// What the GRU backward needs besides [`SavedCommon`], time-major.
 #[derive(Debug)]
 struct GruSaved {
-    dims: Dims,
-    /// `[3H, H]`.
-    w_hh: FlexTensor,
+    common: SavedCommon,
     /// `[T, B, 3H]`: r, z, n.
     acts: Vec<f32>,
     /// `[T, B, H]`: `W_hn h_{t-1} + b_hn`.
     hn: Vec<f32>,
-    /// `[T + 1, B, H]`: `h_{t-1}` at index `t` (`h0` first).
-    hiddens: Vec<f32>,
 }
 
+/// One step of one batch row: `a` holds the input projection without bias and gets r, z, n.
 #[inline(always)]
-fn gru_cell(x: &[f32], hp: &[f32], bias: &[f32], h_prev: &[f32], act: &mut [f32], hn: &mut [f32], h: &mut [f32]) {
+#[allow(clippy::too_many_arguments)]
+fn gru_cell(a: &mut [f32], hp: &[f32], b_ih: &[f32], b_hh: &[f32], h_prev: &[f32], hn: &mut [f32], h: &mut [f32]) {
     let n = h.len();
-    let (x, hp, bias, act) = (&x[..3 * n], &hp[..3 * n], &bias[..3 * n], &mut act[..3 * n]);
+    let (a, hp, b_ih, b_hh) = (&mut a[..3 * n], &hp[..3 * n], &b_ih[..3 * n], &b_hh[..3 * n]);
     let (h_prev, hn) = (&h_prev[..n], &mut hn[..n]);
     for j in 0..n {
-        let r = sigmoid_approx(x[j] + hp[j] + bias[j]);
-        let z = sigmoid_approx(x[n + j] + hp[n + j] + bias[n + j]);
-        let hnj = hp[2 * n + j] + bias[2 * n + j];
-        let nn = tanh_approx(x[2 * n + j] + r * hnj);
-        act[j] = r;
-        act[n + j] = z;
-        act[2 * n + j] = nn;
+        let r = sigmoid_approx(a[j] + b_ih[j] + hp[j] + b_hh[j]);
+        let z = sigmoid_approx(a[n + j] + b_ih[n + j] + hp[n + j] + b_hh[n + j]);
+        let hnj = hp[2 * n + j] + b_hh[2 * n + j];
+        let nn = tanh_approx(a[2 * n + j] + b_ih[2 * n + j] + r * hnj);
+        a[j] = r;
+        a[n + j] = z;
+        a[2 * n + j] = nn;
         hn[j] = hnj;
         h[j] = nn + z * (h_prev[j] - nn);
     }
 }
 
-/// One step's gradients: `dh` in (total gradient of `h_t`), out: `dxp` (the input projection's),
-/// `dhp` (of `W_hh h + b_hh`) and `dh_direct` (the part of `dh_{t-1}` through `z h`).
+/// One step's gradients: `dh` in (total gradient of `h_t`) and out (its part through `z h`, to
+/// which the caller adds the recurrent product's); `dxp` (of the input projection) and `dhp`
+/// (of `W_hh h + b_hh`) out.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn gru_cell_back(
-    act: &[f32],
-    hn: &[f32],
-    h_prev: &[f32],
-    dh: &[f32],
-    dxp: &mut [f32],
-    dhp: &mut [f32],
-    dh_direct: &mut [f32],
-) {
+fn gru_cell_back(act: &[f32], hn: &[f32], h_prev: &[f32], dh: &mut [f32], dxp: &mut [f32], dhp: &mut [f32]) {
     let n = dh.len();
     let (act, dxp, dhp) = (&act[..3 * n], &mut dxp[..3 * n], &mut dhp[..3 * n]);
-    let (hn, h_prev, dh_direct) = (&hn[..n], &h_prev[..n], &mut dh_direct[..n]);
+    let (hn, h_prev) = (&hn[..n], &h_prev[..n]);
     for j in 0..n {
         let (r, z, nn) = (act[j], act[n + j], act[2 * n + j]);
         let d = dh[j];
@@ -741,105 +858,111 @@ fn gru_cell_back(
         dhp[j] = da_r;
         dhp[n + j] = da_z;
         dhp[2 * n + j] = da_n * r;
-        dh_direct[j] = d * z;
+        dh[j] = d * z;
     }
 }
 
-/// The GRU over time: `xp` `[B, T, 3H]` (`b_ih` included), `w_hh` `[3H, H]`, `b_hh` `[3H]`.
-fn gru_forward(
-    xp: &[f32],
-    w_hh: &FlexTensor,
-    b_hh: &[f32],
-    h0: &[f32],
-    d: Dims,
-    save: bool,
-) -> (Vec<f32>, Option<GruSaved>) {
-    let Dims { batch: nb, time: nt, hidden: nh } = d;
-    let g = 3 * nh;
-    let bh = nb * nh;
-    let wt = rhs_forward(w_hh, g, nh);
-    let mut hp = vec![0.0f32; nb * g];
-    let mut out = vec![0.0f32; nb * nt * nh];
-    let mut acts = vec![0.0f32; if save { nt * nb * g } else { nb * g }];
-    let mut hn = vec![0.0f32; if save { nt * bh } else { bh }];
+/// One GRU layer over time: `[B, T, H]` and, if `save`, what the backward needs.
+fn gru_forward(a: LayerArgs, d: Dims, save: bool) -> (Vec<f32>, Option<GruSaved>) {
+    let Dims { batch: nb, time: nt, inputs: nin, hidden: nh } = d;
+    let (g, bh, rows) = (3 * nh, nb * nh, nt * nb);
+    let x_tm = batch_to_time_major(a.x, nb, nt, nin);
+    let mut acts = input_projection(&x_tm, a.w_ih, rows, d, g);
+    let wt = Packed::new(View::transposed(a.w_hh, nh, g));
+    let mut hn = vec![0.0f32; nt * bh];
     let mut hiddens = vec![0.0f32; (nt + 1) * bh];
-    hiddens[..bh].copy_from_slice(h0);
-    for t in 0..nt {
-        wt.mul_into(&hiddens[t * bh..(t + 1) * bh], nb, nh, &mut hp);
-        let (done, rest) = hiddens.split_at_mut((t + 1) * bh);
-        let (h_prev, h_new) = (&done[t * bh..], &mut rest[..bh]);
-        let act = if save { &mut acts[t * nb * g..(t + 1) * nb * g] } else { &mut acts[..] };
-        let hn_t = if save { &mut hn[t * bh..(t + 1) * bh] } else { &mut hn[..] };
-        with_simd(|| {
-            for b in 0..nb {
-                let row = (b * nt + t) * g;
-                gru_cell(
-                    &xp[row..row + g],
-                    &hp[b * g..(b + 1) * g],
-                    b_hh,
-                    &h_prev[b * nh..(b + 1) * nh],
-                    &mut act[b * g..(b + 1) * g],
-                    &mut hn_t[b * nh..(b + 1) * nh],
-                    &mut h_new[b * nh..(b + 1) * nh],
-                );
-            }
-        });
-        for b in 0..nb {
+    hiddens[..bh].copy_from_slice(a.h0);
+    let ch = chunks(nb);
+    let parts: Vec<_> = split(&mut acts, nb, g, &ch)
+        .into_iter()
+        .zip(split(&mut hiddens, nb, nh, &ch).into_iter().zip(split(&mut hn, nb, nh, &ch)))
+        .collect();
+    each_chunk(parts, |(mut gs, (mut hs, mut hns))| {
+        let nr = hs[0].len() / nh;
+        let mut hp = vec![0.0f32; nr * g];
+        for t in 0..nt {
+            let (before, after) = hs.split_at_mut(t + 1);
+            let (h_prev, h_new) = (&*before[t], &mut *after[0]);
+            let (gt, hn_t) = (&mut *gs[t], &mut *hns[t]);
+            gemm(View::rows(h_prev, nr, nh), Rhs::Packed(&wt), &mut hp, false, false);
+            with_simd(|| {
+                for b in 0..nr {
+                    gru_cell(
+                        &mut gt[b * g..(b + 1) * g],
+                        &hp[b * g..(b + 1) * g],
+                        a.b_ih,
+                        a.b_hh,
+                        &h_prev[b * nh..(b + 1) * nh],
+                        &mut hn_t[b * nh..(b + 1) * nh],
+                        &mut h_new[b * nh..(b + 1) * nh],
+                    );
+                }
+            });
+        }
+    });
+    let mut out = vec![0.0f32; nb * nt * nh];
+    for b in 0..nb {
+        for t in 0..nt {
             let o = (b * nt + t) * nh;
-            out[o..o + nh].copy_from_slice(&h_new[b * nh..(b + 1) * nh]);
+            out[o..o + nh].copy_from_slice(&hiddens[(t + 1) * bh + b * nh..(t + 1) * bh + (b + 1) * nh]);
         }
     }
-    let saved = save.then(|| GruSaved { dims: d, w_hh: w_hh.clone(), acts, hn, hiddens });
+    let saved = save.then(|| GruSaved {
+        common: SavedCommon { dims: d, x_tm, w_ih: a.w_ih.to_vec(), w_hh: a.w_hh.to_vec(), hiddens },
+        acts,
+        hn,
+    });
     (out, saved)
 }
 
-/// Gradients of the GRU recurrence from the gradient of its `[B, T, H]` output:
-/// `(dxp [B, T, 3H], dw_hh [3H, H], db_hh [3H], dh0 [B, H])`.
-fn gru_backward(s: &GruSaved, grad: &[f32]) -> (Vec<f32>, FlexTensor, Vec<f32>, Vec<f32>) {
-    let Dims { batch: nb, time: nt, hidden: nh } = s.dims;
-    let g = 3 * nh;
-    let bh = nb * nh;
-    let mut dh = vec![0.0f32; bh];
-    let mut dh_direct = vec![0.0f32; bh];
+/// The GRU layer's gradients from the gradient of its `[B, T, H]` output:
+/// `[dx, dw_ih, db_ih, db_hh, dw_hh, dh0]`, each only if `want`ed.
+fn gru_backward(s: &GruSaved, grad: &[f32], want: [bool; 6]) -> [Grad; 6] {
+    let Dims { batch: nb, time: nt, hidden: nh, .. } = s.common.dims;
+    let (g, bh) = (3 * nh, nb * nh);
     let mut dxp = vec![0.0f32; nt * nb * g];
     let mut dhp = vec![0.0f32; nt * nb * g];
-    let w = rhs_backward(&s.w_hh, g, nh);
-    let mut back = vec![0.0f32; bh];
-    for t in (0..nt).rev() {
-        for b in 0..nb {
-            let o = (b * nt + t) * nh;
-            for (d, &gr) in dh[b * nh..(b + 1) * nh].iter_mut().zip(&grad[o..o + nh]) {
-                *d += gr;
+    let mut dh0 = vec![0.0f32; bh];
+    let w = Packed::new(View::rows(&s.common.w_hh, g, nh));
+    let ch = chunks(nb);
+    let parts: Vec<_> = ch
+        .iter()
+        .copied()
+        .zip(split(&mut dxp, nb, g, &ch))
+        .zip(split(&mut dhp, nb, g, &ch).into_iter().zip(split(&mut dh0, nb, nh, &ch)))
+        .collect();
+    each_chunk(parts, |(((b0, nr), mut dxs), (mut dhs, mut dh_out))| {
+        let mut dh = vec![0.0f32; nr * nh];
+        for t in (0..nt).rev() {
+            for b in 0..nr {
+                let o = ((b0 + b) * nt + t) * nh;
+                for (d, &gr) in dh[b * nh..(b + 1) * nh].iter_mut().zip(&grad[o..o + nh]) {
+                    *d += gr;
+                }
             }
+            let (dx_t, dh_t) = (&mut *dxs[t], &mut *dhs[t]);
+            let (acts, hn, hid) = (&s.acts[t * nb * g..], &s.hn[t * bh..], &s.common.hiddens[t * bh..]);
+            with_simd(|| {
+                for b in 0..nr {
+                    let (r, q) = ((b0 + b) * g, (b0 + b) * nh);
+                    gru_cell_back(
+                        &acts[r..r + g],
+                        &hn[q..q + nh],
+                        &hid[q..q + nh],
+                        &mut dh[b * nh..(b + 1) * nh],
+                        &mut dx_t[b * g..(b + 1) * g],
+                        &mut dh_t[b * g..(b + 1) * g],
+                    );
+                }
+            });
+            gemm(View::rows(dh_t, nr, g), Rhs::Packed(&w), &mut dh, true, false);
         }
-        let dxp_t = &mut dxp[t * nb * g..(t + 1) * nb * g];
-        let dhp_t = &mut dhp[t * nb * g..(t + 1) * nb * g];
-        with_simd(|| {
-            for b in 0..nb {
-                gru_cell_back(
-                    &s.acts[(t * nb + b) * g..(t * nb + b + 1) * g],
-                    &s.hn[t * bh + b * nh..t * bh + (b + 1) * nh],
-                    &s.hiddens[t * bh + b * nh..t * bh + (b + 1) * nh],
-                    &dh[b * nh..(b + 1) * nh],
-                    &mut dxp_t[b * g..(b + 1) * g],
-                    &mut dhp_t[b * g..(b + 1) * g],
-                    &mut dh_direct[b * nh..(b + 1) * nh],
-                );
-            }
-        });
-        w.mul_into(dhp_t, nb, g, &mut back);
-        for ((d, &direct), &bk) in dh.iter_mut().zip(&dh_direct).zip(&back) {
-            *d = direct + bk;
-        }
-    }
-    let mut db = vec![0.0f32; g];
-    for row in dhp.chunks_exact(g) {
-        for (d, &v) in db.iter_mut().zip(row) {
-            *d += v;
-        }
-    }
-    let dw = flex_from(matmul_tn(&dhp, nt * nb, g, &s.hiddens[..nt * bh], nh), vec![g, nh]);
-    (time_to_batch_major(&dxp, nt, nb, g), dw, db, dh)
+        dh_out[0].copy_from_slice(&dh);
+    });
+    let (dx, dw_ih, dw_hh) = weight_grads(&s.common, &dxp, &dhp, g, [want[0], want[1], want[4]]);
+    let db_ih = want[2].then(|| column_sums(&dxp, g));
+    let db_hh = want[3].then(|| column_sums(&dhp, g));
+    [dx, dw_ih, db_ih, db_hh, dw_hh, want[5].then_some(dh0)]
 }
 
 /// A tensor's flex primitive, if it lives on plain flex as f32.
@@ -858,56 +981,122 @@ fn tracked<const D: usize>(t: &Tensor<D>) -> Option<FloatTensor<Ad>> {
     t.clone().try_into_primitive::<Ad>().ok()
 }
 
-fn dims_of(xp: &[usize], w_hh: &[usize]) -> Dims {
-    Dims { batch: xp[0], time: xp[1], hidden: w_hh[1] }
+/// One layer's operands as Burn tensors: the input, `weight_ih`, `bias_ih`, `bias_hh`,
+/// `weight_hh` and the initial states (one for the GRU, two for the LSTM).
+fn operands(
+    x: &Tensor<3>,
+    layer: &RecurrentLayer,
+    states: &[&Tensor<2>],
+) -> (Vec<Tensor<3>>, Vec<Tensor<2>>, Vec<Tensor<1>>) {
+    let mut two = vec![layer.weight_ih.val(), layer.weight_hh.val()];
+    two.extend(states.iter().map(|s| (*s).clone()));
+    (vec![x.clone()], two, vec![layer.bias_ih.val(), layer.bias_hh.val()])
+}
+
+/// Every operand's flex primitive (plain, or under autodiff), in the order
+/// `x, w_ih, b_ih, b_hh, w_hh, states...`; `None` off flex.
+fn primitives<P>(
+    x: &Tensor<3>,
+    layer: &RecurrentLayer,
+    states: &[&Tensor<2>],
+    get2: impl Fn(&Tensor<2>) -> Option<P>,
+    get1: impl Fn(&Tensor<1>) -> Option<P>,
+    get3: impl Fn(&Tensor<3>) -> Option<P>,
+) -> Option<Vec<P>> {
+    let (x3, two, one) = operands(x, layer, states);
+    let mut out = vec![get3(&x3[0])?, get2(&two[0])?, get1(&one[0])?, get1(&one[1])?, get2(&two[1])?];
+    for s in &two[2..] {
+        out.push(get2(s)?);
+    }
+    Some(out)
+}
+
+fn layer_dims(x: &Tensor<3>, layer: &RecurrentLayer) -> Dims {
+    let [b, t, f] = x.dims();
+    Dims { batch: b, time: t, inputs: f, hidden: layer.hidden() }
 }
 
 #[derive(Debug)]
 struct LstmBackward;
 
-impl Backward<Flex, 4> for LstmBackward {
+impl Backward<Flex, 7> for LstmBackward {
     type State = Arc<LstmSaved>;
 
-    fn backward(self, ops: Ops<Self::State, 4>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+    fn backward(self, ops: Ops<Self::State, 7>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
         let Ops { parents, node, state } = ops;
         let grad = grads.consume::<Flex>(&node);
-        let Dims { batch: nb, time: nt, hidden: nh } = state.dims;
-        let (dxp, dw, dh0, dc0) = lstm_backward(&state, &flex_values(&grad));
-        let [p_xp, p_w, p_h0, p_c0] = parents;
-        if let Some(p) = p_xp {
-            grads.register::<Flex>(p.id, flex_from(dxp, vec![nb, nt, 4 * nh]));
-        }
-        if let Some(p) = p_w {
-            grads.register::<Flex>(p.id, dw);
-        }
-        if let Some(p) = p_h0 {
-            grads.register::<Flex>(p.id, flex_from(dh0, vec![nb, nh]));
-        }
-        if let Some(p) = p_c0 {
-            grads.register::<Flex>(p.id, flex_from(dc0, vec![nb, nh]));
+        let Dims { batch: nb, time: nt, inputs: nin, hidden: nh } = state.common.dims;
+        let g = 4 * nh;
+        // Parents: x, w_ih, b_ih, b_hh, w_hh, h0, c0; both biases get the same gradient.
+        let want = [0, 1, 2, 4, 5, 6].map(|i| parents[i].is_some() || (i == 2 && parents[3].is_some()));
+        let [dx, dw_ih, db, dw_hh, dh0, dc0] = lstm_backward(&state, &flex_values(&grad), want);
+        let shapes = [vec![nb, nt, nin], vec![g, nin], vec![g], vec![g], vec![g, nh], vec![nb, nh], vec![nb, nh]];
+        register(
+            grads,
+            parents.each_ref().map(|p| p.as_ref().map(|p| p.id)),
+            [dx, dw_ih, db.clone(), db, dw_hh, dh0, dc0],
+            shapes,
+        );
+    }
+}
+
+/// The fused LSTM layer (see the module notes): `[B, T + 1, H]` (the outputs, then the final
+/// cell state), or `None` off flex.
+fn lstm_layer_fused(x: &Tensor<3>, layer: &RecurrentLayer, h0: &Tensor<2>, c0: &Tensor<2>) -> Option<Tensor<3>> {
+    layer_fused(LstmBackward, x, layer, &[h0, c0], 1, lstm_forward)
+}
+
+/// Registers each gradient that was computed with the parent it belongs to.
+fn register<const N: usize>(
+    grads: &mut Gradients,
+    parents: [Option<NodeId>; N],
+    values: [Grad; N],
+    shapes: [Vec<usize>; N],
+) {
+    for ((p, v), shape) in parents.into_iter().zip(values).zip(shapes) {
+        if let (Some(p), Some(v)) = (p, v) {
+            grads.register::<Flex>(p, flex_from(v, shape));
         }
     }
 }
 
-/// The fused LSTM recurrence (see the module notes): `[B, T + 1, H]`, or `None` off flex.
-fn lstm_fused(xp: Tensor<3>, w_hh: Tensor<2>, h0: Tensor<2>, c0: Tensor<2>) -> Option<Tensor<3>> {
-    let [b, t, _] = xp.dims();
-    if let (Some(x), Some(w), Some(h), Some(c)) = (plain(&xp), plain(&w_hh), plain(&h0), plain(&c0)) {
-        let d = dims_of(&[b, t], &w_hh.dims());
-        let (out, _) = lstm_forward(&flex_values(&x), &w, &flex_values(&h), &flex_values(&c), d, false);
-        return Some(Tensor::from_primitive::<Flex>(flex_from(out, vec![b, t + 1, d.hidden])));
+/// A layer's forward over flat values: the output and, if asked, what its backward keeps.
+type LayerForward<S> = fn(LayerArgs, Dims, bool) -> (Vec<f32>, Option<S>);
+
+/// One fused layer as the custom operation `op` (`N` operands: `x, w_ih, b_ih, b_hh, w_hh`,
+/// then the initial states): `forward` over the flat values; its output is `[B, T + extra, H]`.
+fn layer_fused<const N: usize, O, S>(
+    op: O,
+    x: &Tensor<3>,
+    layer: &RecurrentLayer,
+    states: &[&Tensor<2>],
+    extra: usize,
+    forward: LayerForward<S>,
+) -> Option<Tensor<3>>
+where
+    O: Backward<Flex, N, State = Arc<S>>,
+    S: Send + Sync + std::fmt::Debug + 'static,
+{
+    let d = layer_dims(x, layer);
+    let shape = vec![d.batch, d.time + extra, d.hidden];
+    let run = |v: &[FlexTensor], save: bool| {
+        let v: Vec<_> = v.iter().map(flex_values).collect();
+        let c0: &[f32] = v.get(6).map(|c| &c[..]).unwrap_or(&[]);
+        let args = LayerArgs { x: &v[0], w_ih: &v[1], b_ih: &v[2], b_hh: &v[3], w_hh: &v[4], h0: &v[5], c0 };
+        forward(args, d, save)
+    };
+    if let Some(p) = primitives(x, layer, states, plain, plain, plain) {
+        let (out, _) = run(&p, false);
+        return Some(Tensor::from_primitive::<Flex>(flex_from(out, shape)));
     }
-    let (x, w, h, c) = (tracked(&xp)?, tracked(&w_hh)?, tracked(&h0)?, tracked(&c0)?);
-    let d = dims_of(&[b, t], &w_hh.dims());
-    drop((xp, w_hh, h0, c0));
-    let (x, gx) = x.into_parts();
-    let (w, gw) = w.into_parts();
-    let (h, gh) = h.into_parts();
-    let (c, gc) = c.into_parts();
-    let prep = LstmBackward.prepare::<NoCheckpointing>([gx, gw, gh, gc]).compute_bound().stateful();
+    let p = primitives(x, layer, states, tracked, tracked, tracked)?;
+    let (prims, nodes): (Vec<_>, Vec<_>) = p.into_iter().map(|t| t.into_parts()).unzip();
+    let nodes: [_; N] = nodes.try_into().ok()?;
+    let prep = op.prepare::<NoCheckpointing>(nodes).compute_bound().stateful();
     let track = matches!(prep, OpsKind::Tracked(_));
-    let (out, saved) = lstm_forward(&flex_values(&x), &w, &flex_values(&h), &flex_values(&c), d, track);
-    let out = flex_from(out, vec![b, t + 1, d.hidden]);
+    let (out, saved) = run(&prims, track);
+    drop(prims);
+    let out = flex_from(out, shape);
     let out = match prep {
         OpsKind::Tracked(prep) => prep.finish(Arc::new(saved.expect("saved when tracked")), out),
         OpsKind::UnTracked(prep) => prep.finish(out),
@@ -918,52 +1107,22 @@ fn lstm_fused(xp: Tensor<3>, w_hh: Tensor<2>, h0: Tensor<2>, c0: Tensor<2>) -> O
 #[derive(Debug)]
 struct GruBackward;
 
-impl Backward<Flex, 4> for GruBackward {
+impl Backward<Flex, 6> for GruBackward {
     type State = Arc<GruSaved>;
 
-    fn backward(self, ops: Ops<Self::State, 4>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+    fn backward(self, ops: Ops<Self::State, 6>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
         let Ops { parents, node, state } = ops;
         let grad = grads.consume::<Flex>(&node);
-        let Dims { batch: nb, time: nt, hidden: nh } = state.dims;
-        let (dxp, dw, db, dh0) = gru_backward(&state, &flex_values(&grad));
-        let [p_xp, p_w, p_b, p_h0] = parents;
-        if let Some(p) = p_xp {
-            grads.register::<Flex>(p.id, flex_from(dxp, vec![nb, nt, 3 * nh]));
-        }
-        if let Some(p) = p_w {
-            grads.register::<Flex>(p.id, dw);
-        }
-        if let Some(p) = p_b {
-            grads.register::<Flex>(p.id, flex_from(db, vec![3 * nh]));
-        }
-        if let Some(p) = p_h0 {
-            grads.register::<Flex>(p.id, flex_from(dh0, vec![nb, nh]));
-        }
+        let Dims { batch: nb, time: nt, inputs: nin, hidden: nh } = state.common.dims;
+        let g = 3 * nh;
+        let want = [0, 1, 2, 3, 4, 5].map(|i| parents[i].is_some());
+        let values = gru_backward(&state, &flex_values(&grad), want);
+        let shapes = [vec![nb, nt, nin], vec![g, nin], vec![g], vec![g], vec![g, nh], vec![nb, nh]];
+        register(grads, parents.each_ref().map(|p| p.as_ref().map(|p| p.id)), values, shapes);
     }
 }
 
-/// The fused GRU recurrence: `[B, T, H]`, or `None` off flex.
-fn gru_fused(xp: Tensor<3>, w_hh: Tensor<2>, b_hh: Tensor<1>, h0: Tensor<2>) -> Option<Tensor<3>> {
-    let [b, t, _] = xp.dims();
-    if let (Some(x), Some(w), Some(bias), Some(h)) = (plain(&xp), plain(&w_hh), plain(&b_hh), plain(&h0)) {
-        let d = dims_of(&[b, t], &w_hh.dims());
-        let (out, _) = gru_forward(&flex_values(&x), &w, &flex_values(&bias), &flex_values(&h), d, false);
-        return Some(Tensor::from_primitive::<Flex>(flex_from(out, vec![b, t, d.hidden])));
-    }
-    let (x, w, bias, h) = (tracked(&xp)?, tracked(&w_hh)?, tracked(&b_hh)?, tracked(&h0)?);
-    let d = dims_of(&[b, t], &w_hh.dims());
-    drop((xp, w_hh, b_hh, h0));
-    let (x, gx) = x.into_parts();
-    let (w, gw) = w.into_parts();
-    let (bias, gb) = bias.into_parts();
-    let (h, gh) = h.into_parts();
-    let prep = GruBackward.prepare::<NoCheckpointing>([gx, gw, gb, gh]).compute_bound().stateful();
-    let track = matches!(prep, OpsKind::Tracked(_));
-    let (out, saved) = gru_forward(&flex_values(&x), &w, &flex_values(&bias), &flex_values(&h), d, track);
-    let out = flex_from(out, vec![b, t, d.hidden]);
-    let out = match prep {
-        OpsKind::Tracked(prep) => prep.finish(Arc::new(saved.expect("saved when tracked")), out),
-        OpsKind::UnTracked(prep) => prep.finish(out),
-    };
-    Some(Tensor::from_primitive::<Ad>(out))
+/// The fused GRU layer: `[B, T, H]`, or `None` off flex.
+fn gru_layer_fused(x: &Tensor<3>, layer: &RecurrentLayer, h0: &Tensor<2>) -> Option<Tensor<3>> {
+    layer_fused(GruBackward, x, layer, &[h0], 0, gru_forward)
 }

@@ -544,3 +544,80 @@ fn tanh_variants_match_burns_tanh() {
         assert_close("fast_tanh plain", &values(fast_tanh(tensor(v.clone(), [1, n], &plain))), &y0, 3e-7);
     }
 }
+
+/// Fused against unfused at a batch that splits over threads (20 rows: chunks of 16 and 4 on two
+/// threads) with sizes off the kernels' blocks (9 units: panels of 32 padded, rows of 8 split):
+/// outputs, final states and every gradient, with the AVX-512 kernel where it runs and with the
+/// portable fallback forced.
+/// Returns the fused runs' results.
+fn fused_matches_unfused_at_batch_20() -> Vec<Vec<Vec<f32>>> {
+    const B: usize = 20;
+    const T: usize = 6;
+    const IN: usize = 5;
+    const H: usize = 9;
+    let ad = Device::flex().autodiff();
+    let x = random(B * T * IN, 50);
+    let h0 = random(L * B * H, 51);
+    let c0 = random(L * B * H, 52);
+    let r = random(B * T * H, 53);
+    let mut fused_runs = Vec::new();
+    for cell in ["lstm", "gru"] {
+        let config = RecurrentConfig::new(IN, H, L);
+        let mut runs: Vec<Vec<Vec<f32>>> = Vec::new();
+        for fused in [true, false] {
+            let mut rng = ChaCha8Rng::seed_from_u64(54);
+            let xt = tensor(x.clone(), [B, T, IN], &ad).require_grad();
+            let h0t = tensor(h0.clone(), [L, B, H], &ad).require_grad();
+            let c0t = tensor(c0.clone(), [L, B, H], &ad).require_grad();
+            let rt = tensor(r.clone(), [B, T, H], &ad);
+            let (loss, out, layers) = if cell == "lstm" {
+                let m = config.init_lstm(&mut rng, &ad).unwrap();
+                let state = Some(LstmState { h: h0t.clone(), c: c0t.clone() });
+                let (o, s) = if fused { m.forward(xt.clone(), state) } else { m.forward_unfused(xt.clone(), state) };
+                let loss = (o.clone() * rt).sum() + s.h.clone().sum() + s.c.clone().mul_scalar(0.5).sum();
+                (loss, vec![values(o), values(s.h), values(s.c)], m.layers)
+            } else {
+                let m = config.init_gru(&mut rng, &ad).unwrap();
+                let h = Some(h0t.clone());
+                let (o, s) = if fused { m.forward(xt.clone(), h) } else { m.forward_unfused(xt.clone(), h) };
+                let loss = (o.clone() * rt).sum() + s.clone().sum();
+                (loss, vec![values(o), values(s)], m.layers)
+            };
+            let grads = loss.backward();
+            let mut all = out;
+            for layer in &layers {
+                all.push(values(layer.weight_ih.val().grad(&grads).unwrap()));
+                all.push(values(layer.weight_hh.val().grad(&grads).unwrap()));
+                all.push(values(layer.bias_ih.val().grad(&grads).unwrap()));
+                all.push(values(layer.bias_hh.val().grad(&grads).unwrap()));
+            }
+            all.push(values(xt.grad(&grads).unwrap()));
+            all.push(values(h0t.grad(&grads).unwrap()));
+            if cell == "lstm" {
+                all.push(values(c0t.grad(&grads).unwrap()));
+            }
+            runs.push(all);
+        }
+        for (k, (a, b)) in runs[0].iter().zip(&runs[1]).enumerate() {
+            let scale = b.iter().fold(1.0f32, |m, v| m.max(v.abs()));
+            assert_close(&format!("{cell}: fused and unfused, result {k}"), a, b, 2e-5 * scale);
+        }
+        fused_runs.push(runs.swap_remove(0));
+    }
+    fused_runs
+}
+
+#[test]
+fn fused_layers_match_unfused_ones_across_threads_and_kernels() {
+    // Bit for bit the same on one thread and on three (the batch splits differently).
+    let pool = |n: usize| rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap();
+    let one = pool(1).install(fused_matches_unfused_at_batch_20);
+    let three = pool(3).install(fused_matches_unfused_at_batch_20);
+    assert!(one == three, "results depend on the thread count");
+    // The fallback a CPU without AVX-512 runs (process-wide switch; the other tests pass with
+    // either kernel).
+    RecurrentConfig::force_portable_kernel(true);
+    let result = std::panic::catch_unwind(fused_matches_unfused_at_batch_20);
+    RecurrentConfig::force_portable_kernel(false);
+    result.unwrap();
+}

@@ -1,26 +1,43 @@
-//! A small f32 matrix product for the recurrence's per-step products, with an AVX-512 kernel.
+//! A small blocked f32 matrix product for the fused recurrence, with an AVX-512 micro-kernel.
 //!
-//! The recurrence multiplies a `[batch, K]` state by the same weight 40 times per layer, so the
-//! weight is packed once into 32-column panels (`[panel][k][32]`, zero-padded) and each step
-//! runs an 8 x 32 register-blocked kernel over them (16 accumulators, the state's entries
-//! broadcast). The column panels are split over the rayon pool when the product is large
-//! enough. Without AVX-512 (checked at run time) the products go to flex's own matmul.
+//! `c (+)= a b` for a strided `a` (`m x k`, any row and column strides, so `a^T` costs nothing)
+//! and a right-hand side packed into 32-column panels (`[panel][k][32]`, zero-padded): either
+//! packed once and reused (the recurrent weight, multiplied 40 times per layer) or packed one
+//! `KC`-deep block at a time while it is hot in L2 (the one-shot products over all steps).
+//! Loops: `KC` blocks of the inner dimension outermost; then blocks of `MC` rows (the left-hand
+//! rows stay in L2 across the panels, each panel's `KC x 32` block in L1 across the rows); then
+//! an `MR x 32` register-blocked kernel (16 accumulators, the left-hand entries broadcast). Row
+//! blocks are split over the rayon pool when the product is large enough; each output entry is
+//! summed in the same order whatever the split, so results do not depend on the thread count.
+//!
+//! The AVX-512 kernel is chosen at run time; elsewhere (or when [`set_portable`] forces it) a
+//! portable kernel over the same packed panels runs (AVX2 + FMA vectorised where present).
 
-use crate::activation::flex_from;
-use burn::backend::Flex;
-use burn::backend::flex::FlexTensor;
-use burn::backend::ops::FloatTensorOps;
+use crate::activation::with_simd;
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Columns per packed panel (two AVX-512 registers).
-const NR: usize = 32;
+pub(crate) const NR: usize = 32;
 /// Rows per kernel call.
-const MR: usize = 8;
-/// Multiply-adds above which the panels are split over threads.
-const PARALLEL_FLOPS: usize = 1 << 20;
+pub(crate) const MR: usize = 8;
+/// Depth of one block of the inner dimension (a panel's block, 32 KB, stays in L1).
+const KC: usize = 256;
+/// Rows per L2 block of the left-hand side (and per parallel task).
+const MC: usize = 192;
+/// Multiply-adds above which row blocks are split over threads.
+const PARALLEL_MACS: usize = 1 << 22;
+
+/// Forces the portable kernel even where AVX-512 runs (tests of the fallback).
+static PORTABLE: AtomicBool = AtomicBool::new(false);
+
+/// Forces (`true`) or releases the portable kernel.
+pub(crate) fn set_portable(on: bool) {
+    PORTABLE.store(on, Ordering::Relaxed);
+}
 
 /// Whether the AVX-512 kernel runs on this CPU.
-pub(crate) fn available() -> bool {
+fn avx512_present() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
         std::arch::is_x86_feature_detected!("avx512f")
@@ -31,7 +48,74 @@ pub(crate) fn available() -> bool {
     }
 }
 
-/// A `[k, n]` right-hand side packed into panels of [`NR`] columns.
+/// Whether products use the AVX-512 kernel now.
+fn use_avx512() -> bool {
+    !PORTABLE.load(Ordering::Relaxed) && avx512_present()
+}
+
+/// A strided `rows x cols` matrix: entry `(r, i)` is `data[r * rs + i * cs]` (bounds checked on
+/// construction).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct View<'a> {
+    data: &'a [f32],
+    rows: usize,
+    cols: usize,
+    rs: usize,
+    cs: usize,
+}
+
+impl<'a> View<'a> {
+    /// A view; panics unless every entry lies inside `data`.
+    pub(crate) fn new(data: &'a [f32], rows: usize, cols: usize, rs: usize, cs: usize) -> View<'a> {
+        if rows > 0 && cols > 0 {
+            assert!((rows - 1) * rs + (cols - 1) * cs < data.len(), "view out of bounds");
+        }
+        View { data, rows, cols, rs, cs }
+    }
+
+    /// A row-major `rows x cols` matrix.
+    pub(crate) fn rows(data: &'a [f32], rows: usize, cols: usize) -> View<'a> {
+        View::new(data, rows, cols, cols, 1)
+    }
+
+    /// The transpose of a row-major `cols x rows` matrix.
+    pub(crate) fn transposed(data: &'a [f32], rows: usize, cols: usize) -> View<'a> {
+        View::new(data, rows, cols, 1, rows)
+    }
+
+    #[inline(always)]
+    fn at(&self, r: usize, i: usize) -> f32 {
+        self.data[r * self.rs + i * self.cs]
+    }
+}
+
+/// Packs rows `k0 .. k0 + kc` of `b` into panels `[panel][kc][NR]` (zero-padded) in `out`.
+fn pack(b: View, k0: usize, kc: usize, out: &mut Vec<f32>) {
+    let panels = b.cols.div_ceil(NR);
+    out.clear();
+    out.resize(panels * kc * NR, 0.0);
+    for p in 0..panels {
+        let cols = NR.min(b.cols - p * NR);
+        let panel = &mut out[p * kc * NR..(p + 1) * kc * NR];
+        if b.cs == 1 {
+            // Rows of `b` are contiguous: copy each row's run of the panel.
+            for i in 0..kc {
+                let src = (k0 + i) * b.rs + p * NR;
+                panel[i * NR..i * NR + cols].copy_from_slice(&b.data[src..src + cols]);
+            }
+        } else {
+            // Columns are contiguous when `rs == 1` (a transposed matrix): read down each column.
+            for j in 0..cols {
+                let col = (p * NR + j) * b.cs;
+                for i in 0..kc {
+                    panel[i * NR + j] = b.data[col + (k0 + i) * b.rs];
+                }
+            }
+        }
+    }
+}
+
+/// A `k x n` right-hand side packed once into panels `[panel][k][NR]`.
 #[derive(Debug, Clone)]
 pub(crate) struct Packed {
     k: usize,
@@ -40,131 +124,173 @@ pub(crate) struct Packed {
 }
 
 impl Packed {
-    /// Packs `b` with `b(i, j) = b[i * rs + j * cs]` (`rs`, `cs`: row and column strides).
-    pub(crate) fn new(b: &[f32], k: usize, n: usize, rs: usize, cs: usize) -> Packed {
-        let panels = n.div_ceil(NR);
-        let mut data = vec![0.0f32; panels * k * NR];
-        for p in 0..panels {
-            let cols = NR.min(n - p * NR);
-            let panel = &mut data[p * k * NR..(p + 1) * k * NR];
-            for i in 0..k {
-                let dst = &mut panel[i * NR..i * NR + cols];
-                for (j, d) in dst.iter_mut().enumerate() {
-                    *d = b[i * rs + (p * NR + j) * cs];
-                }
-            }
+    /// Packs `b`.
+    pub(crate) fn new(b: View) -> Packed {
+        let mut data = Vec::new();
+        pack(b, 0, b.rows, &mut data);
+        Packed { k: b.rows, n: b.cols, data }
+    }
+}
+
+/// The right-hand side of [`gemm`].
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum Rhs<'a> {
+    /// Packed once (reused across calls).
+    Packed(&'a Packed),
+    /// Packed block by block inside the call.
+    View(View<'a>),
+}
+
+impl Rhs<'_> {
+    fn dims(&self) -> (usize, usize) {
+        match self {
+            Rhs::Packed(p) => (p.k, p.n),
+            Rhs::View(v) => (v.rows, v.cols),
         }
-        Packed { k, n, data }
     }
 }
 
-/// A raw output pointer shared by the threads, which write disjoint columns.
-#[derive(Clone, Copy)]
-struct Out(*mut f32);
-// SAFETY: each thread writes its own column panels of the output; no two touch the same entry.
-unsafe impl Send for Out {}
-unsafe impl Sync for Out {}
-
-impl Out {
-    /// The entry `offset` past the start (a method, so that closures capture the whole `Out`).
-    ///
-    /// # Safety
-    /// `offset` must lie inside the output.
-    unsafe fn at(&self, offset: usize) -> *mut f32 {
-        // SAFETY: forwarded from the caller.
-        unsafe { self.0.add(offset) }
-    }
-}
-
-/// Depth of one block of the inner dimension (a packed right-hand panel's block stays in L1).
-const KC: usize = 256;
-
-/// `c = a b` (or `c += a b` if `accumulate`), `a(r, i) = a[r * rs + i * cs]` of `m x k`, `c`
-/// row-major `m x n`. Needs [`available`]. `a` is first packed into [`MR`]-row panels
-/// (`[row block][k][MR]`, zero-padded), so that the kernel reads both sides contiguously.
-pub(crate) fn matmul(a: &[f32], m: usize, rs: usize, cs: usize, b: &Packed, c: &mut [f32], accumulate: bool) {
-    let (k, n) = (b.k, b.n);
-    assert!(available(), "the AVX-512 kernel needs AVX-512");
+/// `c = a b`, or `c += a b` if `accumulate`; `c` row-major `m x n` (its first `m n` entries).
+/// `parallel`: whether large products may split their rows over the rayon pool.
+pub(crate) fn gemm(a: View, b: Rhs, c: &mut [f32], accumulate: bool, parallel: bool) {
+    let (m, k) = (a.rows, a.cols);
+    let (kb, n) = b.dims();
+    assert_eq!(k, kb, "inner dimensions differ");
     assert!(c.len() >= m * n, "output too small");
+    let c = &mut c[..m * n];
     if m == 0 || n == 0 {
         return;
     }
-    if k > 0 {
-        assert!((m - 1) * rs + (k - 1) * cs < a.len(), "left-hand side too small");
-    }
-    let blocks = m.div_ceil(MR);
-    let mut ap = vec![0.0f32; blocks * k * MR];
-    for rb in 0..blocks {
-        let rows = MR.min(m - rb * MR);
-        let dst = &mut ap[rb * k * MR..(rb + 1) * k * MR];
-        for i in 0..k {
-            for r in 0..rows {
-                dst[i * MR + r] = a[(rb * MR + r) * rs + i * cs];
-            }
+    if k == 0 {
+        if !accumulate {
+            c.fill(0.0);
         }
+        return;
     }
-    let panels = n.div_ceil(NR);
-    let out = Out(c.as_mut_ptr());
-    let run = |p: usize| {
-        let cols = NR.min(n - p * NR);
-        let mut k0 = 0;
-        loop {
-            let kc = KC.min(k - k0);
-            let acc = accumulate || k0 > 0;
-            for rb in 0..blocks {
-                let rows = MR.min(m - rb * MR);
-                // SAFETY: AVX-512 is present (asserted); the packed panels hold `kc` rows from
-                // `k0` on; the output rows rb * MR .. + rows, columns p * NR .. + cols lie inside
-                // `c` (asserted) and belong to this column panel alone.
-                unsafe {
-                    let a_blk = ap.as_ptr().add(rb * k * MR + k0 * MR);
-                    let b_blk = b.data.as_ptr().add(p * k * NR + k0 * NR);
-                    let cp = out.at(rb * MR * n + p * NR);
-                    kernel_dispatch(rows, kc, a_blk, b_blk, cp, n, cols, acc);
+    let avx = use_avx512();
+    let threads = rayon::current_num_threads();
+    let split = parallel && threads > 1 && m * n * k >= PARALLEL_MACS && m > MR;
+    let task_rows = if split { MC.min(m.div_ceil(threads).div_ceil(MR) * MR) } else { MC };
+    let mut buf = Vec::new();
+    let mut k0 = 0;
+    while k0 < k {
+        let kc = KC.min(k - k0);
+        // The packed block: panel p's `kc x NR` rows start at `p * stride * NR + offset * NR`.
+        let (bp, stride, offset): (&[f32], usize, usize) = match b {
+            Rhs::Packed(p) => (&p.data, p.k, k0),
+            Rhs::View(v) => {
+                pack(v, k0, kc, &mut buf);
+                (&buf, kc, 0)
+            }
+        };
+        let acc = accumulate || k0 > 0;
+        let block = |(t, rows): (usize, &mut [f32])| {
+            let m0 = t * task_rows;
+            let nrows = rows.len() / n;
+            let mut body = || {
+                for p in 0..n.div_ceil(NR) {
+                    let cols = NR.min(n - p * NR);
+                    let start = (p * stride + offset) * NR;
+                    let panel = &bp[start..start + kc * NR];
+                    let mut r0 = 0;
+                    while r0 < nrows {
+                        let r = MR.min(nrows - r0);
+                        let out = &mut rows[r0 * n + p * NR..];
+                        micro(avx, r, a, m0 + r0, k0, kc, panel, out, n, cols, acc);
+                        r0 += r;
+                    }
                 }
-            }
-            k0 += kc;
-            if k0 >= k {
-                break;
-            }
+            };
+            if avx { body() } else { with_simd(&mut body) }
+        };
+        if split {
+            c.par_chunks_mut(task_rows * n).enumerate().for_each(block);
+        } else {
+            c.chunks_mut(task_rows * n).enumerate().for_each(block);
         }
-    };
-    if m * n * k >= PARALLEL_FLOPS && panels > 1 && rayon::current_num_threads() > 1 {
-        (0..panels).into_par_iter().for_each(run);
-    } else {
-        (0..panels).for_each(run);
+        k0 += kc;
     }
 }
 
+/// One `r x cols` block (`r <= MR`, `cols <= NR`) of the output at `out` (row stride `ldc`):
+/// rows `row0 ..` of `a`, inner indices `k0 .. k0 + kc`, against a packed `kc x NR` panel.
+#[inline(always)]
 #[allow(clippy::too_many_arguments)]
-unsafe fn kernel_dispatch(
-    rows: usize,
-    k: usize,
-    a: *const f32,
-    b: *const f32,
-    c: *mut f32,
+fn micro(
+    avx: bool,
+    r: usize,
+    a: View,
+    row0: usize,
+    k0: usize,
+    kc: usize,
+    panel: &[f32],
+    out: &mut [f32],
     ldc: usize,
     cols: usize,
     acc: bool,
 ) {
-    #[cfg(target_arch = "x86_64")]
-    // SAFETY: forwarded from the caller.
-    unsafe {
-        match rows {
-            8 => avx512::kernel::<8>(k, a, b, c, ldc, cols, acc),
-            7 => avx512::kernel::<7>(k, a, b, c, ldc, cols, acc),
-            6 => avx512::kernel::<6>(k, a, b, c, ldc, cols, acc),
-            5 => avx512::kernel::<5>(k, a, b, c, ldc, cols, acc),
-            4 => avx512::kernel::<4>(k, a, b, c, ldc, cols, acc),
-            3 => avx512::kernel::<3>(k, a, b, c, ldc, cols, acc),
-            2 => avx512::kernel::<2>(k, a, b, c, ldc, cols, acc),
-            _ => avx512::kernel::<1>(k, a, b, c, ldc, cols, acc),
+    assert!((1..=MR).contains(&r) && (1..=NR).contains(&cols) && panel.len() >= kc * NR);
+    assert!(row0 + r <= a.rows && k0 + kc <= a.cols && out.len() >= (r - 1) * ldc + cols);
+    if avx {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: AVX-512 is present (`use_avx512`). The asserts above bound every access: `a`'s
+        // rows `row0 .. row0 + r` and columns `k0 .. k0 + kc` lie in the view, whose entries lie in
+        // its slice (checked by `View::new`); the panel holds `kc x NR` values; the output holds
+        // `r` rows of `cols` values at stride `ldc`.
+        unsafe {
+            let ap = a.data.as_ptr().add(row0 * a.rs + k0 * a.cs);
+            let (bp, cp) = (panel.as_ptr(), out.as_mut_ptr());
+            let (rs, cs) = (a.rs, a.cs);
+            match r {
+                8 => avx512::kernel::<8>(kc, ap, rs, cs, bp, cp, ldc, cols, acc),
+                7 => avx512::kernel::<7>(kc, ap, rs, cs, bp, cp, ldc, cols, acc),
+                6 => avx512::kernel::<6>(kc, ap, rs, cs, bp, cp, ldc, cols, acc),
+                5 => avx512::kernel::<5>(kc, ap, rs, cs, bp, cp, ldc, cols, acc),
+                4 => avx512::kernel::<4>(kc, ap, rs, cs, bp, cp, ldc, cols, acc),
+                3 => avx512::kernel::<3>(kc, ap, rs, cs, bp, cp, ldc, cols, acc),
+                2 => avx512::kernel::<2>(kc, ap, rs, cs, bp, cp, ldc, cols, acc),
+                _ => avx512::kernel::<1>(kc, ap, rs, cs, bp, cp, ldc, cols, acc),
+            }
+            return;
         }
     }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        let _ = (rows, k, a, b, c, ldc, cols, acc);
-        unreachable!("the AVX-512 kernel is x86-64 only");
+    portable(r, a, row0, k0, kc, panel, out, ldc, cols, acc);
+}
+
+/// The portable kernel: the same block in plain Rust (vectorised by the compiler).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn portable(
+    r: usize,
+    a: View,
+    row0: usize,
+    k0: usize,
+    kc: usize,
+    panel: &[f32],
+    out: &mut [f32],
+    ldc: usize,
+    cols: usize,
+    acc: bool,
+) {
+    let mut sums = [[0.0f32; NR]; MR];
+    for i in 0..kc {
+        let bi: &[f32; NR] = panel[i * NR..(i + 1) * NR].try_into().expect("a panel row");
+        for (q, s) in sums.iter_mut().enumerate().take(r) {
+            let av = a.at(row0 + q, k0 + i);
+            for (s, &b) in s.iter_mut().zip(bi) {
+                *s += av * b;
+            }
+        }
+    }
+    for (q, s) in sums.iter().enumerate().take(r) {
+        let row = &mut out[q * ldc..q * ldc + cols];
+        if acc {
+            for (o, &s) in row.iter_mut().zip(s) {
+                *o += s;
+            }
+        } else {
+            row.copy_from_slice(&s[..cols]);
+        }
     }
 }
 
@@ -172,11 +298,18 @@ unsafe fn kernel_dispatch(
 mod avx512 {
     use std::arch::x86_64::*;
 
-    /// `R x 32` block: `c[r, j] (+)= sum_i a[i * 8 + r] b[i * 32 + j]` for `j < cols`.
+    /// `R x 32` block: `c[q, j] (+)= sum_i a[q * rs + i * cs] b[i * 32 + j]` for `j < cols`.
+    ///
+    /// # Safety
+    /// AVX-512F must be present; `a` must hold the `R x k` strided entries, `b` `k` rows of 32
+    /// values, and `c` `R` rows of `cols` values at stride `ldc`.
     #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn kernel<const R: usize>(
         k: usize,
         a: *const f32,
+        rs: usize,
+        cs: usize,
         b: *const f32,
         c: *mut f32,
         ldc: usize,
@@ -185,17 +318,16 @@ mod avx512 {
     ) {
         let mut c0 = [_mm512_setzero_ps(); R];
         let mut c1 = [_mm512_setzero_ps(); R];
-        // SAFETY (whole body): the caller guarantees `a` holds k rows of 8 values, `b` k rows of
-        // 32, and `c` covers R rows of `cols` values at `ldc`.
+        // SAFETY (whole body): the caller's contract bounds every pointer below.
         unsafe {
             for i in 0..k {
                 let b0 = _mm512_loadu_ps(b.add(i * 32));
                 let b1 = _mm512_loadu_ps(b.add(i * 32 + 16));
-                let ai = a.add(i * 8);
-                for r in 0..R {
-                    let av = _mm512_set1_ps(*ai.add(r));
-                    c0[r] = _mm512_fmadd_ps(av, b0, c0[r]);
-                    c1[r] = _mm512_fmadd_ps(av, b1, c1[r]);
+                let ai = a.add(i * cs);
+                for q in 0..R {
+                    let av = _mm512_set1_ps(*ai.add(q * rs));
+                    c0[q] = _mm512_fmadd_ps(av, b0, c0[q]);
+                    c1[q] = _mm512_fmadd_ps(av, b1, c1[q]);
                 }
             }
             let m0: __mmask16 = if cols >= 16 { 0xffff } else { ((1u32 << cols) - 1) as u16 };
@@ -206,9 +338,9 @@ mod avx512 {
             } else {
                 0
             };
-            for r in 0..R {
-                let p = c.add(r * ldc);
-                let (mut v0, mut v1) = (c0[r], c1[r]);
+            for q in 0..R {
+                let p = c.add(q * ldc);
+                let (mut v0, mut v1) = (c0[q], c1[q]);
                 if acc {
                     v0 = _mm512_add_ps(v0, _mm512_maskz_loadu_ps(m0, p));
                     v1 = _mm512_add_ps(v1, _mm512_maskz_loadu_ps(m1, p.add(16)));
@@ -220,50 +352,15 @@ mod avx512 {
     }
 }
 
-/// A right-hand side for the recurrence: packed for the AVX-512 kernel where it runs, else a
-/// flex tensor for flex's matmul.
-#[derive(Debug, Clone)]
-pub(crate) enum Rhs {
-    /// Packed panels.
-    Packed(Packed),
-    /// Flex's matmul.
-    Flex(FlexTensor),
-}
-
-impl Rhs {
-    /// `b` of `k x n` with strides `rs`, `cs` (its flex tensor `view` when flex multiplies).
-    pub(crate) fn new(b: &[f32], k: usize, n: usize, rs: usize, cs: usize, view: impl FnOnce() -> FlexTensor) -> Rhs {
-        if available() { Rhs::Packed(Packed::new(b, k, n, rs, cs)) } else { Rhs::Flex(view()) }
-    }
-
-    /// `a b` for a row-major `m x k` `a`, into `c` (row-major `m x n`).
-    pub(crate) fn mul_into(&self, a: &[f32], m: usize, k: usize, c: &mut [f32]) {
-        match self {
-            Rhs::Packed(p) => matmul(a, m, k, 1, p, c, false),
-            Rhs::Flex(b) => {
-                let out = Flex::float_matmul(flex_from(a[..m * k].to_vec(), vec![m, k]), b.clone());
-                c[..out_len(&out)].copy_from_slice(&crate::activation::flex_values(&out));
-            }
+/// `[rows, cols]` row-major to `[cols, rows]`.
+pub(crate) fn transpose(v: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+    let mut out = vec![0.0f32; rows * cols];
+    for r in 0..rows {
+        for c in 0..cols {
+            out[c * rows + r] = v[r * cols + c];
         }
     }
-}
-
-fn out_len(t: &FlexTensor) -> usize {
-    t.layout().shape().iter().product()
-}
-
-/// `a^T b` for row-major `a` (`rows x m`) and `b` (`rows x n`): `m x n`, row-major.
-pub(crate) fn matmul_tn(a: &[f32], rows: usize, m: usize, b: &[f32], n: usize) -> Vec<f32> {
-    let mut c = vec![0.0f32; m * n];
-    if available() {
-        let packed = Packed::new(b, rows, n, n, 1);
-        matmul(a, m, 1, m, &packed, &mut c, false);
-    } else {
-        let at = flex_from(a[..rows * m].to_vec(), vec![rows, m]).transpose(0, 1);
-        let out = Flex::float_matmul(at, flex_from(b[..rows * n].to_vec(), vec![rows, n]));
-        c.copy_from_slice(&crate::activation::flex_values(&out));
-    }
-    c
+    out
 }
 
 #[cfg(test)]
@@ -280,21 +377,123 @@ mod tests {
         c
     }
 
-    #[test]
-    fn products_match_a_naive_loop() {
-        for &(m, k, n) in &[(1, 1, 1), (3, 5, 7), (9, 17, 33), (64, 40, 100), (13, 3, 70), (10, 600, 40)] {
+    fn check(portable: bool) {
+        set_portable(portable);
+        let shapes = [
+            (1, 1, 1),
+            (3, 5, 7),
+            (9, 17, 33),
+            (64, 40, 100),
+            (13, 3, 70),
+            (10, 600, 40),
+            (300, 530, 70),
+            (400, 70, 90),
+        ];
+        for &(m, k, n) in &shapes {
             let a: Vec<f32> = (0..m * k).map(|i| ((i * 7 % 13) as f32 - 6.0) / 7.0).collect();
             let b: Vec<f32> = (0..k * n).map(|i| ((i * 5 % 11) as f32 - 5.0) / 5.0).collect();
             let want = naive(&a, m, k, &b, n);
-            let mut got = vec![0.0f32; m * n];
-            Rhs::new(&b, k, n, n, 1, || flex_from(b.clone(), vec![k, n])).mul_into(&a, m, k, &mut got);
-            let d = want.iter().zip(&got).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
-            assert!(d < 1e-4, "{m}x{k}x{n}: {d}");
-            // a^T b with a stored as `k x m`.
-            let at: Vec<f32> = (0..k * m).map(|i| a[(i % m) * k + i / m]).collect();
-            let got = matmul_tn(&at, k, m, &b, n);
-            let d = want.iter().zip(&got).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
-            assert!(d < 1e-4, "tn {m}x{k}x{n}: {d}");
+            let tol = 1e-5 * k as f32;
+            let at = transpose(&a, m, k);
+            let bt = transpose(&b, k, n);
+            let packed = Packed::new(View::rows(&b, k, n));
+            let packed_t = Packed::new(View::transposed(&bt, k, n));
+            let cases: [(View, Rhs); 4] = [
+                (View::rows(&a, m, k), Rhs::Packed(&packed)),
+                (View::transposed(&at, m, k), Rhs::View(View::rows(&b, k, n))),
+                (View::rows(&a, m, k), Rhs::View(View::transposed(&bt, k, n))),
+                (View::transposed(&at, m, k), Rhs::Packed(&packed_t)),
+            ];
+            for (case, (av, bv)) in cases.into_iter().enumerate() {
+                for parallel in [false, true] {
+                    let mut got = vec![0.0f32; m * n];
+                    gemm(av, bv, &mut got, false, parallel);
+                    let d = want.iter().zip(&got).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+                    assert!(d < tol, "{m}x{k}x{n} case {case} parallel {parallel}: {d}");
+                    // Accumulating adds the product once more.
+                    gemm(av, bv, &mut got, true, parallel);
+                    let d = want.iter().zip(&got).map(|(x, y)| (2.0 * x - y).abs()).fold(0.0f32, f32::max);
+                    assert!(d < 2.0 * tol, "{m}x{k}x{n} case {case} accumulate: {d}");
+                }
+            }
         }
+    }
+
+    #[test]
+    fn products_match_a_naive_loop() {
+        check(false);
+        check(true);
+        set_portable(false);
+    }
+
+    /// GFLOP/s of the products of a 2 x 200 LSTM step at batch 64, sequence 40 (`cargo test
+    /// --release -p causarm-models --lib gemm -- --ignored --nocapture`).
+    #[test]
+    #[ignore]
+    fn throughput() {
+        let data = |n: usize| (0..n).map(|i| ((i * 7 % 13) as f32 - 6.0) / 7.0).collect::<Vec<f32>>();
+        let time = |name: &str, m: usize, k: usize, n: usize, reps: usize, f: &mut dyn FnMut()| {
+            f();
+            let t = std::time::Instant::now();
+            for _ in 0..reps {
+                f();
+            }
+            let s = t.elapsed().as_secs_f64() / reps as f64;
+            println!(
+                "{name:<40} {m} x {k} x {n}: {:.3} ms, {:.1} GFLOP/s",
+                s * 1e3,
+                2.0 * (m * k * n) as f64 / s / 1e9
+            );
+        };
+        let (a, b) = (data(2560 * 800), data(2560 * 800));
+        let w = Packed::new(View::rows(&b[..200 * 800], 200, 800));
+        let wb = Packed::new(View::rows(&b[..800 * 200], 800, 200));
+        let mut c = vec![0.0f32; 2560 * 800];
+        time("per step fwd (packed, 32 rows)", 32, 200, 800, 200, &mut || {
+            gemm(View::rows(&a, 32, 200), Rhs::Packed(&w), &mut c, true, false)
+        });
+        time("per step fwd (packed, 64 rows)", 64, 200, 800, 200, &mut || {
+            gemm(View::rows(&a, 64, 200), Rhs::Packed(&w), &mut c, true, false)
+        });
+        let w2 = Packed::new(View::rows(&b[..200 * 256], 200, 256));
+        time("per step fwd (packed, 32 rows, n 256)", 32, 200, 256, 500, &mut || {
+            gemm(View::rows(&a, 32, 200), Rhs::Packed(&w2), &mut c, true, false)
+        });
+        time("per step bwd (packed, 32 rows)", 32, 800, 200, 200, &mut || {
+            gemm(View::rows(&a, 32, 800), Rhs::Packed(&wb), &mut c, false, false)
+        });
+        for parallel in [false, true] {
+            println!("parallel {parallel}");
+            time("input projection", 2560, 200, 800, 10, &mut || {
+                gemm(View::rows(&a, 2560, 200), Rhs::View(View::transposed(&b, 200, 800)), &mut c, false, parallel)
+            });
+            time("dW (a^T b)", 200, 2560, 800, 10, &mut || {
+                gemm(View::transposed(&a, 200, 2560), Rhs::View(View::rows(&b, 2560, 800)), &mut c, false, parallel)
+            });
+            time("dX", 2560, 800, 200, 10, &mut || {
+                gemm(View::rows(&a, 2560, 800), Rhs::View(View::rows(&b, 800, 200)), &mut c, false, parallel)
+            });
+        }
+    }
+
+    #[test]
+    fn the_portable_kernel_matches_the_avx512_one() {
+        let (m, k, n) = (37, 300, 75);
+        let a: Vec<f32> = (0..m * k).map(|i| ((i * 7 % 13) as f32 - 6.0) / 7.0).collect();
+        let b: Vec<f32> = (0..k * n).map(|i| ((i * 5 % 11) as f32 - 5.0) / 5.0).collect();
+        let want = naive(&a, m, k, &b, n);
+        let mut got = vec![0.0f32; m * n];
+        // Straight through the portable kernel, block by block, as `gemm` calls it.
+        let packed = Packed::new(View::rows(&b, k, n));
+        for p in 0..n.div_ceil(NR) {
+            let cols = NR.min(n - p * NR);
+            let panel = &packed.data[p * k * NR..(p + 1) * k * NR];
+            for r0 in (0..m).step_by(MR) {
+                let r = MR.min(m - r0);
+                portable(r, View::rows(&a, m, k), r0, 0, k, panel, &mut got[r0 * n + p * NR..], n, cols, false);
+            }
+        }
+        let d = want.iter().zip(&got).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+        assert!(d < 1e-3, "portable: {d}");
     }
 }
