@@ -71,7 +71,9 @@ impl Row {
     }
 }
 
-fn fmt(v: f64) -> String {
+/// A figure as the report tables write it: 4 decimals between 0.01 and 10,000, else 4 significant
+/// digits in scientific notation.
+pub fn format_value(v: f64) -> String {
     if v == 0.0 {
         "0".into()
     } else if v.abs() >= 0.01 && v.abs() < 1e4 {
@@ -87,10 +89,10 @@ pub fn table(rows: &[Row]) -> String {
         String::from("| figure | ours | thesis | unit | at or better than the thesis |\n|---|---|---|---|---|\n");
     for r in rows {
         let ours = match r.spread {
-            Some(sd) => format!("{} ± {}", fmt(r.ours), fmt(sd)),
-            None => fmt(r.ours),
+            Some(sd) => format!("{} ± {}", format_value(r.ours), format_value(sd)),
+            None => format_value(r.ours),
         };
-        let thesis = r.thesis.map(fmt).unwrap_or_else(|| "—".into());
+        let thesis = r.thesis.map(format_value).unwrap_or_else(|| "—".into());
         s.push_str(&format!("| {} | {ours} | {thesis} | {} | {} |\n", r.label, r.unit, r.verdict()));
     }
     s
@@ -181,7 +183,7 @@ impl Markdown {
         self.text.push_str("| finding | measured | rule | holds |\n|---|---|---|---|\n");
         for c in checks {
             let holds = if c.holds { "yes" } else { "no" };
-            self.text.push_str(&format!("| {} | {} | {} | {holds} |\n", c.label, fmt(c.value), c.rule));
+            self.text.push_str(&format!("| {} | {} | {} | {holds} |\n", c.label, format_value(c.value), c.rule));
         }
         self.text.push('\n');
         self

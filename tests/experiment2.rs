@@ -38,6 +38,10 @@ fn smoke_experiment_2_end_to_end() {
         "figures/shap_dependence_a_mgt.svg",
         "figures/kernel_actions.png",
         "figures/interventions.svg",
+        "figures/relations.png",
+        "figures/relations.svg",
+        "relations.json",
+        "models/reduced_layout.json",
     ] {
         assert!(d.join(f).exists(), "{f} missing");
     }
@@ -68,6 +72,19 @@ fn smoke_experiment_2_end_to_end() {
     assert!(m["checks"]["check.restore_exact.sim"]["holds"].as_bool().unwrap(), "a restored state drifted");
     assert_eq!(m["checks"]["check.colour_control_moves_nothing.sim"]["holds"], true);
     assert!(v("shap.deep.efficiency_gap") < 1e-6);
+    // The reduction drops at least the thesis's unrelated features, and its models are smaller.
+    assert!(v("reduced.fm.params") < v("fm.params") && v("reduced.im.params") < v("im.params"));
+    let reduced =
+        causarm_layout::Layout::from_json(&std::fs::read_to_string(d.join("models/reduced_layout.json")).unwrap())
+            .unwrap();
+    assert!(reduced.group(causarm_layout::groups::OBJECT_COLOUR).is_none());
+    assert!(!reduced.state_columns().contains(&"theta_6") && !reduced.action_columns().contains(&"a_6"));
+    let relations: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("relations.json")).unwrap()).unwrap();
+    assert_eq!(relations["edges"].as_array().unwrap().len(), 31 * 23);
+    let edge = &relations["edges"][30 * 23 + 22];
+    assert_eq!((edge["input"].as_str(), edge["output"].as_str()), (Some("a_mgt"), Some("mgt_next")));
+    assert!(["none", "weak", "strong"].contains(&edge["sim"]["verdict"].as_str().unwrap()));
     // The heat map: 31 inputs x 23 outputs, labelled by column.
     let labels: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(d.join("models/shap_deep.labels.json")).unwrap()).unwrap();
@@ -163,5 +180,51 @@ fn a_recorded_state_restored_reproduces_the_recorded_next_state_bit_for_bit() {
     let last = *data.step.iter().max().unwrap() as usize;
     let err = format!("{:#}", capture_steps(&config.routine, config.seed, &[(0, last + 10)]).unwrap_err());
     assert!(err.contains("no step"), "{err}");
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+#[test]
+fn the_reduced_layout_round_trips_through_the_dataset_and_a_checkpoint() {
+    use causarm::experiment2::reduce::{project, project_episode, reduced_layout};
+    use causarm_dataset::{DatasetMeta, DatasetWriter};
+    let root = out("reduced");
+    let plan = ExperimentPlan::new(2, Preset::Smoke, 5, Stage::Datagen, &root).unwrap();
+    run(&plan, &causarm::no_progress).unwrap();
+    let ds = Dataset::open(plan.dir.join("data")).unwrap();
+    let full = ds.layout().clone();
+    let drop: Vec<String> = ["obj_r", "obj_g", "obj_b", "theta_6", "a_6", "cmd_6"].map(String::from).to_vec();
+    let reduced = reduced_layout(&full, &drop).unwrap();
+    assert!(reduced.group(causarm_layout::groups::OBJECT_COLOUR).is_none());
+    assert_eq!((reduced.state_dim(), reduced.action_dim(), reduced.command_dim()), (19, 7, 6));
+    let err = format!("{:#}", reduced_layout(&full, &["theta_9".to_string()]).unwrap_err());
+    assert!(err.contains("theta_9"), "{err}");
+
+    // The projected episodes written as a dataset of the reduced layout read back as the
+    // projected transitions.
+    let meta = DatasetMeta { layout: reduced.clone(), ..ds.meta().clone() };
+    let mut writer = DatasetWriter::open(root.join("reduced"), meta, ds.plan()).unwrap();
+    let episodes: Vec<_> = ds.episodes().map(|e| project_episode(&e.unwrap(), &full, &reduced).unwrap()).collect();
+    for shard in 0..ds.plan().num_shards() {
+        writer.write_shard(shard, episodes.iter().filter(|e| ds.plan().shard_of(e.id) == shard)).unwrap();
+    }
+    let back = Dataset::open(root.join("reduced")).unwrap();
+    assert_eq!(back.layout(), &reduced);
+    let data = ds.transitions().unwrap();
+    let projected = project(&data, &reduced).unwrap();
+    assert_eq!(back.transitions().unwrap(), projected);
+    assert!(project(&projected, &full).is_err(), "projected onto columns it does not have");
+
+    // A model of the reduced layout trains on it and its checkpoint carries it: loaded for the
+    // reduced layout, refused for the full one.
+    let few = projected.select(&(0..200).collect::<Vec<_>>());
+    let train = causarm_models::TrainConfig { epochs: 1, ..Default::default() };
+    let device = default_device();
+    let (fm, _) = ForwardModel::train(&few, &causarm_models::FmConfig::default(), &train, &device, &|_, _| ()).unwrap();
+    let ckpt = root.join("fm-reduced.ckpt");
+    fm.save(&ckpt).unwrap();
+    let again = ForwardModel::load_for(&ckpt, &reduced, &device).unwrap();
+    assert_eq!(again.predict(&few.states, &few.actions).unwrap(), fm.predict(&few.states, &few.actions).unwrap());
+    assert!(ForwardModel::load_for(&ckpt, &full, &device).is_err());
+    assert!(fm.evaluate(&data.select(&[0, 1])).is_err(), "the full layout's data refused");
     std::fs::remove_dir_all(&root).unwrap();
 }

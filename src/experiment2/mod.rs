@@ -5,9 +5,11 @@
 //!
 //! * [`config`]: the `[models]` settings and their presets;
 //! * `stages`: the model, explanation and intervention stages, each cached under `models/`;
+//! * [`reduce`]: the reduced layout (features both SHAP and the simulator call unrelated dropped);
 //! * `report`: `metrics.json`, `report.md`, figures.
 
 pub mod config;
+pub mod reduce;
 mod report;
 mod stages;
 

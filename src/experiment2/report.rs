@@ -3,16 +3,17 @@
 //! maps scored against the simulator's interventional map.
 
 use super::Exp2Config;
-use super::stages::{ExplainResults, InterventionResults, Results};
+use super::stages::{ExplainResults, InterventionResults, ReductionResults, Results};
 use crate::pipeline::{RunDir, write_atomic};
 use crate::report::{Check, Markdown, Row, metrics_json_with_checks, no_change_rows, over_folds};
 use anyhow::{Context, Result};
 use causarm_dataset::Transitions;
 use causarm_explain::{
-    Attributions, DependenceStyle, FeatureNames, HeatMap, HeatMapStyle, Matrix, heat_map_agreement,
-    write_dependence_grid, write_heat_map,
+    Attributions, DependenceStyle, FeatureNames, GraphStyle, HeatMap, HeatMapStyle, Matrix, RelationEdge,
+    RelationGraph, heat_map_agreement, write_dependence_grid, write_heat_map, write_relation_graph,
 };
 use causarm_layout::groups::{JOINTS, MAGNET};
+use causarm_models::CvReport;
 use std::path::Path;
 
 /// The thesis's keys (`docs/thesis-results.toml`, `[experiment_2]`).
@@ -204,15 +205,20 @@ fn disagreements(shap: &HeatMap, sim: &HeatMap) -> Vec<String> {
     cells.into_iter().take(8).map(|c| c.1).collect()
 }
 
+/// The unit suffix of an MAE key (`fm.<group>.mae<suffix>`).
+fn mae_suffix(unit: &str) -> &'static str {
+    match unit {
+        "m" => "_m",
+        "rad" => "_rad",
+        _ => "",
+    }
+}
+
 /// Table 5.3 per head, and the IM.
 fn model_rows(results: &Results, data: &Transitions) -> Result<Vec<Row>> {
     let mut rows = Vec::new();
     for (group, _) in data.layout.state_groups() {
-        let suffix = match group.unit.as_str() {
-            "m" => "_m",
-            "rad" => "_rad",
-            _ => "",
-        };
+        let suffix = mae_suffix(&group.unit);
         let (m, s) = over_folds(&results.fm.cv, &group.name)?;
         let thesis = format!("{THESIS}.fm_mae_{}{suffix}", group.name);
         let key = format!("fm.{}.mae{suffix}", group.name);
@@ -306,6 +312,166 @@ fn explain_rows(e: &ExplainResults) -> Vec<Row> {
     ]
 }
 
+/// Mean training wall time of one model over the folds (s).
+fn mean_train_s(cv: &CvReport) -> f64 {
+    cv.training.iter().map(|r| r.wall_s).sum::<f64>() / cv.training.len().max(1) as f64
+}
+
+/// The state reduction beside the full models: metrics rows, and the report's table (head, full,
+/// reduced) as Markdown.
+fn reduction_rows(results: &Results, data: &Transitions) -> Result<(Vec<Row>, String)> {
+    let r: &ReductionResults = &results.reduction;
+    let (full_fm, full_im) = (&results.fm.cv, &results.im.cv);
+    let mut rows = Vec::new();
+    let mut table = String::from("| figure | full | reduced | unit |\n|---|---|---|---|\n");
+    let cell = |(m, s): (f64, f64)| format!("{} ± {}", crate::report::format_value(m), crate::report::format_value(s));
+    let mut line = |label: &str, full: String, reduced: String, unit: &str| {
+        table.push_str(&format!("| {label} | {full} | {reduced} | {unit} |\n"));
+    };
+    for (group, _) in data.layout.state_groups() {
+        let full = cell(over_folds(full_fm, &group.name)?);
+        let reduced = match r.layout.group(&group.name) {
+            Some(g) => {
+                let (m, sd) = over_folds(&r.fm, &g.name)?;
+                let key = format!("reduced.fm.{}.mae{}", g.name, mae_suffix(&g.unit));
+                rows.push(Row::new(&key, &format!("reduced FM {} MAE", g.name), m, Some(sd), None, &g.unit));
+                let cols = if g.len() < group.len() {
+                    format!(" ({} of {} columns)", g.len(), group.len())
+                } else {
+                    String::new()
+                };
+                format!("{}{cols}", cell((m, sd)))
+            }
+            None => "dropped".into(),
+        };
+        line(&format!("FM {} MAE", group.name), full, reduced, &group.unit);
+    }
+    for (head, key, unit) in [(JOINTS, "joints.mae_rad", "rad"), (MAGNET, "magnet.mae", "1")] {
+        let (m, sd) = over_folds(&r.im, head)?;
+        rows.push(Row::new(&format!("reduced.im.{key}"), &format!("reduced IM {head} MAE"), m, Some(sd), None, unit));
+        line(&format!("IM {head} MAE"), cell(over_folds(full_im, head)?), cell((m, sd)), unit);
+    }
+    let counts = [
+        ("fm.params", "FM parameters", r.full_fm_params, r.fm_params),
+        ("im.params", "IM parameters", r.full_im_params, r.im_params),
+    ];
+    for (key, label, full, reduced) in counts {
+        rows.push(Row::new(key, label, full as f64, None, None, "1"));
+        rows.push(Row::new(&format!("reduced.{key}"), &format!("reduced {label}"), reduced as f64, None, None, "1"));
+        line(label, full.to_string(), reduced.to_string(), "1");
+    }
+    let times = [
+        ("fm.train_s", "FM training, one fold", mean_train_s(full_fm), mean_train_s(&r.fm)),
+        ("im.train_s", "IM training, one fold", mean_train_s(full_im), mean_train_s(&r.im)),
+    ];
+    for (key, label, full, reduced) in times {
+        rows.push(Row::new(key, &format!("{label} (mean)"), full, None, None, "s"));
+        rows.push(Row::new(&format!("reduced.{key}"), &format!("reduced {label} (mean)"), reduced, None, None, "s"));
+        line(&format!("{label} (mean)"), crate::report::format_value(full), crate::report::format_value(reduced), "s");
+    }
+    rows.push(Row::new("reduced.dropped_columns", "columns dropped", r.dropped.len() as f64, None, None, "1"));
+    Ok((rows, table))
+}
+
+/// A cell's verdict by the threshold rule, from its share of its map's scale.
+fn verdict(share: f64) -> &'static str {
+    if share < NONE_SHARE {
+        "none"
+    } else if share >= STRONG_SHARE {
+        "strong"
+    } else {
+        "weak"
+    }
+}
+
+/// `relations.json`: every edge input -> output with its DeepSHAP, KernelSHAP and (for the
+/// actions) interventional strength, share of its map's scale and verdict; and the rule.
+fn relations_json(e: &ExplainResults, iv: &InterventionResults) -> Result<String> {
+    let (ni, no) = (e.inputs.len(), e.outputs.len());
+    let first_action = action_inputs(&e.inputs, &e.outputs).start;
+    let max = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
+    let share = |v: f64, of: f64| if of > 0.0 { v / of } else { 0.0 };
+    // Scales: the action rows' largest cell for an action (as the checks read it), the whole
+    // map's for a state feature.
+    let scale = |map: &[f64], action: bool| if action { max(&map[first_action * no..]) } else { max(map) };
+    let n_sim = ni - first_action;
+    let sim_max = max(&iv.map[..n_sim * no]);
+    let mut edges = Vec::new();
+    for i in 0..ni {
+        let action = i >= first_action;
+        for o in 0..no {
+            let method = |map: &[f64]| {
+                let v = map[i * no + o];
+                let sh = share(v, scale(map, action));
+                serde_json::json!({ "mean_abs": v, "share": sh, "verdict": verdict(sh) })
+            };
+            let sim = if action {
+                let v = iv.map[(i - first_action) * no + o];
+                let sh = share(v, sim_max);
+                serde_json::json!({ "mean_abs_change": v, "share": sh, "verdict": verdict(sh) })
+            } else {
+                serde_json::Value::Null
+            };
+            edges.push(serde_json::json!({
+                "input": e.inputs[i], "output": e.outputs[o], "input_is_action": action,
+                "deep": method(&e.deep), "kernel": method(&e.kernel), "sim": sim,
+            }));
+        }
+    }
+    let doc = serde_json::json!({
+        "rule": format!(
+            "share = cell / scale, the scale being the largest cell of the map's action rows for an action input and of \
+             the whole map for a state input; share < {NONE_SHARE}: none, share >= {STRONG_SHARE}: strong, else weak"
+        ),
+        "none_share": NONE_SHARE,
+        "strong_share": STRONG_SHARE,
+        "deep": { "rows": e.rows.len(), "background_rows": e.background_rows },
+        "kernel": { "rows": e.kernel_rows, "background_rows": e.kernel_background_rows },
+        "sim": { "states": iv.steps, "interventions": iv.labels[..n_sim].to_vec() },
+        "edges": edges,
+    });
+    Ok(serde_json::to_string_pretty(&doc)?)
+}
+
+/// The action -> state relations as a bipartite graph: an edge where DeepSHAP or the simulator
+/// finds a relation (share >= [`NONE_SHARE`]), its width the larger of the two shares, its
+/// colour whether both, only DeepSHAP or only the simulator find it.
+fn relation_graph(figures: &Path, deep: &HeatMap, sim: &HeatMap) -> Result<()> {
+    let (rd, rs) = (Relations::new(deep), Relations::new(sim));
+    let no = deep.outputs();
+    let mut edges = Vec::new();
+    for i in 0..deep.inputs() {
+        for o in 0..no {
+            let d = if rd.max > 0.0 { deep.get(i, o) / rd.max } else { 0.0 };
+            let s = if rs.max > 0.0 { sim.get(i, o) / rs.max } else { 0.0 };
+            let kind = match (d >= NONE_SHARE, s >= NONE_SHARE) {
+                (true, true) => 0,
+                (true, false) => 1,
+                (false, true) => 2,
+                (false, false) => continue,
+            };
+            edges.push(RelationEdge { from: i, to: o, strength: d.max(s), kind });
+        }
+    }
+    let graph = RelationGraph {
+        left: deep.names().inputs().to_vec(),
+        right: deep.names().outputs().to_vec(),
+        edges,
+        kinds: vec![
+            ("DeepSHAP and simulator".into(), (40, 40, 40)),
+            ("DeepSHAP only".into(), (230, 120, 0)),
+            ("simulator only".into(), (30, 110, 220)),
+        ],
+    };
+    let style = GraphStyle {
+        title: format!("a(t) -> s(t+1): relations >= {NONE_SHARE} of a map's max"),
+        left_label: "action a(t)".into(),
+        right_label: "state s(t+1)   (width: the larger share)".into(),
+        ..GraphStyle::default()
+    };
+    both(figures, "relations", |p| Ok(write_relation_graph(&graph, p, &style)?))
+}
+
 /// Writes `metrics.json`, `report.md` and the comparison figures of experiment 2.
 pub(super) fn write(run: &RunDir, config: &Exp2Config, data: &Transitions, results: &Results) -> Result<()> {
     let (e, iv): (&ExplainResults, &InterventionResults) = (&results.explain, &results.interventions);
@@ -331,6 +497,10 @@ pub(super) fn write(run: &RunDir, config: &Exp2Config, data: &Transitions, resul
         "simulator: mean |change of s(t+1)| under intervention",
         "mean |change|",
     )?;
+
+    relation_graph(&figures, &deep, &sim)?;
+    write_atomic(&run.join("relations.json"), relations_json(e, iv)?)?;
+    let (reduction, reduction_table) = reduction_rows(results, data)?;
 
     let mut checks = findings(&deep, "deep", "DeepSHAP")?;
     checks.extend(findings(&kernel, "kernel", "KernelSHAP")?);
@@ -377,7 +547,8 @@ pub(super) fn write(run: &RunDir, config: &Exp2Config, data: &Transitions, resul
     ));
 
     let edited = crate::ExperimentConfig::Two(config.clone()).is_edited()?;
-    let all: Vec<Row> = rows.iter().chain(&baselines).chain(&xrows).chain(&sim_rows).cloned().collect();
+    let all: Vec<Row> =
+        rows.iter().chain(&baselines).chain(&xrows).chain(&sim_rows).chain(&reduction).cloned().collect();
     let run_info = serde_json::json!({
         "experiment": 2, "run": run.name(), "preset": config.preset, "preset_edited": edited, "seed": config.seed,
         "transitions": data.len(), "episodes": config.datagen.episodes, "fm_epochs": m.fm_train.epochs,
@@ -422,6 +593,13 @@ pub(super) fn write(run: &RunDir, config: &Exp2Config, data: &Transitions, resul
         .rows(&sim_rows)
         .figure("interventional map", "figures/interventions.png")
         .paragraph("Relations on which DeepSHAP and the simulator disagree (largest first); a SHAP-only relation is a correlation through the data (the policy's actions depend on the state), a simulator-only one a relation the model did not learn or the data rarely show:")
-        .notes(&notes);
+        .notes(&notes)
+        .paragraph("`relations.json` holds every edge input -> output with its DeepSHAP, KernelSHAP and interventional strength, share and verdict (the rule is stated in the file); the graph draws the action -> state edges that DeepSHAP or the simulator finds.")
+        .figure("relation graph", "figures/relations.png");
+    let r = &results.reduction;
+    let dropped: Vec<String> = r.dropped.iter().map(|(c, why)| format!("`{c}` ({why})")).collect();
+    md.section("State reduction")
+        .paragraph(&format!("Dropped: {}. *both*: SHAP and the simulator call it unrelated by the threshold rule (an action that moves nothing; a state feature no action moves and that informs no other output); *simulator*: one of the thesis's unrelated features (colour, theta_6, a_6) that the simulator calls unrelated while SHAP does not. FM and IM were retrained on the reduced layout (`models/reduced_layout.json`; checkpoints `models/jobs/fm_reduced-fold<i>.ckpt`, `im-reduced_monolithic_adamw-fold<i>.ckpt`) with the same folds and settings ({:.0} s for the stage). A head that lost columns averages over fewer columns.", dropped.join(", "), r.wall_s))
+        .paragraph(&reduction_table);
     write_atomic(&run.join("report.md"), md.finish())
 }

@@ -6,15 +6,18 @@
 use super::Exp2Config;
 use crate::intervention::{CapturedStep, capture_steps, draw_interventions, interventional_map, resimulate_all};
 use crate::pipeline::{
-    ExperimentContext, FmResults, ImVariant, Task, cached_json, fm_stage, fold_fm_path, im_fold_jobs, load_model,
-    write_atomic,
+    ExperimentContext, FmResults, ImVariant, StageContext, Task, cached_json, counter, fm_stage, fold_fm_path,
+    im_fold_jobs, load_model, write_atomic,
 };
 use crate::shap::{deep_shap, kernel_shap};
 use anyhow::{Context as _, Result, bail, ensure};
 use causarm_dataset::{Fold, Transitions};
 use causarm_explain::{Attributions, FeatureNames, KernelOptions, Matrix, heat_map_agreement};
+use causarm_layout::Layout;
 use causarm_layout::groups::{JOINTS, MAGNET};
-use causarm_models::{CvReport, ForwardModel, ImKind, fold_data};
+use causarm_models::{
+    CvReport, ForwardModel, ImKind, InverseModel, TrainConfig, cpu_threads, fold_data, fold_seed, run_jobs,
+};
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
@@ -84,6 +87,26 @@ pub(super) struct Results {
     pub(super) im: ImResults,
     pub(super) explain: ExplainResults,
     pub(super) interventions: InterventionResults,
+    pub(super) reduction: ReductionResults,
+}
+
+/// The state reduction: FM and IM retrained over the folds on the reduced layout, beside the
+/// full models.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(super) struct ReductionResults {
+    /// The columns dropped (state, action and command), each with why
+    /// ([`super::reduce::unrelated_columns`]).
+    pub(super) dropped: Vec<(String, String)>,
+    /// The reduced layout (also `models/reduced_layout.json`).
+    pub(super) layout: Layout,
+    pub(super) fm: CvReport,
+    pub(super) im: CvReport,
+    /// Trainable parameters of the reduced and of the full models.
+    pub(super) fm_params: usize,
+    pub(super) im_params: usize,
+    pub(super) full_fm_params: usize,
+    pub(super) full_im_params: usize,
+    pub(super) wall_s: f64,
 }
 
 /// Runs every stage (each reused when done before).
@@ -94,13 +117,17 @@ pub(super) fn run_stages(cx: &Context) -> Result<Results> {
     let im = cached_json(&models.join("im_cv.json"), || im_stage(cx))?;
     let explain = cached_json(&models.join("explain.json"), || explain_stage(cx))?;
     let interventions = cached_json(&models.join("interventions.json"), || intervention_stage(cx, &explain))?;
-    Ok(Results { fm, im, explain, interventions })
+    let reduction = cached_json(&models.join("reduction.json"), || reduction_stage(cx, &explain, &interventions))?;
+    Ok(Results { fm, im, explain, interventions, reduction })
 }
+
+/// The monolithic IM's name in its jobs' files (`reduced_` before it for the reduced layout's).
+const IM_NAME: &str = "monolithic_adamw";
 
 fn im_stage(cx: &Context) -> Result<ImResults> {
     let m = &cx.config.models;
     let t = Instant::now();
-    let variant = ImVariant { name: "monolithic_adamw", kind: ImKind::Monolithic, config: &m.im, train: &m.im_train };
+    let variant = ImVariant { name: IM_NAME, kind: ImKind::Monolithic, config: &m.im, train: &m.im_train };
     let trained = im_fold_jobs(cx, &[variant])?;
     let mut metrics = Vec::new();
     let mut reports = Vec::new();
@@ -287,5 +314,57 @@ fn intervention_stage(cx: &Context, explain: &ExplainResults) -> Result<Interven
         steps: resimulated.len(),
         capture_wall_s,
         wall_s,
+    })
+}
+
+fn reduction_stage(
+    cx: &Context,
+    explain: &ExplainResults,
+    interventions: &InterventionResults,
+) -> Result<ReductionResults> {
+    let m = &cx.config.models;
+    let t = Instant::now();
+    let dropped = super::reduce::unrelated_columns(&cx.data.layout, explain, interventions)?;
+    let names: Vec<String> = dropped.iter().map(|(c, _)| c.clone()).collect();
+    let layout = super::reduce::reduced_layout(&cx.data.layout, &names)?;
+    write_atomic(&cx.run.models()?.join("reduced_layout.json"), layout.to_json())?;
+    let data = super::reduce::project(cx.data, &layout)?;
+    let rcx = StageContext { run: cx.run, data: &data, folds: cx.folds, device: cx.device, progress: cx.progress };
+    let name = format!("reduced_{IM_NAME}");
+    let variant = ImVariant { name: &name, kind: ImKind::Monolithic, config: &m.im, train: &m.im_train };
+    let ims = im_fold_jobs(&rcx, &[variant])?;
+    let jobs = cx.run.jobs()?;
+    let tick = counter((cx.progress)(&Task::new("reduced FM", (cx.folds.len() * m.fm_train.epochs) as u64, "epochs")));
+    let (folds, device) = (cx.folds, cx.device);
+    let fms = run_jobs(folds.len(), cpu_threads(), |j| -> Result<_> {
+        let fold = &folds[j];
+        let (tr, te) = fold_data(&data, fold)?;
+        let train = TrainConfig { seed: fold_seed(m.fm_train.seed, fold.index), ..m.fm_train.clone() };
+        let (fm, report) = ForwardModel::train(&tr, &m.fm, &train, device, &|_, _| tick())?;
+        fm.save(jobs.join(format!("fm_reduced-fold{}.ckpt", fold.index)))?;
+        Ok((fm.evaluate(&te)?, report, fm.flat_weights().len()))
+    })?;
+    let fm_params = fms.first().map_or(0, |f| f.2);
+    let (fm_metrics, fm_reports) = fms.into_iter().map(|(m, r, _)| (m, r)).unzip();
+    let im_params = ims.first().map_or(0, |(im, _)| im.flat_weights().len());
+    let mut im_metrics = Vec::new();
+    let mut im_reports = Vec::new();
+    for (fold, (im, report)) in cx.folds.iter().zip(ims) {
+        im_metrics.push(im.evaluate(&fold_data(&data, fold)?.1)?);
+        im_reports.push(report);
+    }
+    let full_im = jobs.join(format!("im-{IM_NAME}-fold{}.ckpt", explain_fold(cx)?.index));
+    let full_im = InverseModel::load_for(&full_im, &cx.data.layout, cx.device)
+        .with_context(|| format!("loading {} (the IM stage keeps each fold's model)", full_im.display()))?;
+    Ok(ReductionResults {
+        dropped,
+        layout,
+        fm: CvReport::new(fm_metrics, fm_reports),
+        im: CvReport::new(im_metrics, im_reports),
+        fm_params,
+        im_params,
+        full_fm_params: fold0_fm(cx)?.flat_weights().len(),
+        full_im_params: full_im.flat_weights().len(),
+        wall_s: t.elapsed().as_secs_f64(),
     })
 }

@@ -674,8 +674,9 @@ impl<'a> GraphFigure<'a> {
         let left_x = PAD + widest(&graph.left) + 12;
         let right_x = left_x + 360;
         let legend_h = graph.kinds.len() as i32 * (NODE_FONT as i32 + 8);
-        let width =
-            (right_x + 12 + widest(&graph.right) + PAD).max(PAD * 2 + text_width(&style.title, TITLE_FONT) as i32);
+        // With room to spare: the title is centred on the figure.
+        let title_w = (text_width(&style.title, TITLE_FONT) as f64 * 1.3) as i32;
+        let width = (right_x + 12 + widest(&graph.right) + PAD).max(PAD * 2 + title_w);
         let height = top + span + 24 + legend_h + PAD;
         Self { graph, style, width, height, left_x, right_x, top, span }
     }
