@@ -37,6 +37,7 @@
 //! order (see [`Lstm::with_param_ids_from`]), so the same seed gives the same bytes.
 
 mod gemm;
+mod pool;
 
 use crate::activation::{flex_from, flex_values, sigmoid_approx, tanh_approx, with_simd};
 use crate::error::{ModelError, Result};
@@ -51,6 +52,7 @@ use burn::backend::{Autodiff, Flex};
 use burn::module::{Module, Param, ParamId};
 use burn::tensor::{DType, Device, Tensor, TensorData};
 use gemm::{Packed, Rhs, View, gemm};
+use pool::{give, scratch, zeroed};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -541,7 +543,7 @@ fn each_chunk<T: Send>(parts: Vec<T>, job: impl Fn(T) + Sync + Send) {
 
 /// `[B, T, F]` to `[T, B, F]`.
 fn batch_to_time_major(v: &[f32], nb: usize, nt: usize, f: usize) -> Vec<f32> {
-    let mut out = vec![0.0f32; nb * nt * f];
+    let mut out = scratch(nb * nt * f);
     for b in 0..nb {
         for t in 0..nt {
             out[(t * nb + b) * f..(t * nb + b + 1) * f].copy_from_slice(&v[(b * nt + t) * f..(b * nt + t + 1) * f]);
@@ -552,7 +554,7 @@ fn batch_to_time_major(v: &[f32], nb: usize, nt: usize, f: usize) -> Vec<f32> {
 
 /// `[T, B, F]` to `[B, T, F]`.
 fn time_to_batch_major(v: &[f32], nt: usize, nb: usize, f: usize) -> Vec<f32> {
-    let mut out = vec![0.0f32; v.len()];
+    let mut out = scratch(v.len());
     for t in 0..nt {
         for b in 0..nb {
             out[(b * nt + t) * f..(b * nt + t + 1) * f].copy_from_slice(&v[(t * nb + b) * f..(t * nb + b + 1) * f]);
@@ -563,7 +565,7 @@ fn time_to_batch_major(v: &[f32], nt: usize, nb: usize, f: usize) -> Vec<f32> {
 
 /// Column sums of a row-major `[rows, w]` matrix.
 fn column_sums(v: &[f32], w: usize) -> Vec<f32> {
-    let mut s = vec![0.0f32; w];
+    let mut s = zeroed(w);
     for row in v.chunks_exact(w) {
         for (d, &x) in s.iter_mut().zip(row) {
             *d += x;
@@ -574,7 +576,7 @@ fn column_sums(v: &[f32], w: usize) -> Vec<f32> {
 
 /// The input projection of every step, time-major: `x_tm W_ih^T` (`[T B, G H]`, no bias).
 fn input_projection(x_tm: &[f32], w_ih: &[f32], rows: usize, d: Dims, g: usize) -> Vec<f32> {
-    let mut xp = vec![0.0f32; rows * g];
+    let mut xp = scratch(rows * g);
     gemm(View::rows(x_tm, rows, d.inputs), Rhs::View(View::transposed(w_ih, d.inputs, g)), &mut xp, false, true);
     xp
 }
@@ -589,17 +591,21 @@ fn weight_grads(s: &SavedCommon, dx: &[f32], dr: &[f32], g: usize, want: [bool; 
     let Dims { batch: nb, time: nt, inputs: nin, hidden: nh } = s.dims;
     let rows = nt * nb;
     let d_in = want[0].then(|| {
-        let mut out = vec![0.0f32; rows * nin];
+        let mut out = scratch(rows * nin);
         gemm(View::rows(dx, rows, g), Rhs::View(View::rows(&s.w_ih, g, nin)), &mut out, false, true);
-        time_to_batch_major(&out, nt, nb, nin)
+        let d = time_to_batch_major(&out, nt, nb, nin);
+        give(out);
+        d
     });
     let dw_ih = want[1].then(|| {
-        let mut out = vec![0.0f32; nin * g];
+        let mut out = scratch(nin * g);
         gemm(View::transposed(&s.x_tm, nin, rows), Rhs::View(View::rows(dx, rows, g)), &mut out, false, true);
-        gemm::transpose(&out, nin, g)
+        let t = gemm::transpose(&out, nin, g);
+        give(out);
+        t
     });
     let dw_hh = want[2].then(|| {
-        let mut out = vec![0.0f32; nh * g];
+        let mut out = scratch(nh * g);
         gemm(
             View::transposed(&s.hiddens[..rows * nh], nh, rows),
             Rhs::View(View::rows(dr, rows, g)),
@@ -607,7 +613,9 @@ fn weight_grads(s: &SavedCommon, dx: &[f32], dr: &[f32], g: usize, want: [bool; 
             false,
             true,
         );
-        gemm::transpose(&out, nh, g)
+        let t = gemm::transpose(&out, nh, g);
+        give(out);
+        t
     });
     (d_in, dw_ih, dw_hh)
 }
@@ -636,6 +644,21 @@ struct LstmSaved {
     cells: Vec<f32>,
     /// `[T, B, H]`: `tanh(c_t)`.
     tanh_cells: Vec<f32>,
+}
+
+impl Drop for SavedCommon {
+    fn drop(&mut self) {
+        give(std::mem::take(&mut self.x_tm));
+        give(std::mem::take(&mut self.hiddens));
+    }
+}
+
+impl Drop for LstmSaved {
+    fn drop(&mut self) {
+        give(std::mem::take(&mut self.acts));
+        give(std::mem::take(&mut self.cells));
+        give(std::mem::take(&mut self.tanh_cells));
+    }
 }
 
 /// One step of one batch row: `a` holds the pre-activations without bias and gets the
@@ -702,9 +725,9 @@ fn lstm_forward(a: LayerArgs, d: Dims, save: bool) -> (Vec<f32>, Option<LstmSave
     let mut acts = input_projection(&x_tm, a.w_ih, rows, d, g);
     let bias: Vec<f32> = a.b_ih.iter().zip(a.b_hh).map(|(x, y)| x + y).collect();
     let wt = Packed::new(View::transposed(a.w_hh, nh, g));
-    let mut cells = vec![0.0f32; (nt + 1) * bh];
-    let mut hiddens = vec![0.0f32; (nt + 1) * bh];
-    let mut tanh_cells = vec![0.0f32; nt * bh];
+    let mut cells = scratch((nt + 1) * bh);
+    let mut hiddens = scratch((nt + 1) * bh);
+    let mut tanh_cells = scratch(nt * bh);
     cells[..bh].copy_from_slice(a.c0);
     hiddens[..bh].copy_from_slice(a.h0);
     let ch = chunks(nb);
@@ -735,7 +758,7 @@ fn lstm_forward(a: LayerArgs, d: Dims, save: bool) -> (Vec<f32>, Option<LstmSave
             });
         }
     });
-    let mut out = vec![0.0f32; nb * (nt + 1) * nh];
+    let mut out = scratch(nb * (nt + 1) * nh);
     for b in 0..nb {
         for t in 0..nt {
             let o = (b * (nt + 1) + t) * nh;
@@ -744,13 +767,14 @@ fn lstm_forward(a: LayerArgs, d: Dims, save: bool) -> (Vec<f32>, Option<LstmSave
         let o = (b * (nt + 1) + nt) * nh;
         out[o..o + nh].copy_from_slice(&cells[nt * bh + b * nh..nt * bh + (b + 1) * nh]);
     }
-    let saved = save.then(|| LstmSaved {
+    // Built either way: dropped unsaved, it gives its buffers back.
+    let saved = LstmSaved {
         common: SavedCommon { dims: d, x_tm, w_ih: a.w_ih.to_vec(), w_hh: a.w_hh.to_vec(), hiddens },
         acts,
         cells,
         tanh_cells,
-    });
-    (out, saved)
+    };
+    (out, save.then_some(saved))
 }
 
 /// The LSTM layer's gradients from the gradient of its `[B, T + 1, H]` output:
@@ -758,9 +782,9 @@ fn lstm_forward(a: LayerArgs, d: Dims, save: bool) -> (Vec<f32>, Option<LstmSave
 fn lstm_backward(s: &LstmSaved, grad: &[f32], want: [bool; 6]) -> [Grad; 6] {
     let Dims { batch: nb, time: nt, hidden: nh, .. } = s.common.dims;
     let (g, bh) = (4 * nh, nb * nh);
-    let mut da = vec![0.0f32; nt * nb * g];
-    let mut dh0 = vec![0.0f32; bh];
-    let mut dc0 = vec![0.0f32; bh];
+    let mut da = scratch(nt * nb * g);
+    let mut dh0 = scratch(bh);
+    let mut dc0 = scratch(bh);
     let w = Packed::new(View::rows(&s.common.w_hh, g, nh));
     let ch = chunks(nb);
     let parts: Vec<_> = ch
@@ -770,8 +794,8 @@ fn lstm_backward(s: &LstmSaved, grad: &[f32], want: [bool; 6]) -> [Grad; 6] {
         .zip(split(&mut dh0, nb, nh, &ch).into_iter().zip(split(&mut dc0, nb, nh, &ch)))
         .collect();
     each_chunk(parts, |(((b0, nr), mut das), (mut dh_out, mut dc_out))| {
-        let mut dh = vec![0.0f32; nr * nh];
-        let mut dc = vec![0.0f32; nr * nh];
+        let mut dh = zeroed(nr * nh);
+        let mut dc = scratch(nr * nh);
         for b in 0..nr {
             let o = ((b0 + b) * (nt + 1) + nt) * nh;
             dc[b * nh..(b + 1) * nh].copy_from_slice(&grad[o..o + nh]);
@@ -805,6 +829,7 @@ fn lstm_backward(s: &LstmSaved, grad: &[f32], want: [bool; 6]) -> [Grad; 6] {
     });
     let (dx, dw_ih, dw_hh) = weight_grads(&s.common, &da, &da, g, [want[0], want[1], want[3]]);
     let db = want[2].then(|| column_sums(&da, g));
+    give(da);
     [dx, dw_ih, db, dw_hh, want[4].then_some(dh0), want[5].then_some(dc0)]
 }
 
@@ -816,6 +841,13 @@ struct GruSaved {
     acts: Vec<f32>,
     /// `[T, B, H]`: `W_hn h_{t-1} + b_hn`.
     hn: Vec<f32>,
+}
+
+impl Drop for GruSaved {
+    fn drop(&mut self) {
+        give(std::mem::take(&mut self.acts));
+        give(std::mem::take(&mut self.hn));
+    }
 }
 
 /// One step of one batch row: `a` holds the input projection without bias and gets r, z, n.
@@ -869,8 +901,8 @@ fn gru_forward(a: LayerArgs, d: Dims, save: bool) -> (Vec<f32>, Option<GruSaved>
     let x_tm = batch_to_time_major(a.x, nb, nt, nin);
     let mut acts = input_projection(&x_tm, a.w_ih, rows, d, g);
     let wt = Packed::new(View::transposed(a.w_hh, nh, g));
-    let mut hn = vec![0.0f32; nt * bh];
-    let mut hiddens = vec![0.0f32; (nt + 1) * bh];
+    let mut hn = scratch(nt * bh);
+    let mut hiddens = scratch((nt + 1) * bh);
     hiddens[..bh].copy_from_slice(a.h0);
     let ch = chunks(nb);
     let parts: Vec<_> = split(&mut acts, nb, g, &ch)
@@ -879,7 +911,7 @@ fn gru_forward(a: LayerArgs, d: Dims, save: bool) -> (Vec<f32>, Option<GruSaved>
         .collect();
     each_chunk(parts, |(mut gs, (mut hs, mut hns))| {
         let nr = hs[0].len() / nh;
-        let mut hp = vec![0.0f32; nr * g];
+        let mut hp = scratch(nr * g);
         for t in 0..nt {
             let (before, after) = hs.split_at_mut(t + 1);
             let (h_prev, h_new) = (&*before[t], &mut *after[0]);
@@ -900,19 +932,19 @@ fn gru_forward(a: LayerArgs, d: Dims, save: bool) -> (Vec<f32>, Option<GruSaved>
             });
         }
     });
-    let mut out = vec![0.0f32; nb * nt * nh];
+    let mut out = scratch(nb * nt * nh);
     for b in 0..nb {
         for t in 0..nt {
             let o = (b * nt + t) * nh;
             out[o..o + nh].copy_from_slice(&hiddens[(t + 1) * bh + b * nh..(t + 1) * bh + (b + 1) * nh]);
         }
     }
-    let saved = save.then(|| GruSaved {
+    let saved = GruSaved {
         common: SavedCommon { dims: d, x_tm, w_ih: a.w_ih.to_vec(), w_hh: a.w_hh.to_vec(), hiddens },
         acts,
         hn,
-    });
-    (out, saved)
+    };
+    (out, save.then_some(saved))
 }
 
 /// The GRU layer's gradients from the gradient of its `[B, T, H]` output:
@@ -920,9 +952,9 @@ fn gru_forward(a: LayerArgs, d: Dims, save: bool) -> (Vec<f32>, Option<GruSaved>
 fn gru_backward(s: &GruSaved, grad: &[f32], want: [bool; 6]) -> [Grad; 6] {
     let Dims { batch: nb, time: nt, hidden: nh, .. } = s.common.dims;
     let (g, bh) = (3 * nh, nb * nh);
-    let mut dxp = vec![0.0f32; nt * nb * g];
-    let mut dhp = vec![0.0f32; nt * nb * g];
-    let mut dh0 = vec![0.0f32; bh];
+    let mut dxp = scratch(nt * nb * g);
+    let mut dhp = scratch(nt * nb * g);
+    let mut dh0 = scratch(bh);
     let w = Packed::new(View::rows(&s.common.w_hh, g, nh));
     let ch = chunks(nb);
     let parts: Vec<_> = ch
@@ -932,7 +964,7 @@ fn gru_backward(s: &GruSaved, grad: &[f32], want: [bool; 6]) -> [Grad; 6] {
         .zip(split(&mut dhp, nb, g, &ch).into_iter().zip(split(&mut dh0, nb, nh, &ch)))
         .collect();
     each_chunk(parts, |(((b0, nr), mut dxs), (mut dhs, mut dh_out))| {
-        let mut dh = vec![0.0f32; nr * nh];
+        let mut dh = zeroed(nr * nh);
         for t in (0..nt).rev() {
             for b in 0..nr {
                 let o = ((b0 + b) * nt + t) * nh;
@@ -962,6 +994,8 @@ fn gru_backward(s: &GruSaved, grad: &[f32], want: [bool; 6]) -> [Grad; 6] {
     let (dx, dw_ih, dw_hh) = weight_grads(&s.common, &dxp, &dhp, g, [want[0], want[1], want[4]]);
     let db_ih = want[2].then(|| column_sums(&dxp, g));
     let db_hh = want[3].then(|| column_sums(&dhp, g));
+    give(dxp);
+    give(dhp);
     [dx, dw_ih, db_ih, db_hh, dw_hh, want[5].then_some(dh0)]
 }
 

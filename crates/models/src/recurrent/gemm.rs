@@ -126,9 +126,15 @@ pub(crate) struct Packed {
 impl Packed {
     /// Packs `b`.
     pub(crate) fn new(b: View) -> Packed {
-        let mut data = Vec::new();
+        let mut data = super::pool::zeroed(b.cols.div_ceil(NR) * b.rows * NR);
         pack(b, 0, b.rows, &mut data);
         Packed { k: b.rows, n: b.cols, data }
+    }
+}
+
+impl Drop for Packed {
+    fn drop(&mut self) {
+        super::pool::give(std::mem::take(&mut self.data));
     }
 }
 
@@ -171,7 +177,10 @@ pub(crate) fn gemm(a: View, b: Rhs, c: &mut [f32], accumulate: bool, parallel: b
     let threads = rayon::current_num_threads();
     let split = parallel && threads > 1 && m * n * k >= PARALLEL_MACS && m > MR;
     let task_rows = if split { MC.min(m.div_ceil(threads).div_ceil(MR) * MR) } else { MC };
-    let mut buf = Vec::new();
+    let mut buf = match b {
+        Rhs::View(v) => super::pool::zeroed(v.cols.div_ceil(NR) * KC.min(k) * NR),
+        Rhs::Packed(_) => Vec::new(),
+    };
     let mut k0 = 0;
     while k0 < k {
         let kc = KC.min(k - k0);
@@ -210,6 +219,7 @@ pub(crate) fn gemm(a: View, b: Rhs, c: &mut [f32], accumulate: bool, parallel: b
         }
         k0 += kc;
     }
+    super::pool::give(buf);
 }
 
 /// One `r x cols` block (`r <= MR`, `cols <= NR`) of the output at `out` (row stride `ldc`):
@@ -241,16 +251,16 @@ fn micro(
             let ap = a.data.as_ptr().add(row0 * a.rs + k0 * a.cs);
             let (bp, cp) = (panel.as_ptr(), out.as_mut_ptr());
             let (rs, cs) = (a.rs, a.cs);
-            match r {
-                8 => avx512::kernel::<8>(kc, ap, rs, cs, bp, cp, ldc, cols, acc),
-                7 => avx512::kernel::<7>(kc, ap, rs, cs, bp, cp, ldc, cols, acc),
-                6 => avx512::kernel::<6>(kc, ap, rs, cs, bp, cp, ldc, cols, acc),
-                5 => avx512::kernel::<5>(kc, ap, rs, cs, bp, cp, ldc, cols, acc),
-                4 => avx512::kernel::<4>(kc, ap, rs, cs, bp, cp, ldc, cols, acc),
-                3 => avx512::kernel::<3>(kc, ap, rs, cs, bp, cp, ldc, cols, acc),
-                2 => avx512::kernel::<2>(kc, ap, rs, cs, bp, cp, ldc, cols, acc),
-                _ => avx512::kernel::<1>(kc, ap, rs, cs, bp, cp, ldc, cols, acc),
+            macro_rules! go {
+                ($($n:literal)*) => {
+                    match (r, cols <= 16) {
+                        $(($n, false) => avx512::kernel::<$n, false>(kc, ap, rs, cs, bp, cp, ldc, cols, acc),
+                        ($n, true) => avx512::kernel::<$n, true>(kc, ap, rs, cs, bp, cp, ldc, cols, acc),)*
+                        _ => unreachable!("1 to 8 rows"),
+                    }
+                };
             }
+            go!(1 2 3 4 5 6 7 8);
             return;
         }
     }
@@ -298,14 +308,15 @@ fn portable(
 mod avx512 {
     use std::arch::x86_64::*;
 
-    /// `R x 32` block: `c[q, j] (+)= sum_i a[q * rs + i * cs] b[i * 32 + j]` for `j < cols`.
+    /// `R x 32` block: `c[q, j] (+)= sum_i a[q * rs + i * cs] b[i * 32 + j]` for `j < cols`
+    /// (`HALF`: `cols <= 16`, only the first 16 columns are computed).
     ///
     /// # Safety
     /// AVX-512F must be present; `a` must hold the `R x k` strided entries, `b` `k` rows of 32
     /// values, and `c` `R` rows of `cols` values at stride `ldc`.
     #[target_feature(enable = "avx512f")]
     #[allow(clippy::too_many_arguments)]
-    pub(super) unsafe fn kernel<const R: usize>(
+    pub(super) unsafe fn kernel<const R: usize, const HALF: bool>(
         k: usize,
         a: *const f32,
         rs: usize,
@@ -320,14 +331,24 @@ mod avx512 {
         let mut c1 = [_mm512_setzero_ps(); R];
         // SAFETY (whole body): the caller's contract bounds every pointer below.
         unsafe {
-            for i in 0..k {
-                let b0 = _mm512_loadu_ps(b.add(i * 32));
-                let b1 = _mm512_loadu_ps(b.add(i * 32 + 16));
-                let ai = a.add(i * cs);
-                for q in 0..R {
-                    let av = _mm512_set1_ps(*ai.add(q * rs));
-                    c0[q] = _mm512_fmadd_ps(av, b0, c0[q]);
-                    c1[q] = _mm512_fmadd_ps(av, b1, c1[q]);
+            if HALF {
+                for i in 0..k {
+                    let b0 = _mm512_loadu_ps(b.add(i * 32));
+                    let ai = a.add(i * cs);
+                    for q in 0..R {
+                        c0[q] = _mm512_fmadd_ps(_mm512_set1_ps(*ai.add(q * rs)), b0, c0[q]);
+                    }
+                }
+            } else {
+                for i in 0..k {
+                    let b0 = _mm512_loadu_ps(b.add(i * 32));
+                    let b1 = _mm512_loadu_ps(b.add(i * 32 + 16));
+                    let ai = a.add(i * cs);
+                    for q in 0..R {
+                        let av = _mm512_set1_ps(*ai.add(q * rs));
+                        c0[q] = _mm512_fmadd_ps(av, b0, c0[q]);
+                        c1[q] = _mm512_fmadd_ps(av, b1, c1[q]);
+                    }
                 }
             }
             let m0: __mmask16 = if cols >= 16 { 0xffff } else { ((1u32 << cols) - 1) as u16 };
