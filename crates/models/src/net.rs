@@ -149,9 +149,12 @@ pub(crate) fn activate(act: Activation, x: Tensor<2>) -> Tensor<2> {
     match act {
         Activation::Identity => x,
         Activation::Relu => burn::tensor::activation::relu(x),
-        // Burn flex's own tanh runs forward and backward on one core; this one is the same
-        // function, bit for bit, multi-threaded and vectorised (1.5-1.7x on the reference MLP).
-        Activation::Tanh => crate::activation::fused_tanh(x),
+        // Burn flex's own tanh runs forward and backward on one core, element by element. This
+        // one is a fused, vectorised, multi-threaded operation on a rational approximation within
+        // 3e-7 of tanh (2.6x on the reference MLP; `fused_tanh` is Burn's values bit for bit at
+        // 1.7x). The figures it gives differ from Burn's tanh within training noise (see the
+        // issue-11 note).
+        Activation::Tanh => crate::activation::fast_tanh(x),
         Activation::Sigmoid => burn::tensor::activation::sigmoid(x),
     }
 }

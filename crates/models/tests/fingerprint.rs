@@ -56,16 +56,18 @@ fn st_tensors(path: &std::path::Path) -> u64 {
     fnv(serde_json::to_vec(&h).unwrap().into_iter().chain(b[8 + n..].iter().copied()))
 }
 
-/// Recorded at commit 738de87 (before the training core), on x86-64.
+/// Recorded at commit 738de87 (before the training core) on x86-64, and re-recorded when the
+/// tanh layers moved to `activation::fast_tanh` (issue 11): the tanh models' lines changed then,
+/// the sigmoid FM's and the ReLU IM's did not.
 const PINNED: &str = "\
-fm_default: weights f92cc8462f78b6ae losses 188617507fb864fd metrics 7601d136800de08c pred 77051bd1e8a3983f ckpt f0786b993d7729dc st 66840a44a35e0598 chain a6985a4ea896fbd3 sim 8f4fa143597564e6
-fm_thesis: weights a6e65c0c224f77b5 losses dedb343e217a7fd2 metrics 605481d3fe0a4d83 pred 4580dfb1d330b854 ckpt a2123e91344bb25a st c637585074e55385 chain ebe8fb36594009b1 sim aec2f7cb79f29b76
+fm_default: weights ff4ed8dac105215c losses d4de01496e842b89 metrics 80a886716e38f187 pred 37fbe1f56f231d22 ckpt 05359bae1dcba62e st db59f042798a0eca chain 2299d31feaa88e3f sim ee8ff964e513d4eb
+fm_thesis: weights 99a5af625a9be027 losses 010faabb122bd36d metrics 3777e81a6a633702 pred d1312e9708a03260 ckpt dac016a808e72af0 st 075a664f8cf6eca7 chain 84a0e903dc372205 sim 0950ccdacd44e919
 fm_sigmoid_l2: weights f54ce2528c65f064 losses b42ac714f5e69d05 metrics 117f2de998040c8f pred 81159bd3ed89e642 ckpt 97d131d2c1617635 st 134e4eea27c5b39b chain a92a513d5755f395 sim 83d0306a1a9eb497
 Monolithic: weights 915a135aadba80ac losses 66cf8ff924bb7475 metrics b2f5cfed3fab18b5 pred c5622ca2bd6a55a4 ckpt bc8ef068881466ad st 7ed2f9283cb9e544 chain c69ec810a4405039
-PreNetwork: weights 1f870f3a060eb5bb losses 0e64e33908b968bd metrics 50e4726eb7e270ac pred 8f9650d0f699cb21 ckpt 455f9302c2c40886 st 34376d1be7805253 chain 89422081c300035e
-Base: weights 4bab28a72f046256 losses 151941cf6d873b2b metrics 15b208fdc81acba4 pred 6e2c4e1fe453776b ckpt 7b08fee8128e67e4 st ba24728c1aca28c3 chain 883b9688f7acd868
-assembly: 9da59c872005014c zero dcd156cf454f1f20 sampled 3d53df10bced6fb8
-cv: 5887f18122524201 fold_seed 6d1db36ccba982d2";
+PreNetwork: weights dde516da179f66df losses c56f9ef1416fcbdd metrics b733e019c3a897e9 pred f8090b754d1f5c26 ckpt 95e435993c33850e st 27612201fbe57c17 chain ce1f1bbbd6ed29ac
+Base: weights 0b5dd9beb6c2901c losses 151941cf6d873b2b metrics 68c580db29ea63e1 pred e2eea0190f007c67 ckpt 3e287e4e8a198e5a st cf356a1dacecfa25 chain 1913e5faaf8d3460
+assembly: 9779e814e09f8c8d zero f9ae816c7b15cf12 sampled 71eb92bf76021a76
+cv: 3b718472c29e5aaa fold_seed 6d1db36ccba982d2";
 
 #[test]
 fn fixed_trainings_keep_every_bit() {
