@@ -4,8 +4,11 @@
 //! the forward model and the monolithic inverse model at this crate's default sizes (the quick
 //! preset's), the thesis's FM, and the reference MLP `19 -> 256 -> 256 -> [8], [3]` at batch 256
 //! with Adam. Each figure is the best of three timed one-epoch trainings (32,768 transitions,
-//! including normalisation and initialisation) after a warm-up. `RAYON_NUM_THREADS` sets the
-//! thread count.
+//! including normalisation and initialisation) after a warm-up. The FM and IM at their default
+//! sizes are timed with the project's fused tanh and with Burn's own `x.tanh()` (the same values
+//! bit for bit) in interleaved rounds. `RAYON_NUM_THREADS` sets the thread count. Arguments
+//! after `--`: `recurrent` (the recurrent stacks only), `fmim` (the FM / IM rows only),
+//! `profile lstm|gru` (our 2 x 200 stack alone, for a profiler).
 //!
 //! Then (issue 11) the reference MLP in a plain Burn loop with each tanh of
 //! `causarm_models::activation` (Burn's, the sigmoid form, the fused exact one, the fused
@@ -58,12 +61,50 @@ fn measure(name: &str, reps: usize, mut epoch: impl FnMut() -> TrainReport) -> f
     best
 }
 
+/// Samples per second of one epoch with the project's fused tanh and with Burn's own
+/// `x.tanh()` (the same values bit for bit), interleaved: best of `reps` rounds after a warm-up.
+fn measure_tanh(name: &str, reps: usize, mut epoch: impl FnMut() -> TrainReport) {
+    let mut best = [0.0f64; 2];
+    for round in 0..=reps {
+        for (burns, b) in [false, true].into_iter().zip(best.iter_mut()) {
+            causarm_models::activation::use_burns_tanh(burns);
+            let t = Instant::now();
+            let r = epoch();
+            if round > 0 {
+                *b = b.max(r.samples as f64 / t.elapsed().as_secs_f64());
+            }
+        }
+    }
+    causarm_models::activation::use_burns_tanh(false);
+    println!(
+        "{name:<58} {:>12.0} samples/s  (Burn's x.tanh(): {:.0}, fused tanh {:.2}x)",
+        best[0],
+        best[1],
+        best[0] / best[1]
+    );
+}
+
+/// The FM and the monolithic IM at their default sizes, each with the fused and Burn's tanh.
+fn fm_im(d: &Transitions, device: &Device) {
+    let quiet = |_: usize, _: f64| {};
+    let train = TrainConfig { epochs: 1, ..TrainConfig::default() };
+    let (fm, im) = (FmConfig::default(), ImConfig::default());
+    let label = format!("FM {:?} heads {:?} batch {} (default)", fm.trunk, fm.head, train.batch_size);
+    measure_tanh(&label, 3, || ForwardModel::train(d, &fm, &train, device, &quiet).unwrap().1);
+    let label = format!("IM monolithic {:?} batch {} (default)", im.hidden, train.batch_size);
+    measure_tanh(&label, 3, || InverseModel::train(ImKind::Monolithic, d, &im, &train, device, &quiet).unwrap().1);
+}
+
 fn main() {
     // `cargo bench --bench train -- recurrent`: the recurrent stacks only; `-- profile <lstm|gru>`:
     // our 2 x 200 stack alone for a while (for `perf`).
     let args: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
     if args.first().map(String::as_str) == Some("recurrent") {
         recurrent();
+        return;
+    }
+    if args.first().map(String::as_str) == Some("fmim") {
+        fm_im(&data(32_768), &default_device());
         return;
     }
     if args.first().map(String::as_str) == Some("profile") {
@@ -76,10 +117,9 @@ fn main() {
     let d = data(n);
     let quiet = |_: usize, _: f64| {};
 
+    fm_im(&d, &device);
     let fm = FmConfig::default();
     let train = TrainConfig { epochs: 1, ..TrainConfig::default() };
-    let label = format!("FM {:?} heads {:?} batch {} (default)", fm.trunk, fm.head, train.batch_size);
-    measure(&label, 3, || ForwardModel::train(&d, &fm, &train, &device, &quiet).unwrap().1);
 
     // Experiment 1 trains folds side by side, one thread each (`run_jobs`): the aggregate rate.
     let workers = cpu_threads();
@@ -89,10 +129,6 @@ fn main() {
             run_jobs(workers, workers, |_| ForwardModel::train(&d, &fm, &train, &device, &quiet).map(|r| r.1)).unwrap();
         TrainReport { samples: reports.iter().map(|r| r.samples).sum(), ..reports[0].clone() }
     });
-
-    let im = ImConfig::default();
-    let label = format!("IM monolithic {:?} batch {} (default)", im.hidden, train.batch_size);
-    measure(&label, 3, || InverseModel::train(ImKind::Monolithic, &d, &im, &train, &device, &quiet).unwrap().1);
 
     let thesis = FmConfig::thesis();
     let t_train = TrainConfig { epochs: 1, ..TrainConfig::thesis_fm() };
@@ -197,6 +233,8 @@ fn tanh_variants() {
 const SEQ: usize = 40;
 const BATCH: usize = 64;
 const INPUT: usize = 52;
+/// Interleaved rounds of the recurrent rows (the best is kept).
+const ROUNDS: usize = 5;
 
 /// Milliseconds of one training step (forward, MSE to a target, backward, Adam), best over
 /// `rounds` rounds of `steps` steps; `model` is trained in place.
@@ -224,7 +262,7 @@ impl<M: Module> StepTimer<M> {
     }
 }
 
-/// Best ms per step of two models trained side by side: a warm-up step each, then three rounds
+/// Best ms per step of two models trained side by side: a warm-up step each, then [`ROUNDS`] rounds
 /// of `steps.0` steps of the first and `steps.1` of the second.
 fn interleaved<A: Module, B: Module>(
     a: (A, impl Fn(&A, Tensor<3>) -> Tensor<3> + Copy),
@@ -237,7 +275,7 @@ fn interleaved<A: Module, B: Module>(
     ta.run(1, x, target, a.1);
     tb.run(1, x, target, b.1);
     (ta.best_ms, tb.best_ms) = (f64::INFINITY, f64::INFINITY);
-    for _ in 0..3 {
+    for _ in 0..ROUNDS {
         ta.run(steps.0, x, target, a.1);
         tb.run(steps.1, x, target, b.1);
     }
@@ -259,7 +297,7 @@ fn recurrent() {
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     println!();
     println!(
-        "recurrent stacks, sequence {SEQ}, batch {BATCH}, input {INPUT}: forward + backward + Adam, ms per step (best of 3 interleaved rounds)"
+        "recurrent stacks, sequence {SEQ}, batch {BATCH}, input {INPUT}: forward + backward + Adam, ms per step (best of {ROUNDS} interleaved rounds)"
     );
     for (cell, layers, hidden) in [("LSTM", 1, 100), ("LSTM", 2, 200), ("GRU", 2, 200)] {
         let (x, target) = sequences(&mut rng, hidden, &ad);
@@ -306,13 +344,25 @@ fn profile(cell: &str) {
     let hidden = 200;
     let (x, target) = sequences(&mut rng, hidden, &ad);
     let config = RecurrentConfig::new(INPUT, hidden, 2);
-    if cell == "lstm" {
+    // The process's CPU time (user + system, all threads) from /proc, in seconds.
+    let cpu = || {
+        let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+        let after = stat.rsplit(')').next().unwrap_or("");
+        // Fields 14 and 15 (utime, stime, in 1/100 s) are the 12th and 13th after the name.
+        let f: Vec<f64> = after.split_whitespace().map(|v| v.parse().unwrap_or(0.0)).collect();
+        f.get(11).zip(f.get(12)).map(|(u, s)| (u + s) / 100.0).unwrap_or(0.0)
+    };
+    let steps = 30;
+    let c0 = cpu();
+    let ms = if cell == "lstm" {
         let mut t = StepTimer::new(config.init_lstm(&mut rng, &ad).expect("a valid config"));
-        t.run(30, &x, &target, |m: &Lstm, x| m.forward(x, None).0);
-        println!("LSTM 2 x 200: {:.1} ms per step", t.best_ms);
+        t.run(steps, &x, &target, |m: &Lstm, x| m.forward(x, None).0);
+        t.best_ms
     } else {
         let mut t = StepTimer::new(config.init_gru(&mut rng, &ad).expect("a valid config"));
-        t.run(30, &x, &target, |m: &Gru, x| m.forward(x, None).0);
-        println!("GRU 2 x 200: {:.1} ms per step", t.best_ms);
-    }
+        t.run(steps, &x, &target, |m: &Gru, x| m.forward(x, None).0);
+        t.best_ms
+    };
+    let cpu_ms = (cpu() - c0) * 1e3 / steps as f64;
+    println!("{cell} 2 x 200: {ms:.1} ms per step (wall), {cpu_ms:.1} ms CPU time per step (all threads)");
 }

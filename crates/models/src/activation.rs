@@ -25,6 +25,7 @@ use burn::backend::flex::FlexTensor;
 use burn::backend::{Autodiff, Flex};
 use burn::tensor::{DType, Tensor, TensorData};
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Elements per rayon task in the pointwise kernels; below two tasks' worth they run serially.
 pub(crate) const CHUNK: usize = 8 * 1024;
@@ -170,7 +171,7 @@ impl Backward<Flex, 1> for TanhBackward {
 }
 
 fn fused<const D: usize>(x: Tensor<D>, kind: TanhKind) -> Tensor<D> {
-    if x.dtype() != DType::F32 {
+    if x.dtype() != DType::F32 || BURNS_TANH.load(Ordering::Relaxed) {
         return x.tanh();
     }
     if let Ok(p) = x.clone().try_into_primitive::<Flex>() {
@@ -188,6 +189,19 @@ fn fused<const D: usize>(x: Tensor<D>, kind: TanhKind) -> Tensor<D> {
         OpsKind::UnTracked(prep) => prep.finish(y),
     };
     Tensor::from_primitive::<Autodiff<Flex, NoCheckpointing>>(out)
+}
+
+/// Whether [`fused_tanh`] and [`fast_tanh`] hand over to Burn's own `x.tanh()` (see
+/// [`use_burns_tanh`]).
+static BURNS_TANH: AtomicBool = AtomicBool::new(false);
+
+/// Makes [`fused_tanh`] and [`fast_tanh`] (and so every tanh layer of the dense models) run
+/// Burn's own `x.tanh()` instead (`true`), or their fused operations again (`false`);
+/// process-wide. For the benchmark, to show what the project's tanh buys on the FM / IM (with
+/// [`fused_tanh`] the values are the same bit for bit either way).
+#[doc(hidden)]
+pub fn use_burns_tanh(on: bool) {
+    BURNS_TANH.store(on, Ordering::Relaxed);
 }
 
 /// `tanh(x)` with Burn's values bit for bit, as one fused forward and one fused backward pass,

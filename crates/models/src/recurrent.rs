@@ -17,10 +17,11 @@
 //!
 //! # How it runs
 //! On Burn's flex backend (plain, or under autodiff without gradient checkpointing) each layer is
-//! one custom autodiff operation on its input and parameters. The forward projects every step's
-//! input at once (`x W_ih^T`, one blocked product), then runs the steps: per step one product
-//! `h W_hh^T` accumulated onto that projection and one fused, vectorised pointwise pass, keeping
-//! the gate activations. The batch rows never interact, so the batch is split into one range per
+//! one custom autodiff operation on its input and parameters. The forward runs the steps: per
+//! step the input projection `x_t W_ih^T` and the recurrent product `h W_hh^T` (both weights
+//! packed once per call, accumulated into one buffer while it is hot in cache; measured faster
+//! than one product over all steps first) and one fused, vectorised pointwise pass, keeping the
+//! gate activations. The batch rows never interact, so the batch is split into one range per
 //! rayon thread and each range runs the whole sequence on its own thread. The backward is
 //! hand-written backpropagation through time (per step, per batch range, one product for the
 //! hidden state's gradient), then one product each over all steps for `dW_hh`, `dW_ih` and the
@@ -574,13 +575,6 @@ fn column_sums(v: &[f32], w: usize) -> Vec<f32> {
     s
 }
 
-/// The input projection of every step, time-major: `x_tm W_ih^T` (`[T B, G H]`, no bias).
-fn input_projection(x_tm: &[f32], w_ih: &[f32], rows: usize, d: Dims, g: usize) -> Vec<f32> {
-    let mut xp = scratch(rows * g);
-    gemm(View::rows(x_tm, rows, d.inputs), Rhs::View(View::transposed(w_ih, d.inputs, g)), &mut xp, false, true);
-    xp
-}
-
 /// A gradient, if asked for.
 type Grad = Option<Vec<f32>>;
 
@@ -722,7 +716,10 @@ fn lstm_forward(a: LayerArgs, d: Dims, save: bool) -> (Vec<f32>, Option<LstmSave
     let Dims { batch: nb, time: nt, inputs: nin, hidden: nh } = d;
     let (g, bh, rows) = (4 * nh, nb * nh, nt * nb);
     let x_tm = batch_to_time_major(a.x, nb, nt, nin);
-    let mut acts = input_projection(&x_tm, a.w_ih, rows, d, g);
+    // Each step's input projection is multiplied inside the recurrence, beside the recurrent
+    // product, while its rows are hot (measured faster than one product over all steps first).
+    let mut acts = scratch(rows * g);
+    let wi = Packed::new(View::transposed(a.w_ih, nin, g));
     let bias: Vec<f32> = a.b_ih.iter().zip(a.b_hh).map(|(x, y)| x + y).collect();
     let wt = Packed::new(View::transposed(a.w_hh, nh, g));
     let mut cells = scratch((nt + 1) * bh);
@@ -731,18 +728,20 @@ fn lstm_forward(a: LayerArgs, d: Dims, save: bool) -> (Vec<f32>, Option<LstmSave
     cells[..bh].copy_from_slice(a.c0);
     hiddens[..bh].copy_from_slice(a.h0);
     let ch = chunks(nb);
-    let parts: Vec<_> = split(&mut acts, nb, g, &ch)
-        .into_iter()
+    let parts: Vec<_> = ch
+        .iter()
+        .copied()
+        .zip(split(&mut acts, nb, g, &ch))
         .zip(split(&mut cells, nb, nh, &ch))
         .zip(split(&mut hiddens, nb, nh, &ch).into_iter().zip(split(&mut tanh_cells, nb, nh, &ch)))
         .collect();
-    each_chunk(parts, |((mut gs, mut cs), (mut hs, mut tcs))| {
+    each_chunk(parts, |((((b0, nr), mut gs), mut cs), (mut hs, mut tcs))| {
         for t in 0..nt {
             let (hp, hn) = hs.split_at_mut(t + 1);
             let (cp, cn) = cs.split_at_mut(t + 1);
             let (h_prev, h_new, c_prev, c_new) = (&*hp[t], &mut *hn[0], &*cp[t], &mut *cn[0]);
-            let nr = h_prev.len() / nh;
             let (gt, tc) = (&mut *gs[t], &mut *tcs[t]);
+            gemm(View::rows(&x_tm[(t * nb + b0) * nin..], nr, nin), Rhs::Packed(&wi), gt, false, false);
             gemm(View::rows(h_prev, nr, nh), Rhs::Packed(&wt), gt, true, false);
             with_simd(|| {
                 for b in 0..nr {
@@ -899,23 +898,28 @@ fn gru_forward(a: LayerArgs, d: Dims, save: bool) -> (Vec<f32>, Option<GruSaved>
     let Dims { batch: nb, time: nt, inputs: nin, hidden: nh } = d;
     let (g, bh, rows) = (3 * nh, nb * nh, nt * nb);
     let x_tm = batch_to_time_major(a.x, nb, nt, nin);
-    let mut acts = input_projection(&x_tm, a.w_ih, rows, d, g);
+    // Each step's input projection is multiplied inside the recurrence, beside the recurrent
+    // product, while its rows are hot (measured faster than one product over all steps first).
+    let mut acts = scratch(rows * g);
+    let wi = Packed::new(View::transposed(a.w_ih, nin, g));
     let wt = Packed::new(View::transposed(a.w_hh, nh, g));
     let mut hn = scratch(nt * bh);
     let mut hiddens = scratch((nt + 1) * bh);
     hiddens[..bh].copy_from_slice(a.h0);
     let ch = chunks(nb);
-    let parts: Vec<_> = split(&mut acts, nb, g, &ch)
-        .into_iter()
+    let parts: Vec<_> = ch
+        .iter()
+        .copied()
+        .zip(split(&mut acts, nb, g, &ch))
         .zip(split(&mut hiddens, nb, nh, &ch).into_iter().zip(split(&mut hn, nb, nh, &ch)))
         .collect();
-    each_chunk(parts, |(mut gs, (mut hs, mut hns))| {
-        let nr = hs[0].len() / nh;
+    each_chunk(parts, |(((b0, nr), mut gs), (mut hs, mut hns))| {
         let mut hp = scratch(nr * g);
         for t in 0..nt {
             let (before, after) = hs.split_at_mut(t + 1);
             let (h_prev, h_new) = (&*before[t], &mut *after[0]);
             let (gt, hn_t) = (&mut *gs[t], &mut *hns[t]);
+            gemm(View::rows(&x_tm[(t * nb + b0) * nin..], nr, nin), Rhs::Packed(&wi), gt, false, false);
             gemm(View::rows(h_prev, nr, nh), Rhs::Packed(&wt), &mut hp, false, false);
             with_simd(|| {
                 for b in 0..nr {

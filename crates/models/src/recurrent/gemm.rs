@@ -23,8 +23,10 @@ pub(crate) const NR: usize = 32;
 pub(crate) const MR: usize = 8;
 /// Depth of one block of the inner dimension (a panel's block, 32 KB, stays in L1).
 const KC: usize = 256;
-/// Rows per L2 block of the left-hand side (and per parallel task).
-const MC: usize = 192;
+/// Rows per L2 block of the left-hand side (and per parallel task; measured on the one-shot
+/// products of a 2 x 200 step: 64 rows beat 192).
+const MC: usize = 64;
+
 /// Multiply-adds above which row blocks are split over threads.
 const PARALLEL_MACS: usize = 1 << 22;
 
@@ -335,8 +337,8 @@ mod avx512 {
                 for i in 0..k {
                     let b0 = _mm512_loadu_ps(b.add(i * 32));
                     let ai = a.add(i * cs);
-                    for q in 0..R {
-                        c0[q] = _mm512_fmadd_ps(_mm512_set1_ps(*ai.add(q * rs)), b0, c0[q]);
+                    for (q, c) in c0.iter_mut().enumerate() {
+                        *c = _mm512_fmadd_ps(_mm512_set1_ps(*ai.add(q * rs)), b0, *c);
                     }
                 }
             } else {
@@ -454,12 +456,20 @@ mod tests {
     fn throughput() {
         let data = |n: usize| (0..n).map(|i| ((i * 7 % 13) as f32 - 6.0) / 7.0).collect::<Vec<f32>>();
         let time = |name: &str, m: usize, k: usize, n: usize, reps: usize, f: &mut dyn FnMut()| {
+            // On-CPU time of this thread (the machine is shared), best of 5 batches.
+            let cpu = || {
+                let s = std::fs::read_to_string("/proc/thread-self/schedstat").unwrap_or_default();
+                s.split_whitespace().next().and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0) * 1e-9
+            };
             f();
-            let t = std::time::Instant::now();
-            for _ in 0..reps {
-                f();
+            let mut s = f64::INFINITY;
+            for _ in 0..5 {
+                let t = cpu();
+                for _ in 0..reps {
+                    f();
+                }
+                s = s.min((cpu() - t) / reps as f64);
             }
-            let s = t.elapsed().as_secs_f64() / reps as f64;
             println!(
                 "{name:<40} {m} x {k} x {n}: {:.3} ms, {:.1} GFLOP/s",
                 s * 1e3,
@@ -483,8 +493,8 @@ mod tests {
         time("per step bwd (packed, 32 rows)", 32, 800, 200, 200, &mut || {
             gemm(View::rows(&a, 32, 800), Rhs::Packed(&wb), &mut c, false, false)
         });
-        for parallel in [false, true] {
-            println!("parallel {parallel}");
+        {
+            let parallel = false;
             time("input projection", 2560, 200, 800, 10, &mut || {
                 gemm(View::rows(&a, 2560, 200), Rhs::View(View::transposed(&b, 200, 800)), &mut c, false, parallel)
             });
