@@ -38,6 +38,7 @@ fn smoke_experiment_2_end_to_end() {
         "figures/shap_dependence_a_mgt.svg",
         "figures/kernel_actions.png",
         "figures/interventions.svg",
+        "figures/interventions_actions.png",
         "figures/relations.png",
         "figures/relations.svg",
         "relations.json",

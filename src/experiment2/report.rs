@@ -498,6 +498,7 @@ pub(super) fn write(run: &RunDir, config: &Exp2Config, data: &Transitions, resul
         "mean |change|",
     )?;
 
+    heat(&figures, "interventions_actions", &sim, "simulator: actions a(t) on s(t+1)", "mean |change|")?;
     relation_graph(&figures, &deep, &sim)?;
     write_atomic(&run.join("relations.json"), relations_json(e, iv)?)?;
     let (reduction, reduction_table) = reduction_rows(results, data)?;
@@ -592,6 +593,7 @@ pub(super) fn write(run: &RunDir, config: &Exp2Config, data: &Transitions, resul
         .paragraph(&format!("The {} explained states were restored in the simulator (by replaying their episodes from the seed); each action was set to its value in a training transition drawn at random, as interventional SHAP replaces a feature by background values (a joint target shifted by the difference, the magnet switch replaced) and the cube recoloured as the control, and one step re-simulated. The interventional map is the mean |change| of s(t+1). {} of {} restored states reproduced the recorded s(t+1) bit for bit.", iv.steps, iv.exact_restores, iv.steps))
         .rows(&sim_rows)
         .figure("interventional map", "figures/interventions.png")
+        .figure("interventional map, actions only (own colour scale)", "figures/interventions_actions.png")
         .paragraph("Relations on which DeepSHAP and the simulator disagree (largest first); a SHAP-only relation is a correlation through the data (the policy's actions depend on the state), a simulator-only one a relation the model did not learn or the data rarely show:")
         .notes(&notes)
         .paragraph("`relations.json` holds every edge input -> output with its DeepSHAP, KernelSHAP and interventional strength, share and verdict (the rule is stated in the file); the graph draws the action -> state edges that DeepSHAP or the simulator finds.")
@@ -599,7 +601,7 @@ pub(super) fn write(run: &RunDir, config: &Exp2Config, data: &Transitions, resul
     let r = &results.reduction;
     let dropped: Vec<String> = r.dropped.iter().map(|(c, why)| format!("`{c}` ({why})")).collect();
     md.section("State reduction")
-        .paragraph(&format!("Dropped: {}. *both*: SHAP and the simulator call it unrelated by the threshold rule (an action that moves nothing; a state feature no action moves and that informs no other output); *simulator*: one of the thesis's unrelated features (colour, theta_6, a_6) that the simulator calls unrelated while SHAP does not. FM and IM were retrained on the reduced layout (`models/reduced_layout.json`; checkpoints `models/jobs/fm_reduced-fold<i>.ckpt`, `im-reduced_monolithic_adamw-fold<i>.ckpt`) with the same folds and settings ({:.0} s for the stage). A head that lost columns averages over fewer columns.", dropped.join(", "), r.wall_s))
+        .paragraph(&format!("Dropped: {}. *both*: SHAP and the simulator call it unrelated by the threshold rule (an action that moves nothing; a state feature no action moves and that informs no other output); *simulator*: one of the thesis's unrelated features (colour, theta_6, a_6) that the simulator calls unrelated while SHAP does not. FM and IM were retrained on the reduced layout (`models/reduced_layout.json`; checkpoints `models/jobs/fm_reduced-fold<i>.ckpt`, `im-reduced_monolithic_adamw-fold<i>.ckpt`) with the same folds and settings ({:.0} s for the stage). A head that lost columns averages over fewer columns. Training times are wall times of models trained at different moments of the run, folds side by side; on a machine shared with other jobs they compare only roughly.", dropped.join(", "), r.wall_s))
         .paragraph(&reduction_table);
     write_atomic(&run.join("report.md"), md.finish())
 }

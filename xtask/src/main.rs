@@ -53,12 +53,15 @@ enum Task {
     },
 }
 
-/// Benchmark name -> the package that holds it (each as `benches/<name>.rs`, harness = false).
-const BENCHES: &[(&str, &str)] = &[
-    ("sim", "causarm-sim"),
-    ("datagen", "causarm-datagen"),
-    ("train", "causarm-models"),
-    ("explain", "causarm-explain"),
+/// Benchmark name -> the packages and bench targets it runs (each as `benches/<target>.rs` of its
+/// package, harness = false; the root package `causarm` is the workspace root).
+const BENCHES: &[(&str, &str, &str)] = &[
+    ("sim", "causarm-sim", "sim"),
+    ("datagen", "causarm-datagen", "datagen"),
+    ("train", "causarm-models", "train"),
+    ("explain", "causarm-explain", "explain"),
+    // Knowledge extraction on experiment 2's trained FM (root crate: it needs Burn and MuJoCo).
+    ("explain", "causarm", "explain_fm"),
 ];
 
 fn main() {
@@ -101,21 +104,29 @@ fn run() -> Result<()> {
         Task::Experiment3 { args } => experiment(&root, 3, args),
         Task::Bench { which } => {
             mujoco::ensure_installed(&root)?;
-            let names: Vec<&str> = if which.is_empty() {
-                BENCHES.iter().map(|(n, _)| *n).collect()
+            let mut names: Vec<&str> = if which.is_empty() {
+                BENCHES.iter().map(|(n, _, _)| *n).collect()
             } else {
                 which.iter().map(String::as_str).collect()
             };
+            names.dedup();
             for name in names {
-                let Some((_, package)) = BENCHES.iter().find(|(n, _)| *n == name) else {
-                    let known: Vec<_> = BENCHES.iter().map(|(n, _)| *n).collect();
+                let targets: Vec<_> = BENCHES.iter().filter(|(n, _, _)| *n == name).collect();
+                if targets.is_empty() {
+                    let mut known: Vec<_> = BENCHES.iter().map(|(n, _, _)| *n).collect();
+                    known.dedup();
                     bail!("unknown benchmark `{name}`; known: {}", known.join(", "));
-                };
-                let package_dir = root.join("crates").join(package.trim_start_matches("causarm-"));
-                if !package_dir.join("benches").join(format!("{name}.rs")).exists() {
-                    bail!("benchmark `{name}` is not built yet (no {}/benches/{name}.rs)", package_dir.display());
                 }
-                cargo(&root, ["bench", "-p", package, "--bench", name].map(String::from))?;
+                for (_, package, bench) in targets {
+                    let package_dir = match package.strip_prefix("causarm-") {
+                        Some(dir) => root.join("crates").join(dir),
+                        None => root.clone(),
+                    };
+                    if !package_dir.join("benches").join(format!("{bench}.rs")).exists() {
+                        bail!("benchmark `{bench}` is not built yet (no {}/benches/{bench}.rs)", package_dir.display());
+                    }
+                    cargo(&root, ["bench", "-p", package, "--bench", bench].map(String::from))?;
+                }
             }
             Ok(())
         }
