@@ -401,10 +401,11 @@ impl Lstm {
             let fast = if fused { lstm_layer_fused(&seq, layer, &h0, &c0) } else { None };
             let (out, hn, cn) = match fast {
                 Some(ext) => {
-                    // `ext` is `[batch, time + 1, H]`: the outputs, then the final cell state.
-                    let out = ext.clone().narrow(1, 0, t);
-                    let hn = ext.clone().narrow(1, t - 1, 1).reshape([b, h]);
-                    let cn = ext.narrow(1, t, 1).reshape([b, h]);
+                    // `ext` is `[batch * time + batch, H]`: the outputs (batch-major), then the
+                    // final cell state; both parts contiguous, so the views below copy nothing.
+                    let out = ext.clone().narrow(0, 0, b * t).reshape([b, t, h]);
+                    let hn = out.clone().narrow(1, t - 1, 1).reshape([b, h]);
+                    let cn = ext.narrow(0, b * t, b);
                     (out, hn, cn)
                 }
                 None => lstm_steps(project(seq, layer, true), layer.weight_hh.val(), h0, c0),
@@ -444,6 +445,7 @@ impl Gru {
             let fast = if fused { gru_layer_fused(&seq, layer, &h0) } else { None };
             let (out, hn) = match fast {
                 Some(out) => {
+                    let out = out.reshape([b, t, h]);
                     let hn = out.clone().narrow(1, t - 1, 1).reshape([b, h]);
                     (out, hn)
                 }
@@ -710,7 +712,7 @@ struct LayerArgs<'a> {
     c0: &'a [f32],
 }
 
-/// One LSTM layer over time. Returns `[B, T + 1, H]` (the hidden states, then the final cell
+/// One LSTM layer over time. Returns `[B T + B, H]` (the hidden states, then the final cell
 /// state) and, if `save`, what the backward needs.
 fn lstm_forward(a: LayerArgs, d: Dims, save: bool) -> (Vec<f32>, Option<LstmSaved>) {
     let Dims { batch: nb, time: nt, inputs: nin, hidden: nh } = d;
@@ -760,12 +762,11 @@ fn lstm_forward(a: LayerArgs, d: Dims, save: bool) -> (Vec<f32>, Option<LstmSave
     let mut out = scratch(nb * (nt + 1) * nh);
     for b in 0..nb {
         for t in 0..nt {
-            let o = (b * (nt + 1) + t) * nh;
+            let o = (b * nt + t) * nh;
             out[o..o + nh].copy_from_slice(&hiddens[(t + 1) * bh + b * nh..(t + 1) * bh + (b + 1) * nh]);
         }
-        let o = (b * (nt + 1) + nt) * nh;
-        out[o..o + nh].copy_from_slice(&cells[nt * bh + b * nh..nt * bh + (b + 1) * nh]);
     }
+    out[nb * nt * nh..].copy_from_slice(&cells[nt * bh..]);
     // Built either way: dropped unsaved, it gives its buffers back.
     let saved = LstmSaved {
         common: SavedCommon { dims: d, x_tm, w_ih: a.w_ih.to_vec(), w_hh: a.w_hh.to_vec(), hiddens },
@@ -776,7 +777,7 @@ fn lstm_forward(a: LayerArgs, d: Dims, save: bool) -> (Vec<f32>, Option<LstmSave
     (out, save.then_some(saved))
 }
 
-/// The LSTM layer's gradients from the gradient of its `[B, T + 1, H]` output:
+/// The LSTM layer's gradients from the gradient of its `[B T + B, H]` output:
 /// `[dx, dw_ih, db (both biases), dw_hh, dh0, dc0]`, each only if `want`ed.
 fn lstm_backward(s: &LstmSaved, grad: &[f32], want: [bool; 6]) -> [Grad; 6] {
     let Dims { batch: nb, time: nt, hidden: nh, .. } = s.common.dims;
@@ -796,12 +797,12 @@ fn lstm_backward(s: &LstmSaved, grad: &[f32], want: [bool; 6]) -> [Grad; 6] {
         let mut dh = zeroed(nr * nh);
         let mut dc = scratch(nr * nh);
         for b in 0..nr {
-            let o = ((b0 + b) * (nt + 1) + nt) * nh;
+            let o = (nb * nt + b0 + b) * nh;
             dc[b * nh..(b + 1) * nh].copy_from_slice(&grad[o..o + nh]);
         }
         for t in (0..nt).rev() {
             for b in 0..nr {
-                let o = ((b0 + b) * (nt + 1) + t) * nh;
+                let o = ((b0 + b) * nt + t) * nh;
                 for (d, &gr) in dh[b * nh..(b + 1) * nh].iter_mut().zip(&grad[o..o + nh]) {
                     *d += gr;
                 }
@@ -1078,9 +1079,9 @@ impl Backward<Flex, 7> for LstmBackward {
     }
 }
 
-/// The fused LSTM layer (see the module notes): `[B, T + 1, H]` (the outputs, then the final
+/// The fused LSTM layer (see the module notes): `[B T + B, H]` (the outputs, then the final
 /// cell state), or `None` off flex.
-fn lstm_layer_fused(x: &Tensor<3>, layer: &RecurrentLayer, h0: &Tensor<2>, c0: &Tensor<2>) -> Option<Tensor<3>> {
+fn lstm_layer_fused(x: &Tensor<3>, layer: &RecurrentLayer, h0: &Tensor<2>, c0: &Tensor<2>) -> Option<Tensor<2>> {
     layer_fused(LstmBackward, x, layer, &[h0, c0], 1, lstm_forward)
 }
 
@@ -1102,7 +1103,8 @@ fn register<const N: usize>(
 type LayerForward<S> = fn(LayerArgs, Dims, bool) -> (Vec<f32>, Option<S>);
 
 /// One fused layer as the custom operation `op` (`N` operands: `x, w_ih, b_ih, b_hh, w_hh`,
-/// then the initial states): `forward` over the flat values; its output is `[B, T + extra, H]`.
+/// then the initial states): `forward` over the flat values; its output is
+/// `[B T + extra B, H]`.
 fn layer_fused<const N: usize, O, S>(
     op: O,
     x: &Tensor<3>,
@@ -1110,13 +1112,13 @@ fn layer_fused<const N: usize, O, S>(
     states: &[&Tensor<2>],
     extra: usize,
     forward: LayerForward<S>,
-) -> Option<Tensor<3>>
+) -> Option<Tensor<2>>
 where
     O: Backward<Flex, N, State = Arc<S>>,
     S: Send + Sync + std::fmt::Debug + 'static,
 {
     let d = layer_dims(x, layer);
-    let shape = vec![d.batch, d.time + extra, d.hidden];
+    let shape = vec![d.batch * (d.time + extra), d.hidden];
     let run = |v: &[FlexTensor], save: bool| {
         let v: Vec<_> = v.iter().map(flex_values).collect();
         let c0: &[f32] = v.get(6).map(|c| &c[..]).unwrap_or(&[]);
@@ -1160,7 +1162,7 @@ impl Backward<Flex, 6> for GruBackward {
     }
 }
 
-/// The fused GRU layer: `[B, T, H]`, or `None` off flex.
-fn gru_layer_fused(x: &Tensor<3>, layer: &RecurrentLayer, h0: &Tensor<2>) -> Option<Tensor<3>> {
+/// The fused GRU layer: `[B T, H]`, or `None` off flex.
+fn gru_layer_fused(x: &Tensor<3>, layer: &RecurrentLayer, h0: &Tensor<2>) -> Option<Tensor<2>> {
     layer_fused(GruBackward, x, layer, &[h0], 0, gru_forward)
 }

@@ -94,11 +94,16 @@ impl<'a> View<'a> {
 /// Packs rows `k0 .. k0 + kc` of `b` into panels `[panel][kc][NR]` (zero-padded) in `out`.
 fn pack(b: View, k0: usize, kc: usize, out: &mut Vec<f32>) {
     let panels = b.cols.div_ceil(NR);
-    out.clear();
+    // Every entry is written below (the padding with zeros), so stale values may stay for now.
     out.resize(panels * kc * NR, 0.0);
     for p in 0..panels {
         let cols = NR.min(b.cols - p * NR);
         let panel = &mut out[p * kc * NR..(p + 1) * kc * NR];
+        if cols < NR {
+            for i in 0..kc {
+                panel[i * NR + cols..(i + 1) * NR].fill(0.0);
+            }
+        }
         if b.cs == 1 {
             // Rows of `b` are contiguous: copy each row's run of the panel.
             for i in 0..kc {
