@@ -344,14 +344,7 @@ fn profile(cell: &str) {
     let hidden = 200;
     let (x, target) = sequences(&mut rng, hidden, &ad);
     let config = RecurrentConfig::new(INPUT, hidden, 2);
-    // The process's CPU time (user + system, all threads) from /proc, in seconds.
-    let cpu = || {
-        let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-        let after = stat.rsplit(')').next().unwrap_or("");
-        // Fields 14 and 15 (utime, stime, in 1/100 s) are the 12th and 13th after the name.
-        let f: Vec<f64> = after.split_whitespace().map(|v| v.parse().unwrap_or(0.0)).collect();
-        f.get(11).zip(f.get(12)).map(|(u, s)| (u + s) / 100.0).unwrap_or(0.0)
-    };
+    let cpu = cpu_seconds;
     let steps = 30;
     let c0 = cpu();
     let ms = if cell == "lstm" {
@@ -365,4 +358,54 @@ fn profile(cell: &str) {
     };
     let cpu_ms = (cpu() - c0) * 1e3 / steps as f64;
     println!("{cell} 2 x 200: {ms:.1} ms per step (wall), {cpu_ms:.1} ms CPU time per step (all threads)");
+    // The step in parts: the forward alone, forward + backward, the whole step (CPU time).
+    let (fwd, bwd) = if cell == "lstm" {
+        phases(
+            config.init_lstm(&mut rng, &ad).expect("a valid config"),
+            |m: &Lstm, x| m.forward(x, None).0,
+            &x,
+            &target,
+        )
+    } else {
+        phases(config.init_gru(&mut rng, &ad).expect("a valid config"), |m: &Gru, x| m.forward(x, None).0, &x, &target)
+    };
+    println!(
+        "  forward (incl. loss) {fwd:.1} ms, backward {:.1} ms, optimiser and the rest {:.1} ms (CPU time per step)",
+        bwd - fwd,
+        cpu_ms - bwd
+    );
+}
+
+/// The process's CPU time (user + system, all threads) from /proc, in seconds (0 elsewhere).
+fn cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let after = stat.rsplit(')').next().unwrap_or("");
+    // Fields 14 and 15 (utime, stime, in 1/100 s) are the 12th and 13th after the name.
+    let f: Vec<f64> = after.split_whitespace().map(|v| v.parse().unwrap_or(0.0)).collect();
+    f.get(11).zip(f.get(12)).map(|(u, s)| (u + s) / 100.0).unwrap_or(0.0)
+}
+
+/// CPU ms per step of the forward (with the loss) alone and of forward + backward.
+fn phases<M: Module>(
+    model: M,
+    forward: impl Fn(&M, Tensor<3>) -> Tensor<3>,
+    x: &Tensor<3>,
+    target: &Tensor<3>,
+) -> (f64, f64) {
+    let cpu = cpu_seconds;
+    let steps = 30;
+    let loss = |m: &M| {
+        let d = forward(m, x.clone()) - target.clone();
+        (d.clone() * d).mean()
+    };
+    let c0 = cpu();
+    for _ in 0..steps {
+        let _ = loss(&model).into_scalar::<f32>();
+    }
+    let c1 = cpu();
+    for _ in 0..steps {
+        let _ = GradientsParams::from_grads(loss(&model).backward(), &model);
+    }
+    let c2 = cpu();
+    ((c1 - c0) * 1e3 / steps as f64, (c2 - c1) * 1e3 / steps as f64)
 }
