@@ -5,8 +5,7 @@
 //! preset's), the thesis's FM, and the reference MLP `19 -> 256 -> 256 -> [8], [3]` at batch 256
 //! with Adam. Each figure is the best of three timed one-epoch trainings (32,768 transitions,
 //! including normalisation and initialisation) after a warm-up. The FM and IM at their default
-//! sizes are timed with the project's fused tanh and with Burn's own `x.tanh()` (the same values
-//! bit for bit) in interleaved rounds. `RAYON_NUM_THREADS` sets the thread count. Arguments
+//! sizes are timed with the project's tanh and with Burn's own `x.tanh()` in interleaved rounds. `RAYON_NUM_THREADS` sets the thread count. Arguments
 //! after `--`: `recurrent` (the recurrent stacks only), `fmim` (the FM / IM rows only),
 //! `profile lstm|gru` (our 2 x 200 stack alone, for a profiler).
 //!
@@ -61,8 +60,9 @@ fn measure(name: &str, reps: usize, mut epoch: impl FnMut() -> TrainReport) -> f
     best
 }
 
-/// Samples per second of one epoch with the project's fused tanh and with Burn's own
-/// `x.tanh()` (the same values bit for bit), interleaved: best of `reps` rounds after a warm-up.
+/// Samples per second of one epoch with the project's tanh (whichever of
+/// `activation::fused_tanh` / `fast_tanh` the dense layers use) and with Burn's own `x.tanh()`
+/// (`activation::use_burns_tanh`), interleaved: best of `reps` rounds after a warm-up.
 fn measure_tanh(name: &str, reps: usize, mut epoch: impl FnMut() -> TrainReport) {
     let mut best = [0.0f64; 2];
     for round in 0..=reps {
@@ -77,7 +77,7 @@ fn measure_tanh(name: &str, reps: usize, mut epoch: impl FnMut() -> TrainReport)
     }
     causarm_models::activation::use_burns_tanh(false);
     println!(
-        "{name:<58} {:>12.0} samples/s  (Burn's x.tanh(): {:.0}, fused tanh {:.2}x)",
+        "{name:<58} {:>12.0} samples/s  (with Burn's x.tanh(): {:.0}; our tanh buys {:.2}x)",
         best[0],
         best[1],
         best[0] / best[1]
