@@ -5,16 +5,17 @@
 //! preset's), the thesis's FM, and the reference MLP `19 -> 256 -> 256 -> [8], [3]` at batch 256
 //! with Adam. Each figure is the best of three timed one-epoch trainings (32,768 transitions,
 //! including normalisation and initialisation) after a warm-up. The FM and IM at their default
-//! sizes are timed with the project's tanh and with Burn's own `x.tanh()` in interleaved rounds. `RAYON_NUM_THREADS` sets the thread count. Arguments
-//! after `--`: `recurrent` (the recurrent stacks only), `fmim` (the FM / IM rows only),
-//! `profile lstm|gru` (our 2 x 200 stack alone, for a profiler).
+//! sizes are timed with the project's tanh and with Burn's own `x.tanh()` in interleaved rounds.
+//! `RAYON_NUM_THREADS` sets the thread count. Arguments after `--`: `recurrent` (the recurrent
+//! stacks only), `fmim` (the FM / IM rows only), `profile lstm|gru` (our 2 x 200 stack alone,
+//! for a profiler, with its CPU time split into forward, backward and the rest).
 //!
 //! Then (issue 11) the reference MLP in a plain Burn loop with each tanh of
 //! `causarm_models::activation` (Burn's, the sigmoid form, the fused exact one, the fused
 //! approximation), interleaved round by round; and the recurrent stacks of the trajectory model
 //! (LSTM 1 x 100, LSTM 2 x 200, GRU 2 x 200; sequence 40, batch 64, input 52; forward, backward
 //! and an Adam step) with this crate's fused layers beside Burn's own `nn::Lstm` / `nn::Gru`
-//! stacked, interleaved, best of three rounds, and their ratio. PyTorch is not part of the
+//! stacked, interleaved, best of five rounds, and their ratio. PyTorch is not part of the
 //! project; issue 11's note gives its figures on the same shapes.
 
 use burn::module::Module;

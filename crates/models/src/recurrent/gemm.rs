@@ -506,6 +506,15 @@ mod tests {
             time("dW (a^T b)", 200, 2560, 800, 10, &mut || {
                 gemm(View::transposed(&a, 200, 2560), Rhs::View(View::rows(&b, 2560, 800)), &mut c, false, parallel)
             });
+            time("dW other way (a^T b)", 800, 2560, 200, 10, &mut || {
+                gemm(View::transposed(&a, 800, 2560), Rhs::View(View::rows(&b, 2560, 200)), &mut c, false, parallel)
+            });
+            time("dW_ih layer 0 (a^T b)", 52, 2560, 800, 10, &mut || {
+                gemm(View::transposed(&a, 52, 2560), Rhs::View(View::rows(&b, 2560, 800)), &mut c, false, parallel)
+            });
+            time("dW_ih layer 0 other way", 800, 2560, 52, 10, &mut || {
+                gemm(View::transposed(&a, 800, 2560), Rhs::View(View::rows(&b, 2560, 52)), &mut c, false, parallel)
+            });
             time("dX", 2560, 800, 200, 10, &mut || {
                 gemm(View::rows(&a, 2560, 800), Rhs::View(View::rows(&b, 800, 200)), &mut c, false, parallel)
             });
