@@ -347,17 +347,22 @@ fn profile(cell: &str) {
     let config = RecurrentConfig::new(INPUT, hidden, 2);
     let cpu = cpu_seconds;
     let steps = 30;
-    let c0 = cpu();
-    let ms = if cell == "lstm" {
+    // A warm-up step, then `steps` steps timed (wall and CPU time).
+    let (ms, cpu_ms) = if cell == "lstm" {
         let mut t = StepTimer::new(config.init_lstm(&mut rng, &ad).expect("a valid config"));
+        t.run(1, &x, &target, |m: &Lstm, x| m.forward(x, None).0);
+        let c0 = cpu();
+        t.best_ms = f64::INFINITY;
         t.run(steps, &x, &target, |m: &Lstm, x| m.forward(x, None).0);
-        t.best_ms
+        (t.best_ms, (cpu() - c0) * 1e3 / steps as f64)
     } else {
         let mut t = StepTimer::new(config.init_gru(&mut rng, &ad).expect("a valid config"));
+        t.run(1, &x, &target, |m: &Gru, x| m.forward(x, None).0);
+        let c0 = cpu();
+        t.best_ms = f64::INFINITY;
         t.run(steps, &x, &target, |m: &Gru, x| m.forward(x, None).0);
-        t.best_ms
+        (t.best_ms, (cpu() - c0) * 1e3 / steps as f64)
     };
-    let cpu_ms = (cpu() - c0) * 1e3 / steps as f64;
     println!("{cell} 2 x 200: {ms:.1} ms per step (wall), {cpu_ms:.1} ms CPU time per step (all threads)");
     // The step in parts: the forward alone, forward + backward, the whole step (CPU time).
     let (fwd, bwd) = if cell == "lstm" {
@@ -399,6 +404,7 @@ fn phases<M: Module>(
         let d = forward(m, x.clone()) - target.clone();
         (d.clone() * d).mean()
     };
+    let _ = GradientsParams::from_grads(loss(&model).backward(), &model);
     let c0 = cpu();
     for _ in 0..steps {
         let _ = loss(&model).into_scalar::<f32>();
