@@ -760,12 +760,7 @@ fn lstm_forward(a: LayerArgs, d: Dims, save: bool) -> (Vec<f32>, Option<LstmSave
         }
     });
     let mut out = scratch(nb * (nt + 1) * nh);
-    for b in 0..nb {
-        for t in 0..nt {
-            let o = (b * nt + t) * nh;
-            out[o..o + nh].copy_from_slice(&hiddens[(t + 1) * bh + b * nh..(t + 1) * bh + (b + 1) * nh]);
-        }
-    }
+    batch_major(&hiddens, nb, nt, nh, &mut out);
     out[nb * nt * nh..].copy_from_slice(&cells[nt * bh..]);
     // Built either way: dropped unsaved, it gives its buffers back.
     let saved = LstmSaved {
@@ -775,6 +770,18 @@ fn lstm_forward(a: LayerArgs, d: Dims, save: bool) -> (Vec<f32>, Option<LstmSave
         tanh_cells,
     };
     (out, save.then_some(saved))
+}
+
+/// Copies the time-major hidden states `hiddens` (`[T + 1][B][H]`, step 0 the initial state) into
+/// the first `B T H` values of `out`, batch-major (`[B][T][H]`, steps 1..=T).
+fn batch_major(hiddens: &[f32], nb: usize, nt: usize, nh: usize, out: &mut [f32]) {
+    let bh = nb * nh;
+    for b in 0..nb {
+        for t in 0..nt {
+            let o = (b * nt + t) * nh;
+            out[o..o + nh].copy_from_slice(&hiddens[(t + 1) * bh + b * nh..(t + 1) * bh + (b + 1) * nh]);
+        }
+    }
 }
 
 /// The LSTM layer's gradients from the gradient of its `[B T + B, H]` output:
@@ -938,12 +945,7 @@ fn gru_forward(a: LayerArgs, d: Dims, save: bool) -> (Vec<f32>, Option<GruSaved>
         }
     });
     let mut out = scratch(nb * nt * nh);
-    for b in 0..nb {
-        for t in 0..nt {
-            let o = (b * nt + t) * nh;
-            out[o..o + nh].copy_from_slice(&hiddens[(t + 1) * bh + b * nh..(t + 1) * bh + (b + 1) * nh]);
-        }
-    }
+    batch_major(&hiddens, nb, nt, nh, &mut out);
     let saved = GruSaved {
         common: SavedCommon { dims: d, x_tm, w_ih: a.w_ih.to_vec(), w_hh: a.w_hh.to_vec(), hiddens },
         acts,
