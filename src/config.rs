@@ -9,35 +9,34 @@
 use crate::Preset;
 use crate::experiment1::Exp1Models;
 use crate::experiment2::Exp2Models;
-use anyhow::{Context, Result, bail};
+use crate::experiment3::Exp3Models;
+use anyhow::{Context, Result, bail, ensure};
 use causarm_datagen::{MagnetPlay, MotorBabbling, PickAndPlace, Routine, RunConfig};
+use causarm_models::{FmConfig, ImConfig, TrainConfig};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 /// What an experiment's models section must do: validate itself, naming the field at fault.
 pub trait ModelsConfig: Serialize + DeserializeOwned + Clone + PartialEq + std::fmt::Debug + Default {
-    /// Whether the experiment has no model stages yet (its config then has no `[models]` table).
-    const DATAGEN_ONLY: bool = false;
-
     /// Checks the settings a config file may get wrong; errors name the field (`models.folds`).
     fn validate(&self) -> Result<()>;
 }
 
-/// The models of an experiment whose model stages are not built yet: data generation only.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct DatagenOnly {}
-
-impl ModelsConfig for DatagenOnly {
-    const DATAGEN_ONLY: bool = true;
-
-    fn validate(&self) -> Result<()> {
-        Ok(())
-    }
-}
-
-fn datagen_only<M: ModelsConfig>(_: &M) -> bool {
-    M::DATAGEN_ONLY
+/// Checks the FM and IM settings experiments 2 and 3 share: folds (2 to 5 of a 5-fold split),
+/// architectures and trainings, each error naming its field under `models.`.
+pub fn validate_fm_im(
+    folds: usize,
+    fm: &FmConfig,
+    fm_train: &TrainConfig,
+    im: &ImConfig,
+    im_train: &TrainConfig,
+) -> Result<()> {
+    ensure!((2..=5).contains(&folds), "models.folds must be 2 to 5 (folds of a 5-fold split), is {folds}");
+    fm.validate().context("in models.fm")?;
+    im.validate().context("in models.im")?;
+    fm_train.validate().context("in models.fm_train")?;
+    im_train.validate().context("in models.im_train")?;
+    Ok(())
 }
 
 /// The settings of one experiment's run: those every experiment has, its routine `R` and its
@@ -59,7 +58,7 @@ pub struct Config<R, M> {
     /// The routine that explores.
     pub routine: R,
     /// The model stages' settings.
-    #[serde(default, skip_serializing_if = "datagen_only")]
+    #[serde(default)]
     pub models: M,
 }
 
@@ -67,8 +66,8 @@ pub struct Config<R, M> {
 pub type Exp1Config = Config<MotorBabbling, Exp1Models>;
 /// Experiment 2: simple intuitive physics (KUKA iiwa, magnet, one cube).
 pub type Exp2Config = Config<MagnetPlay, Exp2Models>;
-/// Experiment 3: planning (KUKA iiwa, magnet, two cubes); data generation so far.
-pub type Exp3Config = Config<PickAndPlace, DatagenOnly>;
+/// Experiment 3: planning (KUKA iiwa, magnet, two cubes).
+pub type Exp3Config = Config<PickAndPlace, Exp3Models>;
 
 /// The full config of a run, saved as `config.toml` in its directory.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -115,9 +114,9 @@ impl ExperimentConfig {
                 experiment: 3,
                 preset,
                 seed,
-                datagen: run(size(preset, 4, 1000, 12_000), 500),
+                datagen: run(size(preset, 10, 1000, 12_000), 500),
                 routine: PickAndPlace::default(),
-                models: DatagenOnly {},
+                models: Exp3Models::for_preset(preset),
             }),
             other => bail!("there is no experiment {other}; the thesis has experiments 1, 2 and 3"),
         })
@@ -194,15 +193,6 @@ impl ExperimentConfig {
             ExperimentConfig::One(c) => &c.routine,
             ExperimentConfig::Two(c) => &c.routine,
             ExperimentConfig::Three(c) => &c.routine,
-        }
-    }
-
-    /// Whether the experiment has model stages (experiment 3 has data generation only so far).
-    pub fn has_models(&self) -> bool {
-        match self {
-            ExperimentConfig::One(_) => !<Exp1Models as ModelsConfig>::DATAGEN_ONLY,
-            ExperimentConfig::Two(_) => !<Exp2Models as ModelsConfig>::DATAGEN_ONLY,
-            ExperimentConfig::Three(_) => !DatagenOnly::DATAGEN_ONLY,
         }
     }
 

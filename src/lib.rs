@@ -12,13 +12,14 @@
 //!   results that are refused (never silently redone) when unusable, progress [`pipeline::Task`]s.
 //! * [`report`]: rows beside the thesis's figures, `metrics.json`, markdown built from data.
 //! * [`experiment1`]: experiment 1's models config, stages, report and analysis; [`experiment2`]
-//!   the same for experiment 2; experiment 3 gets a folder of the same shape.
+//!   and [`experiment3`] the same for experiments 2 and 3.
 //! * [`shap`]: the exported FM explained by DeepSHAP and KernelSHAP (its linear part exactly).
 //! * [`intervention`]: recorded states restored in the simulator, intervened on, re-simulated.
 
 pub mod config;
 pub mod experiment1;
 pub mod experiment2;
+pub mod experiment3;
 pub mod intervention;
 pub mod pipeline;
 pub mod report;
@@ -51,6 +52,15 @@ impl Preset {
             Preset::Smoke => "smoke",
             Preset::Quick => "quick",
             Preset::Thesis => "thesis",
+        }
+    }
+
+    /// The value of this preset among one per preset (a size, an epoch count).
+    pub fn pick<T>(self, smoke: T, quick: T, thesis: T) -> T {
+        match self {
+            Preset::Smoke => smoke,
+            Preset::Quick => quick,
+            Preset::Thesis => thesis,
         }
     }
 }
@@ -123,9 +133,7 @@ pub fn run(plan: &ExperimentPlan, progress: Progress) -> Result<Summary> {
     match &plan.config {
         ExperimentConfig::One(c) => experiment1::run_models(&dir, c, progress)?,
         ExperimentConfig::Two(c) => experiment2::run_models(&dir, c, progress)?,
-        ExperimentConfig::Three(_) => {
-            tracing::warn!("experiment {}: only data generation is built so far", plan.config.number())
-        }
+        ExperimentConfig::Three(c) => experiment3::run_models(&dir, c, progress)?,
     }
     Ok(summary)
 }

@@ -341,6 +341,35 @@ pub fn im_fold_jobs(cx: &StageContext, variants: &[ImVariant]) -> Result<Vec<(In
     })
 }
 
+/// One inverse model's cross-validation (`models/im_cv.json` in experiments 2 and 3).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ImResults {
+    /// Test metrics and training reports per fold.
+    pub cv: CvReport,
+    /// Wall time of the stage (s).
+    pub wall_s: f64,
+}
+
+/// One inverse model over the folds ([`im_fold_jobs`]), each fold's model evaluated on its held-out
+/// split; every head in `heads` must be among its outputs (a layout without one is another
+/// experiment's).
+pub fn im_cv(cx: &StageContext, variant: ImVariant, heads: &[&str]) -> Result<ImResults> {
+    let t = Instant::now();
+    let trained = im_fold_jobs(cx, &[variant])?;
+    let mut metrics = Vec::new();
+    let mut reports = Vec::new();
+    for (fold, (im, report)) in cx.folds.iter().zip(trained) {
+        let (_, te) = fold_data(cx.data, fold)?;
+        metrics.push(im.evaluate(&te)?);
+        reports.push(report);
+    }
+    let cv = CvReport::new(metrics, reports);
+    for head in heads {
+        cv.group(head).with_context(|| format!("the IM has no `{head}` head"))?;
+    }
+    Ok(ImResults { cv, wall_s: t.elapsed().as_secs_f64() })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -3,6 +3,8 @@
 
 use anyhow::{Context, Result};
 use causarm_dataset::Transitions;
+use causarm_layout::Layout;
+use causarm_layout::groups::{JOINTS, MAGNET};
 use causarm_models::CvReport;
 use serde::Serialize;
 
@@ -190,6 +192,28 @@ impl Markdown {
     }
 }
 
+/// What every report says first about its run: the facts `run`, `config` (the preset, and whether
+/// it was edited) and `seed`, and the same for `metrics.json`'s `run` object (with the experiment,
+/// the episodes generated and the CPU threads), for the experiment to extend.
+pub fn run_facts(
+    run: &crate::RunDir,
+    config: &crate::ExperimentConfig,
+) -> Result<(Vec<(&'static str, String)>, serde_json::Map<String, serde_json::Value>)> {
+    let edited = config.is_edited()?;
+    let (preset, seed) = (config.preset(), config.seed());
+    let facts = vec![
+        ("run", format!("`{}`", run.name())),
+        ("config", format!("the `{}` preset{}", preset.name(), if edited { ", edited" } else { "" })),
+        ("seed", seed.to_string()),
+    ];
+    let json = serde_json::json!({
+        "experiment": config.number(), "run": run.name(), "preset": preset, "preset_edited": edited, "seed": seed,
+        "episodes": config.datagen().episodes, "threads": causarm_models::cpu_threads(),
+    });
+    let serde_json::Value::Object(map) = json else { unreachable!("a JSON object") };
+    Ok((facts, map))
+}
+
 /// `metrics.json`: every row by key, with value, spread, thesis value and unit.
 pub fn metrics_json(rows: &[Row], extra: serde_json::Value) -> String {
     metrics_json_with_checks(rows, &[], extra)
@@ -227,6 +251,37 @@ pub fn over_folds(cv: &CvReport, group: &str) -> Result<(f64, f64)> {
     Ok((s.mean_mae, s.std_mae))
 }
 
+/// The unit suffix of an MAE key (`fm.<group>.mae<suffix>`, and the thesis's `fm_mae_<group><suffix>`).
+pub fn mae_suffix(unit: &str) -> &'static str {
+    match unit {
+        "m" => "_m",
+        "rad" => "_rad",
+        _ => "",
+    }
+}
+
+/// The FM's MAE per head and the monolithic IM's joint and magnet MAE over the folds, beside the
+/// thesis's figures under `thesis` (`experiment_2`: `fm_mae_<group><suffix>`, `im_mae_joints_rad`,
+/// `im_mae_magnet`). Keys `fm.<group>.mae<suffix>`, `im.joints.mae_rad`, `im.magnet.mae`.
+pub fn fm_im_rows(fm: &CvReport, im: &CvReport, layout: &Layout, thesis: &str) -> Result<Vec<Row>> {
+    let mut rows = Vec::new();
+    for (group, _) in layout.state_groups() {
+        let suffix = mae_suffix(&group.unit);
+        let (m, s) = over_folds(fm, &group.name)?;
+        let key = format!("fm.{}.mae{suffix}", group.name);
+        let thesis_key = format!("{thesis}.fm_mae_{}{suffix}", group.name);
+        rows.push(Row::new(&key, &format!("FM {} MAE", group.name), m, Some(s), Some(&thesis_key), &group.unit));
+    }
+    for (head, label, key, unit) in
+        [(JOINTS, "IM joint actions MAE", "joints.mae_rad", "rad"), (MAGNET, "IM magnet action MAE", "magnet.mae", "1")]
+    {
+        let (m, s) = over_folds(im, head)?;
+        let thesis_key = format!("{thesis}.im_mae_{}", key.replace(".mae", ""));
+        rows.push(Row::new(&format!("im.{key}"), label, m, Some(s), Some(&thesis_key), unit));
+    }
+    Ok(rows)
+}
+
 /// The trivial forward model s(t+1) = s(t), per state group (angles on wrapped differences), over
 /// every transition of `data`: the FM must beat it by far. Keys `baseline.no_change.<group>.mae`.
 pub fn no_change_rows(data: &Transitions) -> Vec<Row> {
@@ -250,6 +305,31 @@ pub fn no_change_rows(data: &Transitions) -> Vec<Row> {
         ));
     }
     rows
+}
+
+/// The trivial inverse model a(t) = 0, per action group, over every transition of `data`: the mean
+/// |a| an IM must beat. Keys `baseline.zero_action.<group>.mae`.
+pub fn zero_action_rows(data: &Transitions) -> Vec<Row> {
+    data.layout
+        .action
+        .iter()
+        .filter_map(|group| Some((group, data.layout.action_range(&group.name)?)))
+        .map(|(group, range)| {
+            let (mut sum, mut n) = (0.0, 0usize);
+            for r in 0..data.len() {
+                sum += data.actions.row(r)[range.clone()].iter().map(|a| f64::from(*a).abs()).sum::<f64>();
+                n += range.len();
+            }
+            Row::new(
+                &format!("baseline.zero_action.{}.mae", group.name),
+                &format!("baseline a(t) = 0: {}", group.name),
+                sum / n.max(1) as f64,
+                None,
+                None,
+                &group.unit,
+            )
+        })
+        .collect()
 }
 
 #[cfg(test)]

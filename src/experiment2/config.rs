@@ -1,8 +1,8 @@
 //! Experiment 2's model settings: the `[models]` table of its `config.toml`.
 
 use crate::Preset;
-use crate::config::ModelsConfig;
-use anyhow::{Context, Result, ensure};
+use crate::config::{ModelsConfig, validate_fm_im};
+use anyhow::{Result, ensure};
 use causarm_models::{FmConfig, ImConfig, TrainConfig};
 use serde::{Deserialize, Serialize};
 
@@ -90,15 +90,7 @@ impl Default for Exp2Models {
 
 impl ModelsConfig for Exp2Models {
     fn validate(&self) -> Result<()> {
-        ensure!(
-            (2..=5).contains(&self.folds),
-            "models.folds must be 2 to 5 (folds of a 5-fold split), is {}",
-            self.folds
-        );
-        self.fm.validate().context("in models.fm")?;
-        self.im.validate().context("in models.im")?;
-        self.fm_train.validate().context("in models.fm_train")?;
-        self.im_train.validate().context("in models.im_train")?;
+        validate_fm_im(self.folds, &self.fm, &self.fm_train, &self.im, &self.im_train)?;
         let e = &self.explain;
         ensure!(e.rows >= 2, "models.explain.rows must be at least 2, is {}", e.rows);
         ensure!(e.background_rows >= 1, "models.explain.background_rows must be at least 1");

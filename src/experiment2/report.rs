@@ -5,7 +5,9 @@
 use super::Exp2Config;
 use super::stages::{ExplainResults, InterventionResults, ReductionResults, Results};
 use crate::pipeline::{RunDir, write_atomic};
-use crate::report::{Check, Markdown, Row, metrics_json_with_checks, no_change_rows, over_folds};
+use crate::report::{
+    Check, Markdown, Row, fm_im_rows, mae_suffix, metrics_json_with_checks, no_change_rows, over_folds,
+};
 use anyhow::{Context, Result};
 use causarm_dataset::Transitions;
 use causarm_explain::{
@@ -203,47 +205,6 @@ fn disagreements(shap: &HeatMap, sim: &HeatMap) -> Vec<String> {
     }
     cells.sort_by(|a, b| b.0.total_cmp(&a.0));
     cells.into_iter().take(8).map(|c| c.1).collect()
-}
-
-/// The unit suffix of an MAE key (`fm.<group>.mae<suffix>`).
-fn mae_suffix(unit: &str) -> &'static str {
-    match unit {
-        "m" => "_m",
-        "rad" => "_rad",
-        _ => "",
-    }
-}
-
-/// Table 5.3 per head, and the IM.
-fn model_rows(results: &Results, data: &Transitions) -> Result<Vec<Row>> {
-    let mut rows = Vec::new();
-    for (group, _) in data.layout.state_groups() {
-        let suffix = mae_suffix(&group.unit);
-        let (m, s) = over_folds(&results.fm.cv, &group.name)?;
-        let thesis = format!("{THESIS}.fm_mae_{}{suffix}", group.name);
-        let key = format!("fm.{}.mae{suffix}", group.name);
-        rows.push(Row::new(&key, &format!("FM {} MAE", group.name), m, Some(s), Some(&thesis), &group.unit));
-    }
-    let im = &results.im.cv;
-    let (m, s) = over_folds(im, JOINTS)?;
-    rows.push(Row::new(
-        "im.joints.mae_rad",
-        "IM joint actions MAE",
-        m,
-        Some(s),
-        Some(&format!("{THESIS}.im_mae_joints_rad")),
-        "rad",
-    ));
-    let (m, s) = over_folds(im, MAGNET)?;
-    rows.push(Row::new(
-        "im.magnet.mae",
-        "IM magnet action MAE",
-        m,
-        Some(s),
-        Some(&format!("{THESIS}.im_mae_magnet")),
-        "1",
-    ));
-    Ok(rows)
 }
 
 fn explain_rows(e: &ExplainResults) -> Vec<Row> {
@@ -476,7 +437,7 @@ fn relation_graph(figures: &Path, deep: &HeatMap, sim: &HeatMap) -> Result<()> {
 pub(super) fn write(run: &RunDir, config: &Exp2Config, data: &Transitions, results: &Results) -> Result<()> {
     let (e, iv): (&ExplainResults, &InterventionResults) = (&results.explain, &results.interventions);
     let m = &config.models;
-    let mut rows = model_rows(results, data)?;
+    let mut rows = fm_im_rows(&results.fm.cv, &results.im.cv, &data.layout, THESIS)?;
     let baselines = no_change_rows(data);
     let xrows = explain_rows(e);
 

@@ -6,8 +6,8 @@
 use super::Exp2Config;
 use crate::intervention::{CapturedStep, capture_steps, draw_interventions, interventional_map, resimulate_all};
 use crate::pipeline::{
-    ExperimentContext, FmResults, ImVariant, StageContext, Task, cached_json, counter, fm_stage, fold_fm_path,
-    im_fold_jobs, load_model, write_atomic,
+    ExperimentContext, FmResults, ImResults, ImVariant, StageContext, Task, cached_json, counter, fm_stage,
+    fold_fm_path, im_cv, im_fold_jobs, load_model, write_atomic,
 };
 use crate::shap::{deep_shap, kernel_shap};
 use anyhow::{Context as _, Result, bail, ensure};
@@ -23,13 +23,6 @@ use std::time::Instant;
 
 /// The stages' inputs: those every experiment has, and experiment 2's config.
 pub(super) type Context<'a> = ExperimentContext<'a, Exp2Config>;
-
-/// The monolithic IM's cross-validation.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub(super) struct ImResults {
-    pub(super) cv: CvReport,
-    pub(super) wall_s: f64,
-}
 
 /// Knowledge extraction on fold 0's FM.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -126,22 +119,8 @@ const IM_NAME: &str = "monolithic_adamw";
 
 fn im_stage(cx: &Context) -> Result<ImResults> {
     let m = &cx.config.models;
-    let t = Instant::now();
     let variant = ImVariant { name: IM_NAME, kind: ImKind::Monolithic, config: &m.im, train: &m.im_train };
-    let trained = im_fold_jobs(cx, &[variant])?;
-    let mut metrics = Vec::new();
-    let mut reports = Vec::new();
-    for (fold, (im, report)) in cx.folds.iter().zip(trained) {
-        let (_, te) = fold_data(cx.data, fold)?;
-        metrics.push(im.evaluate(&te)?);
-        reports.push(report);
-    }
-    let cv = CvReport::new(metrics, reports);
-    // Both heads must be there (a layout without the magnet is another experiment's).
-    for head in [JOINTS, MAGNET] {
-        cv.group(head).with_context(|| format!("the IM has no `{head}` head"))?;
-    }
-    Ok(ImResults { cv, wall_s: t.elapsed().as_secs_f64() })
+    im_cv(cx, variant, &[JOINTS, MAGNET])
 }
 
 /// The model inputs `[s(t), a(t)]` of the transitions at `indices`, in `f64`.
