@@ -67,6 +67,13 @@ pub enum SimError {
         /// What differs: both values or lengths.
         reason: String,
     },
+    /// Rendering failed (feature `render`): no OpenGL context (the message names what to
+    /// install), a bad frame size or camera name, or an image that could not be encoded.
+    #[error("rendering: {reason}")]
+    Render {
+        /// What went wrong.
+        reason: String,
+    },
     /// The physics went unstable; the episode must be dropped.
     #[error("unstable simulation at t = {time_s:.4} s: {reason}")]
     Unstable {

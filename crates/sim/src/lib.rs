@@ -57,6 +57,8 @@ mod chain;
 mod config;
 mod error;
 mod ik;
+#[cfg(feature = "render")]
+pub mod render;
 pub mod rotation;
 mod scene;
 
