@@ -1,7 +1,7 @@
 //! Scene configuration: plain data, validated once when a [`Scene`](crate::Scene) is built.
 
-use crate::SimError;
 use crate::scene::place_cubes;
+use crate::{ServoConfig, SimError};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -118,6 +118,10 @@ pub struct SceneConfig {
     /// A body farther than this from the origin, or below z = -this/3, means the physics went
     /// wrong or a cube fell off the table: the episode ends.
     pub workspace_radius_m: f64,
+    /// Velocity-capped servos for the arm's joints, as the thesis's code had them (see
+    /// [`ServoConfig`]); `None` (the default) keeps the MJCF's position servos.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub servo: Option<ServoConfig>,
 }
 
 impl SceneConfig {
@@ -141,6 +145,7 @@ impl SceneConfig {
             substeps: 10,
             magnet_reach_m: 0.05,
             workspace_radius_m: 3.0,
+            servo: None,
         }
     }
 
@@ -205,6 +210,9 @@ impl SceneConfig {
             if let Some(v) = start.iter().find(|v| !v.is_finite()) {
                 return bad("start_joints", format!("{v} is not finite"));
             }
+        }
+        if let Some(servo) = &self.servo {
+            servo.validate()?;
         }
         // A placement that cannot succeed is a config error, found now rather than at a reset.
         place_cubes(self, &mut ChaCha8Rng::seed_from_u64(0))?;

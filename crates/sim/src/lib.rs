@@ -22,6 +22,10 @@
 //! [`rotation`]). The same seed and the same commands give bit-identical observations. This crate
 //! spawns no threads: build one scene per worker.
 //!
+//! By default the joints are the MJCF's position servos. A [`ServoConfig`] in the scene config
+//! drives the arm's joints as the thesis's code's PyBullet motors instead: a speed cap (2 rad/s
+//! there), so that a far target moves a joint by cap x step duration per step.
+//!
 //! The magnet (iiwa only) is one weld equality per cube, inactive in the MJCF. Switching it on
 //! attaches the nearest cube whose centre is within `magnet_reach_m` (0.05 m) of the magnet
 //! face, now or at the first substep one comes within reach; the weld is first given the cube's
@@ -61,11 +65,13 @@ mod ik;
 pub mod render;
 pub mod rotation;
 mod scene;
+mod servo;
 
 pub use chain::ArmChain;
 pub use config::{CUBE_MASS_KG, MAX_SUBSTEPS, Robot, SceneConfig, TABLE_X_M, TABLE_Y_M};
 pub use error::SimError;
 pub use ik::{IkOptions, IkSolution, IkTarget};
+pub use servo::{MAX_JOINT_SPEED_RAD_S, MAX_SERVO_TORQUE_NM, ServoConfig};
 pub use scene::{
     Command, CubeState, EQ_DATA_LEN, JointTarget, MagnetSwitch, Observation, Scene, SceneState, StepOutcome,
 };

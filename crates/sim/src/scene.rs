@@ -1,6 +1,7 @@
 //! The scene: a robot, a table and cubes in MuJoCo, with an explicit reset, step and observe.
 
 use crate::chain::ArmChain;
+use crate::servo::Servos;
 use crate::rotation::{euler_xyz_from_mat, euler_xyz_from_quat, mat_from_quat, mat_t_mul_vec, quat_conj, quat_mul};
 use crate::{Robot, SceneConfig, SimError};
 use causarm_layout::Layout;
@@ -166,6 +167,8 @@ pub struct Scene {
     ids: Ids,
     /// The closed-form kinematics of the arm, for the IK.
     chain: ArmChain,
+    /// The velocity-capped servos, when the config asks for them.
+    servos: Option<Servos>,
     colours: Vec<[f64; 3]>,
     magnet_on: bool,
     held: Option<usize>,
@@ -177,6 +180,9 @@ impl std::fmt::Debug for Scene {
         f.debug_struct("Scene").field("config", &self.config).field("time_s", &self.data.time()).finish_non_exhaustive()
     }
 }
+
+/// The arm's revolute joints, the first entries of `joints` (the Panda's gripper follows them).
+const ARM_JOINTS: usize = 7;
 
 const ENV_CONTYPE: &str = r#"contype="1" conaffinity="1""#;
 
@@ -211,9 +217,14 @@ impl Scene {
             model.opt_mut().timestep = config.timestep_s;
             Ok(Box::new(model))
         };
-        let data = MjData::new(load()?);
+        let mut model = load()?;
+        let ids = Ids::find(&config, &model)?;
+        let servos = match &config.servo {
+            Some(servo) => Some(Servos::install(servo, &mut model, &ids.actuators, &ids.qpos, &ids.dof, ARM_JOINTS)?),
+            None => None,
+        };
+        let data = MjData::new(model);
         let scratch = MjData::new(load()?);
-        let ids = Ids::find(&config, data.model())?;
         let chain = ArmChain::from_model(data.model(), ids.ef_site, &ids.qpos)?;
         let mut scene = Scene {
             colours: vec![[0.5; 3]; config.cubes],
@@ -222,6 +233,7 @@ impl Scene {
             scratch,
             ids,
             chain,
+            servos,
             magnet_on: false,
             held: None,
             warnings_at_reset: 0,
@@ -267,14 +279,7 @@ impl Scene {
                 qpos[a + 3..a + 7].copy_from_slice(&[(yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin()]);
             }
         }
-        {
-            let ctrl = self.data.ctrl_mut();
-            for (j, &q) in start.iter().enumerate() {
-                for &a in &ids.actuators[j] {
-                    ctrl[a] = q;
-                }
-            }
-        }
+        self.set_targets(&start);
         // SAFETY: only the colour of existing geoms changes; no size or address does.
         let rgba = unsafe { self.data.model_mut().geom_rgba_mut() };
         for (i, c) in self.colours.iter().enumerate() {
@@ -306,14 +311,7 @@ impl Scene {
             JointTarget::Absolute(v) => self.clip(v),
             JointTarget::Delta(d) => self.clip(&before.iter().zip(d).map(|(q, d)| q + d).collect::<Vec<_>>()),
         };
-        {
-            let ctrl = self.data.ctrl_mut();
-            for (j, &q) in target.iter().enumerate() {
-                for &a in &self.ids.actuators[j] {
-                    ctrl[a] = q;
-                }
-            }
-        }
+        self.set_targets(&target);
 
         let magnet_switch = if self.ids.magnet_body.is_some() { command.magnet } else { MagnetSwitch::Keep };
         match magnet_switch {
@@ -327,6 +325,9 @@ impl Scene {
         for _ in 0..self.config.substeps {
             if self.magnet_on && self.held.is_none() {
                 self.try_attach();
+            }
+            if let Some(servos) = &self.servos {
+                servos.set_controls(&mut self.data, &target);
             }
             self.data.step();
         }
@@ -420,6 +421,18 @@ impl Scene {
     /// Clips a `joints` vector to the joint limits.
     pub fn clip(&self, joints: &[f64]) -> Vec<f64> {
         joints.iter().zip(&self.ids.range).map(|(q, r)| q.clamp(r[0], r[1])).collect()
+    }
+
+    /// Gives each position servo its target; a velocity servo's control (a speed) starts at 0 and
+    /// is set before each substep.
+    fn set_targets(&mut self, target: &[f64]) {
+        let ctrl = self.data.ctrl_mut();
+        for (j, &q) in target.iter().enumerate() {
+            let servo = self.servos.as_ref().is_some_and(|s| s.drives(j));
+            for &a in &self.ids.actuators[j] {
+                ctrl[a] = if servo { 0.0 } else { q };
+            }
+        }
     }
 
     fn set_scratch(&mut self, joints: &[f64]) {

@@ -250,6 +250,7 @@ fn check_config(snapshot: &SceneConfig, scene: &SceneConfig) -> Result<(), SimEr
         substeps,
         magnet_reach_m,
         workspace_radius_m,
+        servo,
     } = snapshot;
     // Debug prints an f64 so that it reads back to the same bits: equal text is equal values.
     let pairs = [
@@ -265,6 +266,7 @@ fn check_config(snapshot: &SceneConfig, scene: &SceneConfig) -> Result<(), SimEr
         ("config.substeps", format!("{substeps:?}"), format!("{:?}", scene.substeps)),
         ("config.magnet_reach_m", format!("{magnet_reach_m:?}"), format!("{:?}", scene.magnet_reach_m)),
         ("config.workspace_radius_m", format!("{workspace_radius_m:?}"), format!("{:?}", scene.workspace_radius_m)),
+        ("config.servo", format!("{servo:?}"), format!("{:?}", scene.servo)),
     ];
     for (field, snap, this) in pairs {
         if snap != this {
