@@ -37,6 +37,8 @@ pub enum ModelKind {
     ForwardModel,
     /// A [`crate::InverseModel`] (its [`crate::ImKind`] is in the config).
     InverseModel,
+    /// A [`crate::TrajectoryModel`].
+    TrajectoryModel,
 }
 
 impl ModelKind {
@@ -45,6 +47,7 @@ impl ModelKind {
         match self {
             ModelKind::ForwardModel => "forward_model",
             ModelKind::InverseModel => "inverse_model",
+            ModelKind::TrajectoryModel => "trajectory_model",
         }
     }
 }
@@ -55,8 +58,7 @@ impl ModelKind {
 pub enum NetworkKind {
     /// A trunk of dense layers and dense heads (the forward and inverse models).
     Dense,
-    /// Stacked recurrent layers with time-distributed heads (the trajectory model, to come; no
-    /// model of this crate writes it yet).
+    /// Stacked recurrent layers with time-distributed heads (the trajectory model).
     Recurrent,
 }
 
@@ -219,10 +221,24 @@ fn canonical_safetensors(bytes: &[u8]) -> Result<Vec<u8>> {
 /// Writes `net` atomically to `path` as SafeTensors with PyTorch's names and `[out, in]` weights
 /// (burn-store's `BurnToPyTorchAdapter`), the header JSON under the metadata key `causarm.header`.
 pub(crate) fn export_safetensors(path: &Path, header: &Header, net: &impl Module) -> Result<()> {
+    export_safetensors_renamed(path, header, net, &[])
+}
+
+/// [`export_safetensors`] with tensor names rewritten by `renames` (`(regex, replacement)`, in
+/// order), e.g. Burn's `rnn.lstm.layers.0.weight_ih` to PyTorch's `rnn.weight_ih_l0`.
+pub(crate) fn export_safetensors_renamed(
+    path: &Path,
+    header: &Header,
+    net: &impl Module,
+    renames: &[(&str, &str)],
+) -> Result<()> {
     use burn::store::{BurnToPyTorchAdapter, ModuleSnapshot, SafetensorsStore};
     let json = serde_json::to_string(header).expect("a header always serialises");
     let mut store =
         SafetensorsStore::from_bytes(None).with_to_adapter(BurnToPyTorchAdapter).metadata("causarm.header", json);
+    for (from, to) in renames {
+        store = store.with_key_remapping(from, *to);
+    }
     net.save_into(&mut store).map_err(|e| ModelError::Weights(format!("safetensors: {e:?}")))?;
     let bytes = store.get_bytes().map_err(|e| ModelError::Weights(format!("safetensors: {e:?}")))?;
     let bytes = canonical_safetensors(&bytes)?;

@@ -194,6 +194,12 @@ impl TrainConfig {
         TrainConfig { epochs: 4000, ..Self::thesis_im_monolithic() }
     }
 
+    /// The thesis's trajectory-model training (Section 5.3 and its code): Adam 1e-3, batch 256,
+    /// 1,000 epochs, constant rate.
+    pub fn thesis_tm() -> Self {
+        TrainConfig { epochs: 1000, batch_size: 256, ..Self::thesis_fm() }
+    }
+
     /// Checks every field.
     pub fn validate(&self) -> Result<()> {
         if self.epochs == 0 {
@@ -308,6 +314,103 @@ impl ImConfig {
     }
 }
 
+/// The recurrent cell of a trajectory model's decoder.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RecurrentCell {
+    /// Long short-term memory (PyTorch's `nn.LSTM`).
+    Lstm,
+    /// Gated recurrent unit (PyTorch's `nn.GRU`).
+    Gru,
+}
+
+impl RecurrentCell {
+    /// The cell as Table 5.5 names it (`LSTM`, `GRU`).
+    pub fn name(self) -> &'static str {
+        match self {
+            RecurrentCell::Lstm => "LSTM",
+            RecurrentCell::Gru => "GRU",
+        }
+    }
+}
+
+/// The trajectory model's architecture (Fig. 4.5, as the thesis's code built it): `[s(0), s(T)]`
+/// repeated at each of `steps` time steps -> `layers` stacked recurrent layers of `units` ->
+/// a time-distributed dense layer of `units` (tanh) -> one head per state group (hidden layers of
+/// `head` widths, tanh, then linear).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TmConfig {
+    /// LSTM or GRU.
+    pub cell: RecurrentCell,
+    /// Stacked recurrent layers (`n_r`).
+    pub layers: usize,
+    /// Units of each recurrent layer and of the time-distributed dense layer (`d_r`).
+    pub units: usize,
+    /// Hidden widths of each head (the thesis: one layer of 20).
+    pub head: Vec<usize>,
+    /// Length `L` every state trajectory `s(1..T)` is edge-padded to (the thesis: 40).
+    pub steps: usize,
+    /// Predict each step's change from the start, `s(t) - s(0)` (angles wrapped), and add `s(0)`
+    /// back, instead of `s(t)` itself.
+    pub predict_delta: bool,
+    /// Smallest standard deviation used to normalise a column.
+    pub std_floor: f64,
+}
+
+impl Default for TmConfig {
+    /// Table 5.5's variant #2 (LSTM, one layer of 200: the thesis's lowest overall loss), heads of
+    /// 20, `L = 40`, predicting the change from `s(0)`.
+    fn default() -> Self {
+        TmConfig {
+            cell: RecurrentCell::Lstm,
+            layers: 1,
+            units: 200,
+            head: vec![20],
+            steps: 40,
+            predict_delta: true,
+            std_floor: causarm_dataset::DEFAULT_STD_FLOOR,
+        }
+    }
+}
+
+impl TmConfig {
+    /// Table 5.5's variant `#number` (1-8: LSTM then GRU; within each, `n_r` 1, 1, 2, 2 and
+    /// `d_r` 100, 200, 100, 200), otherwise the defaults; `None` for another number.
+    pub fn variant(number: usize) -> Option<Self> {
+        if !(1..=8).contains(&number) {
+            return None;
+        }
+        let i = number - 1;
+        Some(TmConfig {
+            cell: if i < 4 { RecurrentCell::Lstm } else { RecurrentCell::Gru },
+            layers: 1 + (i % 4) / 2,
+            units: if i.is_multiple_of(2) { 100 } else { 200 },
+            ..Self::default()
+        })
+    }
+
+    /// The eight variants of Table 5.5, numbered 1-8.
+    pub fn variants() -> Vec<(usize, TmConfig)> {
+        (1..=8).filter_map(|n| Some((n, Self::variant(n)?))).collect()
+    }
+
+    /// Checks every field.
+    pub fn validate(&self) -> Result<()> {
+        if self.layers == 0 {
+            return Err(invalid("tm.layers", "must be at least 1"));
+        }
+        if self.units == 0 {
+            return Err(invalid("tm.units", "must be at least 1"));
+        }
+        if self.steps == 0 {
+            return Err(invalid("tm.steps", "must be at least 1"));
+        }
+        check_widths("tm.head", &self.head)?;
+        check_floor("tm.std_floor", self.std_floor)
+    }
+}
+
 fn check_widths(field: &str, widths: &[usize]) -> Result<()> {
     if let Some(i) = widths.iter().position(|&w| w == 0) {
         return Err(invalid(&format!("{field}[{i}]"), "a layer needs at least one unit"));
@@ -342,6 +445,23 @@ mod tests {
         FmConfig::thesis().validate().unwrap();
         let bad = FmConfig { trunk: vec![3, 0], ..FmConfig::default() };
         assert!(bad.validate().unwrap_err().to_string().contains("fm.trunk[1]"));
+    }
+
+    #[test]
+    fn tm_variants_are_table_5_5() {
+        let v = TmConfig::variants();
+        let rows: Vec<(usize, &str, usize, usize)> =
+            v.iter().map(|(n, c)| (*n, c.cell.name(), c.layers, c.units)).collect();
+        assert_eq!(rows[1], (2, "LSTM", 1, 200));
+        assert_eq!(rows[3], (4, "LSTM", 2, 200));
+        assert_eq!(rows[4], (5, "GRU", 1, 100));
+        assert_eq!(rows[7], (8, "GRU", 2, 200));
+        assert!(TmConfig::variant(0).is_none() && TmConfig::variant(9).is_none());
+        for (_, c) in &v {
+            c.validate().unwrap();
+        }
+        let bad = TmConfig { steps: 0, ..TmConfig::default() };
+        assert!(bad.validate().unwrap_err().to_string().contains("tm.steps"));
     }
 
     #[test]

@@ -7,6 +7,7 @@ use crate::error::{ModelError, Result};
 use crate::metrics::Metrics;
 use crate::model::{Model, ModelSpec, check_matrix, hcat};
 use crate::regressor::{DenseSpec, Regressor, RegressorSpec};
+use crate::tm::FrozenRegressor;
 use crate::trainer::TrainReport;
 use burn::tensor::Device;
 use causarm_dataset::{Matrix, Transitions};
@@ -89,6 +90,13 @@ impl Model<FmConfig> {
             return Err(ModelError::Shape { what: "actions (values)".into(), expected: n * ad, got: actions.len() });
         }
         Ok(self.reg.predict(&hcat(states, sd, actions, ad)))
+    }
+
+    /// The model as a differentiable function of `[batch, state]` and `[batch, action]` tensors on
+    /// `device` (its weights frozen): `s(t+1)` in physical units, as [`ForwardModel::predict`]
+    /// computes it (for L_TM^(II)).
+    pub(crate) fn frozen(&self, device: &Device) -> FrozenRegressor {
+        FrozenRegressor::new(&self.reg, None, device)
     }
 
     /// Predicts on `data` and returns the errors per head against `data.next_states`.

@@ -13,6 +13,7 @@ use crate::error::{ModelError, Result};
 use crate::metrics::Metrics;
 use crate::model::{Model, ModelSpec, check_layout, check_matrix};
 use crate::regressor::{DenseSpec, Regressor, RegressorSpec};
+use crate::tm::FrozenRegressor;
 use crate::trainer::TrainReport;
 use burn::tensor::Device;
 use causarm_dataset::{Matrix, Transitions};
@@ -192,6 +193,13 @@ impl Model<ImSpec> {
         }
         let x = Self::assemble(self.kind(), &self.layout, states.as_slice(), next_states.as_slice())?;
         Ok(Matrix::new(states.rows(), self.reg.outputs(), self.reg.predict(&x))?)
+    }
+
+    /// The model as a differentiable function of `[batch, state]` tensors `s(t)` and `s(t+1)` on
+    /// `device` (its weights frozen), reading the columns of `s(t+1)` that [`InverseModel::predict`]
+    /// reads (for L_TM^(II)).
+    pub(crate) fn frozen(&self, device: &Device) -> Result<FrozenRegressor> {
+        Ok(FrozenRegressor::new(&self.reg, Some(next_columns(self.kind(), &self.layout)?), device))
     }
 
     /// The base IM's actions with `theta(t+1)` taken from `theta` instead of `next_states`.

@@ -14,6 +14,12 @@
 //! * [`InverseModel`] of an [`ImKind`]: monolithic `[s(t), s'(t+1)] -> a(t)`, base
 //!   `[s(t), s(t+1)] -> a(t)`, pre-network `[s(t), s'(t+1)] -> theta(t+1)`; [`ImAssembly`] chains the
 //!   last two, and [`ThetaSource`] gives the thesis's baselines (`theta(t+1) = 0`, sampled).
+//! * [`TrajectoryModel`]: `[s(0), s(T)] -> s(1..L)` (Eq. 4.7), the thesis's decoder (the inputs
+//!   repeated at every step, a fused LSTM or GRU stack of [`TmConfig`], a time-distributed dense
+//!   layer and one head per state group) on [`TrajectorySet`]s (episodes edge-padded to `L`, see
+//!   [`edge_pad`]); trained on L_TM^(I) (Eq. 4.11, [`TrajectoryModel::train`]) or on the
+//!   FM/IM-aided L_TM^(II) (Alg. 4.2, Eq. 4.12, [`TrajectoryModel::train_aided`]); errors per head
+//!   over padded and true steps ([`TmMetrics`]); checkpoints of network kind `recurrent`.
 //! * [`TrainConfig`] (Adam/AdamW, learning rate, weight decay, epochs, batch, schedule, seed),
 //!   [`FmConfig`], [`ImConfig`]: plain serde structs. Training is seeded: the same seed gives the same
 //!   weights, whatever the number of threads. A `&dyn Fn(epoch, loss)` reports progress.
@@ -132,11 +138,14 @@ mod model;
 mod net;
 mod recurrent;
 mod regressor;
+mod tm;
 mod trainer;
 
 pub use backend::{BackendKind, Device, cpu_threads, default_device};
 pub use checkpoint::{CHECKPOINT_FORMAT, ModelKind, NetworkKind};
-pub use config::{Activation, FmConfig, ImConfig, LrSchedule, OptimizerConfig, OptimizerKind, TrainConfig};
+pub use config::{
+    Activation, FmConfig, ImConfig, LrSchedule, OptimizerConfig, OptimizerKind, RecurrentCell, TmConfig, TrainConfig,
+};
 pub use cv::{CvReport, FoldSplit, GroupSummary, cross_validate, fold_data, fold_seed, run_jobs};
 pub use error::{ModelError, Result};
 pub use export::{DenseChainExport, DenseLayerExport};
@@ -145,6 +154,7 @@ pub use im::{ImAssembly, ImKind, ImSpec, InverseModel, ThetaSource};
 pub use mental::{MentalSimHead, MentalSimReport, mental_simulation};
 pub use metrics::{GroupError, Metrics};
 pub use model::{Model, ModelSpec};
+pub use tm::{TmMetrics, TrajectoryModel, TrajectorySet, edge_pad};
 pub use trainer::TrainReport;
 // Issue 11: fused recurrent layers.
 pub use recurrent::{Gru, Lstm, LstmState, NamedTensor, RecurrentConfig, RecurrentLayer, write_safetensors};

@@ -117,7 +117,6 @@ impl Samples {
     }
 
     /// `n x steps x width` values, sample-major then time-major: `n` sequences `[steps, width]`.
-    #[cfg_attr(not(test), allow(dead_code))]
     pub(crate) fn sequences(values: Vec<f32>, steps: usize, width: usize) -> Self {
         Self::of_shape(values, vec![steps, width])
     }
@@ -183,6 +182,13 @@ pub(crate) trait Objective: Module {
     type Batch;
     /// The batch's loss, to be minimised.
     fn loss(&self, batch: Self::Batch) -> Tensor<1>;
+
+    /// The batch's loss in epoch `epoch` (0-based): [`Objective::loss`] unless the objective
+    /// changes over training (the trajectory model's L_TM^(II) follows one epoch of L_TM^(I)).
+    fn loss_at(&self, batch: Self::Batch, epoch: usize) -> Tensor<1> {
+        let _ = epoch;
+        self.loss(batch)
+    }
 }
 
 /// Normalised inputs and one block of normalised targets per head, rank `D` per batch (2: rows,
@@ -313,7 +319,7 @@ impl<'a> Trainer<'a> {
             order.shuffle(&mut self.rng);
             let mut acc: Option<Tensor<1>> = None;
             for rows in order.chunks(batch) {
-                let loss = model.loss(data.batch(rows, &self.device));
+                let loss = model.loss_at(data.batch(rows, &self.device), epoch);
                 let weighted = loss.clone().detach().mul_scalar(rows.len() as f32);
                 acc = Some(match acc {
                     None => weighted,

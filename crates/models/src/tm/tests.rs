@@ -1,0 +1,1 @@
+//! Unit tests of the trajectory model's internals.
