@@ -59,6 +59,7 @@ const BENCHES: &[(&str, &str, &str)] = &[
     ("sim", "causarm-sim", "sim"),
     ("datagen", "causarm-datagen", "datagen"),
     ("train", "causarm-models", "train"),
+    ("train", "causarm-models", "train_tm"),
     ("explain", "causarm-explain", "explain"),
     // Knowledge extraction on experiment 2's trained FM (root crate: it needs Burn and MuJoCo).
     ("explain", "causarm", "explain_fm"),

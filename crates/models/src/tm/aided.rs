@@ -44,7 +44,7 @@ pub(crate) fn wrap_periodic<const D: usize>(x: Tensor<D>, periodic: &Tensor<D>) 
 /// do not require gradients.
 #[derive(Debug, Clone)]
 pub(crate) struct FrozenRegressor {
-    net: Net,
+    pub(super) net: Net,
     second_columns: Option<Tensor<1, Int>>,
     in_mean: Tensor<2>,
     in_std: Tensor<2>,
