@@ -3,7 +3,9 @@
 use crate::Preset;
 use crate::config::ModelsConfig;
 use anyhow::{Context, Result};
+use causarm_datagen::{MotorBabbling, Routine};
 use causarm_models::{FmConfig, ImConfig, OptimizerConfig, TrainConfig};
+use causarm_sim::Robot;
 use serde::{Deserialize, Serialize};
 
 /// Experiment 1's model settings (part of the run's `config.toml`).
@@ -30,6 +32,55 @@ pub struct Exp1Models {
     pub mental_trajectories: u64,
     /// Steps of mental simulation (thesis: 10).
     pub mental_horizon: usize,
+    /// A second data variant run through the same stages and set beside the first in the report
+    /// (the `quick` preset's: the thesis's code's babbling); none when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub variant: Option<Box<DataVariant>>,
+}
+
+/// A second variant of experiment 1's data: another babbling routine, with the run's `[datagen]`
+/// settings (episodes, seed). Its data, models, figures, `metrics.json` and `report.md` go to
+/// `variants/<name>/` in the run directory, made by the same stages as the run's own; the run's
+/// report sets the two side by side.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DataVariant {
+    /// Its folder under `variants/` and its column in the report: letters, digits, `-`, `_`.
+    pub name: String,
+    /// What it is, in a few words, for the report.
+    pub description: String,
+    /// The routine that makes its data (the Panda's: the stages need experiment 1's layout).
+    pub routine: MotorBabbling,
+}
+
+impl DataVariant {
+    /// The thesis's code's babbling (uniform targets, servos capped at 2 rad/s) on the Panda, with
+    /// `steps_per_episode` steps per episode.
+    pub fn thesis_code(steps_per_episode: usize) -> Self {
+        DataVariant {
+            name: "capped".into(),
+            description: "the thesis's code: uniform targets, servos capped at 2 rad/s".into(),
+            routine: MotorBabbling { steps_per_episode, ..MotorBabbling::thesis_code(Robot::Panda) },
+        }
+    }
+
+    fn validate(&self) -> Result<()> {
+        let name_ok = !self.name.is_empty()
+            && self.name.len() <= 64
+            && self.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+        anyhow::ensure!(
+            name_ok,
+            "models.variant.name must be 1 to 64 letters, digits, `-` or `_` (it names a folder), is {:?}",
+            self.name
+        );
+        self.routine.validate().context("in models.variant.routine")?;
+        anyhow::ensure!(
+            self.routine.scene.robot == Robot::Panda,
+            "models.variant.routine.scene.robot must be the panda (experiment 1's layout), is the {}",
+            self.routine.scene.robot
+        );
+        Ok(())
+    }
 }
 
 impl Exp1Models {
@@ -61,6 +112,8 @@ impl Exp1Models {
             folds: 5,
             mental_trajectories: epochs(20, 3000, 30_000) as u64,
             mental_horizon: 10,
+            // Quick sets the thesis's code's data beside the thesis's text's.
+            variant: (preset == Quick).then(|| Box::new(DataVariant::thesis_code(1000))),
         }
     }
 }
@@ -92,6 +145,47 @@ impl ModelsConfig for Exp1Models {
         ] {
             t.validate().with_context(|| format!("in models.{name}"))?;
         }
+        if let Some(v) = &self.variant {
+            v.validate()?;
+        }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ExperimentConfig;
+
+    #[test]
+    fn quick_sets_the_thesis_codes_data_beside_and_its_config_round_trips() {
+        let config = ExperimentConfig::new(1, Preset::Quick, 3).unwrap();
+        let ExperimentConfig::One(c) = &config else { panic!("experiment 1") };
+        let variant = c.models.variant.as_ref().expect("quick has a variant");
+        assert_eq!(variant.routine.scene.servo, Some(causarm_sim::ServoConfig::thesis_code()));
+        assert_eq!(variant.routine.steps_per_episode, c.routine.steps_per_episode);
+        let text = config.to_toml();
+        assert!(text.contains("[models.variant]"), "{text}");
+        assert_eq!(ExperimentConfig::from_toml(1, &text).unwrap(), config);
+        // Smoke has none, so its config is what it was.
+        let smoke = ExperimentConfig::new(1, Preset::Smoke, 0).unwrap().to_toml();
+        assert!(!smoke.contains("variant") && !smoke.contains("servo"), "{smoke}");
+    }
+
+    #[test]
+    fn a_bad_variant_is_refused_by_field() {
+        let mut models = Exp1Models::for_preset(Preset::Quick);
+        let variant = models.variant.as_mut().unwrap();
+        variant.name = "../elsewhere".into();
+        let e = format!("{:#}", models.validate().unwrap_err());
+        assert!(e.contains("models.variant.name"), "{e}");
+        let mut models = Exp1Models::for_preset(Preset::Quick);
+        models.variant.as_mut().unwrap().routine = MotorBabbling::thesis_code(Robot::Iiwa14);
+        let e = format!("{:#}", models.validate().unwrap_err());
+        assert!(e.contains("models.variant.routine.scene.robot"), "{e}");
+        let mut models = Exp1Models::for_preset(Preset::Quick);
+        models.variant.as_mut().unwrap().routine.steps_per_episode = 0;
+        let e = format!("{:#}", models.validate().unwrap_err());
+        assert!(e.contains("motor_babbling.steps_per_episode"), "{e}");
     }
 }

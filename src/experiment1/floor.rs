@@ -72,6 +72,103 @@ pub fn im_floor(data: &Transitions, max_samples: usize) -> Result<ImFloor> {
     Ok(ImFloor { samples: rows.len(), given_state, given_state_and_effector: total / rows.len() as f64 })
 }
 
+/// Beyond the floor, for data from velocity-capped servos: an estimator that knows the cap.
+///
+/// With the servos at their cap, nearly every joint step is +-cap, so a(t) is one of 2^7 sign
+/// patterns. This estimator weighs each pattern by how well it explains ef(t+1) (exact forward
+/// kinematics of `theta(t) + a`, clipped to the joint limits, against the recorded ef(t+1), with
+/// a Gaussian error of [`DECODING_SIGMA_M`]) and by the babbling's own prior on each joint's
+/// direction (a uniform target over `[lo, hi]` lies above `theta` with probability
+/// `(hi - theta) / (hi - lo)`), and gives each joint its more probable step. Its MAE on the data is
+/// an error that some inverse model *can* reach, where the linear-Gaussian [`ImFloor`] (which
+/// takes a(t) for Gaussian) is no bound.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SignDecoding {
+    /// Transitions it was computed on (every `stride`-th).
+    pub samples: usize,
+    /// The cap x step duration it decoded with (rad).
+    pub cap_rad: f64,
+    /// MAE of the decoded a(t) (rad), averaged over the eight action columns as the IM's is.
+    pub mae_rad: f64,
+    /// The share of joint steps whose sign it got right (arm joints).
+    pub signs_right: f64,
+}
+
+/// The effector error the sign decoding allows (m): the recorded ef(t+1) is f32, and a step that
+/// falls short of the cap (a joint at its limit or near its target) moves the effector less.
+pub const DECODING_SIGMA_M: f64 = 2e-3;
+
+/// Computes [`SignDecoding`] on up to `max_samples` evenly spaced transitions of experiment-1 data
+/// from babbling with uniform targets over `[lo, hi]` (per arm joint) and servos that move a joint
+/// by at most `cap_rad` per step.
+pub fn sign_decoding(
+    data: &Transitions,
+    cap_rad: f64,
+    bounds: &[[f64; 2]],
+    max_samples: usize,
+) -> Result<SignDecoding> {
+    const ARM: usize = 7;
+    let (_, joints) = data.layout.require_state(groups::JOINTS).context("the sign decoding")?;
+    let (_, ef) = data.layout.require_state(groups::EFFECTOR_POSITION).context("the sign decoding")?;
+    anyhow::ensure!(joints == (0..8) && bounds.len() >= ARM, "the sign decoding needs experiment 1's layout");
+    anyhow::ensure!(!data.is_empty(), "no transitions for the sign decoding");
+    let scene = causarm_sim::Scene::new(causarm_sim::SceneConfig::panda())?;
+    let limits = scene.joint_limits();
+    let chain = scene.chain();
+    let stride = data.len().div_ceil(max_samples).max(1);
+    let rows: Vec<usize> = (0..data.len()).step_by(stride).collect();
+    let (mut abs_error, mut right) = (0.0, 0usize);
+    let mut q = vec![0.0; 8];
+    for &r in &rows {
+        let theta: Vec<f64> = data.states.row(r)[..8].iter().map(|&v| f64::from(v)).collect();
+        let ef1: Vec<f64> = data.next_states.row(r)[ef.clone()].iter().map(|&v| f64::from(v)).collect();
+        let a: Vec<f64> = data.actions.row(r)[..ARM].iter().map(|&v| f64::from(v)).collect();
+        // Per joint: the log prior of stepping up and down, and the step each sign gives.
+        let prior: Vec<[f64; 2]> = (0..ARM)
+            .map(|j| {
+                let [lo, hi] = bounds[j];
+                let up = ((hi - theta[j]) / (hi - lo)).clamp(1e-6, 1.0 - 1e-6);
+                [up.ln(), (1.0 - up).ln()]
+            })
+            .collect();
+        let step = |j: usize, down: bool| {
+            let to = theta[j] + if down { -cap_rad } else { cap_rad };
+            to.clamp(limits[j][0], limits[j][1]) - theta[j]
+        };
+        // log posterior of each pattern (bit j set: joint j steps down), then each joint's
+        // probability of stepping down.
+        let mut logp = [0.0f64; 1 << ARM];
+        for (pattern, lp) in logp.iter_mut().enumerate() {
+            q.copy_from_slice(&theta);
+            let mut prior_sum = 0.0;
+            for j in 0..ARM {
+                let down = pattern >> j & 1 == 1;
+                q[j] += step(j, down);
+                prior_sum += prior[j][usize::from(down)];
+            }
+            let p = chain.position(&q);
+            let miss = (0..3).map(|i| (p[i] - ef1[i]).powi(2)).sum::<f64>();
+            *lp = prior_sum - miss / (2.0 * DECODING_SIGMA_M * DECODING_SIGMA_M);
+        }
+        let top = logp.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let weights: Vec<f64> = logp.iter().map(|l| (l - top).exp()).collect();
+        let total: f64 = weights.iter().sum();
+        for (j, &aj) in a.iter().enumerate() {
+            let down: f64 = weights.iter().enumerate().filter(|(p, _)| p >> j & 1 == 1).map(|(_, w)| w).sum();
+            let guess_down = down > 0.5 * total;
+            abs_error += (step(j, guess_down) - aj).abs();
+            right += usize::from(guess_down == (aj < 0.0));
+        }
+    }
+    let n = rows.len() as f64;
+    Ok(SignDecoding {
+        samples: rows.len(),
+        cap_rad,
+        mae_rad: abs_error / (8.0 * n),
+        signs_right: right as f64 / (ARM as f64 * n),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -122,6 +219,34 @@ mod tests {
         let ratio = floor.given_state_and_effector / floor.given_state;
         // Leverages h_ii sum to 3, so the mean of sqrt(1 - h_ii) lies in [4/7, sqrt(4/7)].
         assert!((0.55..0.78).contains(&ratio), "ratio {ratio}");
+    }
+
+    #[test]
+    fn capped_babbling_is_decoded_far_below_its_gaussian_floor() {
+        use causarm_datagen::{MotorBabbling, Routine, run_episode};
+        let routine = MotorBabbling { steps_per_episode: 400, ..MotorBabbling::thesis_code(causarm_sim::Robot::Panda) };
+        let mut scene = causarm_sim::Scene::new(routine.scene_config()).unwrap();
+        let ep = run_episode(&routine, &mut scene, 0, 1).unwrap().episode;
+        let n = 400;
+        let f32s = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<_>>();
+        let data = Transitions {
+            layout: routine.layout(),
+            states: Matrix::new(n, 11, f32s(&ep.states[..n * 11])).unwrap(),
+            next_states: Matrix::new(n, 11, f32s(&ep.states[11..])).unwrap(),
+            actions: Matrix::new(n, 8, f32s(&ep.actions)).unwrap(),
+            episode: vec![0; n],
+            step: (0..n as u32).collect(),
+        };
+        let cap = 2.0 * routine.scene.step_duration_s();
+        let bounds: Vec<[f64; 2]> = routine.min_rad.iter().zip(&routine.max_rad).map(|(&a, &b)| [a, b]).collect();
+        let decoded = sign_decoding(&data, cap, &bounds, n).unwrap();
+        let floor = im_floor(&data, n).unwrap();
+        assert_eq!(decoded.samples, n);
+        assert!(decoded.signs_right > 0.8, "{decoded:?}");
+        assert!(decoded.mae_rad < 0.5 * floor.given_state_and_effector, "{decoded:?} vs {floor:?}");
+        // Told the wrong cap, it decodes steps of the wrong size: the error grows.
+        let wrong = sign_decoding(&data, 2.0 * cap, &bounds, n).unwrap();
+        assert!(wrong.mae_rad > decoded.mae_rad + 0.5 * cap * 7.0 / 8.0 * 0.5, "{wrong:?} vs {decoded:?}");
     }
 
     #[test]

@@ -5,26 +5,61 @@
 //! * [`config`]: the `[models]` settings and their presets;
 //! * `stages`: the model stages, each cached under `models/`;
 //! * [`floor`]: how well any monolithic inverse model can do on these data (beyond the thesis);
-//! * `report`: `metrics.json`, `report.md`, figures.
+//! * `report`: `metrics.json`, `report.md`, figures; a second data variant side by side.
 
+mod compare;
 pub mod config;
 pub mod floor;
 mod report;
 mod stages;
 
-pub use config::Exp1Models;
+pub use config::{DataVariant, Exp1Models};
 pub use floor::{ImFloor, im_floor};
 
+use crate::ExperimentConfig;
 use crate::config::Exp1Config;
-use crate::pipeline::{Progress, RunDir, with_stage_context};
-use anyhow::Result;
+use crate::pipeline::{Progress, RunDir, Task, with_stage_context, write_atomic};
+use anyhow::{Context, Result};
 
 /// Runs the model stages of experiment 1 on the data already in the run's `data/`, and writes the
-/// report.
+/// report. With a [`DataVariant`] in the config, its data are made in `variants/<name>/` first and
+/// go through the same stages there; the run's report then sets both side by side.
 pub fn run_models(run: &RunDir, config: &Exp1Config, progress: Progress) -> Result<()> {
+    let beside = match &config.models.variant {
+        Some(variant) => Some(run_variant(run, config, variant, progress)?),
+        None => None,
+    };
+    run_data(run, config, progress, report::Part::Run(beside.as_ref())).map(drop)
+}
+
+/// The stages and the report of the data in `run`'s `data/`.
+fn run_data(run: &RunDir, config: &Exp1Config, progress: Progress, part: report::Part) -> Result<compare::Outcome> {
     with_stage_context(run, config.seed, config.models.folds, progress, |stage| {
         let cx = stages::Context { stage, config };
         let results = stages::run_stages(&cx)?;
-        report::write(run, config, cx.data, &results)
+        report::write(run, config, cx.data, &results, part)
     })
+}
+
+/// A data variant in its own run directory `variants/<name>/`: its config (the run's, with the
+/// variant's routine and no variant of its own), data, stages and report.
+fn run_variant(
+    run: &RunDir,
+    config: &Exp1Config,
+    variant: &DataVariant,
+    progress: Progress,
+) -> Result<compare::Beside> {
+    let dir = RunDir::new(run.join("variants").join(&variant.name));
+    let own = Exp1Config {
+        routine: variant.routine.clone(),
+        models: Exp1Models { variant: None, ..config.models.clone() },
+        ..config.clone()
+    };
+    std::fs::create_dir_all(dir.root()).with_context(|| format!("cannot create {}", dir.root().display()))?;
+    write_atomic(&dir.join("config.toml"), ExperimentConfig::One(own.clone()).to_toml())?;
+    let bar = progress(&Task::new(&format!("datagen {}", variant.name), own.datagen.episodes, "episodes"));
+    causarm_datagen::generate(&own.routine, &dir.data(), &own.datagen, &*bar)
+        .with_context(|| format!("data generation into {}", dir.data().display()))?;
+    let outcome = run_data(&dir, &own, progress, report::Part::Variant(variant))?;
+    Ok(compare::Beside { variant: variant.clone(), outcome })
 }

@@ -1,9 +1,12 @@
 //! Experiment 1's report: `metrics.json`, `report.md` and the mental-simulation figure.
 
-use super::Exp1Config;
+use super::compare::{
+    ActionSteps, Beside, Outcome, describe, distance_to_table_5_2, side_by_side, value, write_step_histograms,
+};
 use super::stages::{AssemblyColumn, Results};
+use super::{DataVariant, Exp1Config};
 use crate::pipeline::{RunDir, write_atomic};
-use crate::report::{Markdown, Row, metrics_json, no_change_rows, over_folds};
+use crate::report::{Markdown, Row, format_value, metrics_json, no_change_rows, over_folds};
 use anyhow::Result;
 use causarm_dataset::Transitions;
 use causarm_explain::{LinePanel, Series, write_line_panels};
@@ -106,6 +109,16 @@ fn model_rows(results: &Results) -> Result<Vec<Row>> {
         None,
         "rad",
     ));
+    if let Some(d) = &results.decoding {
+        rows.push(Row::new(
+            "im.floor.sign_decoding.mae_rad",
+            "beyond the floor: a(t) decoded as +-cap per joint from theta(t), ef(t+1) (note 4)",
+            d.mae_rad,
+            None,
+            None,
+            "rad",
+        ));
+    }
     Ok(rows)
 }
 
@@ -151,28 +164,79 @@ fn mental_figure(run: &RunDir, results: &Results) -> Result<()> {
     Ok(())
 }
 
-/// Writes `metrics.json`, `report.md` and the figures of experiment 1.
-pub(super) fn write(run: &RunDir, config: &Exp1Config, data: &Transitions, results: &Results) -> Result<()> {
+/// Which report is written: the run's own (with a second data variant beside it, if the config
+/// has one), or a variant's in `variants/<name>/`.
+#[derive(Debug, Clone, Copy)]
+pub(super) enum Part<'a> {
+    /// The run's own data, and the variant set beside them.
+    Run(Option<&'a Beside>),
+    /// A data variant of the run.
+    Variant(&'a DataVariant),
+}
+
+/// Writes `metrics.json`, `report.md` and the figures of experiment 1 (for the run, or one of its
+/// data variants), and returns what was found.
+pub(super) fn write(
+    run: &RunDir,
+    config: &Exp1Config,
+    data: &Transitions,
+    results: &Results,
+    part: Part,
+) -> Result<Outcome> {
     let m = &config.models;
     let mut rows = model_rows(results)?;
     rows.extend(no_change_rows(data));
     let mental = mental_rows(results);
     mental_figure(run, results)?;
+    let steps = ActionSteps::new(data, &config.routine);
+    let beside = match part {
+        Part::Run(beside) => beside,
+        Part::Variant(_) => None,
+    };
+    let own = Outcome {
+        description: describe(&config.routine),
+        rows: rows.iter().chain(&steps.rows()).chain(&mental).cloned().collect(),
+        steps,
+    };
+    let mut histograms = vec![(own.description.as_str(), &own.steps)];
+    histograms.extend(beside.map(|b| (b.outcome.description.as_str(), &b.outcome.steps)));
+    write_step_histograms(&run.figures()?, &histograms)?;
 
     let edited = crate::ExperimentConfig::One(config.clone()).is_edited()?;
-    let all: Vec<Row> = rows.iter().chain(&mental).cloned().collect();
-    let run_info = serde_json::json!({
+    // The step rows are the run's own metrics only beside a variant, so a run without one keeps
+    // its keys.
+    let mut all: Vec<Row> = match beside {
+        Some(_) => own.rows.clone(),
+        None => rows.iter().chain(&mental).cloned().collect(),
+    };
+    let mut run_info = serde_json::json!({
         "experiment": 1, "run": run.name(), "preset": config.preset, "preset_edited": edited, "seed": config.seed,
         "transitions": data.len(), "episodes": config.datagen.episodes,
         "fm_epochs": m.fm_train.epochs, "fm_wall_s": results.fm.wall_s, "im_wall_s": results.im.wall_s,
         "mental_windows": results.mental.windows, "threads": causarm_models::cpu_threads(),
     });
+    if let Some(b) = beside {
+        let name = &b.variant.name;
+        all.extend(b.outcome.rows.iter().map(|r| Row { key: format!("variant.{name}.{}", r.key), ..r.clone() }));
+        run_info["variant"] = serde_json::json!(name);
+        run_info["closer_to_table_5_2"] = serde_json::json!(closer(&own, b));
+    }
     write_atomic(&run.join("metrics.json"), metrics_json(&all, run_info))?;
 
-    let mut md = Markdown::new("Experiment 1: learning kinematics (Franka Panda, motor babbling)");
+    let title = match part {
+        Part::Variant(v) => format!("Experiment 1: learning kinematics (Franka Panda), data variant `{}`", v.name),
+        Part::Run(_) => "Experiment 1: learning kinematics (Franka Panda, motor babbling)".into(),
+    };
+    let config_fact = match part {
+        Part::Variant(v) => {
+            format!("the `{}` preset's data variant `{}`: {}", config.preset.name(), v.name, v.description)
+        }
+        Part::Run(_) => format!("the `{}` preset{}", config.preset.name(), if edited { ", edited" } else { "" }),
+    };
+    let mut md = Markdown::new(&title);
     md.facts(&[
         ("run", format!("`{}`", run.name())),
-        ("config", format!("the `{}` preset{}", config.preset.name(), if edited { ", edited" } else { "" })),
+        ("config", config_fact),
         ("seed", config.seed.to_string()),
         (
             "data",
@@ -197,12 +261,7 @@ pub(super) fn write(run: &RunDir, config: &Exp1Config, data: &Transitions, resul
                 m.im_adam_train.epochs, m.im_adamw_train.epochs, m.pre_train.epochs, results.im.wall_s
             ),
         ),
-        (
-            "joint targets",
-            "drawn from Table 5.1's ranges and clipped to the Panda's official limits, which are ~0.07 rad \
-             narrower at each end"
-                .into(),
-        ),
+        ("joint targets", targets_fact(config)),
     ]);
     md.section("Forward and inverse models (5-fold MAE, mean ± sd over folds)")
         .rows(&rows)
@@ -215,14 +274,88 @@ pub(super) fn write(run: &RunDir, config: &Exp1Config, data: &Transitions, resul
         ))
         .rows(&mental)
         .figure("mental simulation", "figures/mental_simulation.png");
-    write_atomic(&run.join("report.md"), md.finish())
+    md.section("Joint steps a(t)").paragraph(
+        "The distribution of |a_j(t)| over the seven arm joints, the share of joint steps per bin: the inverse \
+         model's target.",
+    );
+    md.rows(&own.steps.rows()).figure("joint-step histogram", "figures/action_steps.png");
+    if let Some(b) = beside {
+        both_variants(&mut md, &own, b);
+    }
+    write_atomic(&run.join("report.md"), md.finish())?;
+    Ok(own)
+}
+
+/// How the joint targets were drawn and sent.
+fn targets_fact(config: &Exp1Config) -> String {
+    let r = &config.routine;
+    let clip = "and clipped to the Panda's official limits, which are ~0.07 rad narrower at each end";
+    match (&r.scene.servo, r.distribution) {
+        (None, causarm_datagen::TargetDistribution::Normal) => format!("drawn from Table 5.1's ranges {clip}"),
+        (servo, _) => {
+            let servo = servo.as_ref().map_or("the MJCF's position servos".into(), |s| {
+                format!(
+                    "velocity-capped servos ({} rad/s, at most {} rad per step of {:.1} ms)",
+                    s.max_velocity_rad_s,
+                    format_value(s.max_velocity_rad_s * r.scene.step_duration_s()),
+                    1e3 * r.scene.step_duration_s()
+                )
+            });
+            format!("{}, sent to {servo}", describe(r))
+        }
+    }
+}
+
+/// The name of the variant whose Table 5.2 rows are closer to the thesis's.
+fn closer<'a>(own: &Outcome, beside: &'a Beside) -> &'a str {
+    if distance_to_table_5_2(&beside.outcome) < distance_to_table_5_2(own) { &beside.variant.name } else { "run" }
+}
+
+/// The section that sets the run's data and its variant side by side.
+fn both_variants(md: &mut Markdown, own: &Outcome, beside: &Beside) {
+    let (d_own, d_var) = (distance_to_table_5_2(own), distance_to_table_5_2(&beside.outcome));
+    let name = &beside.variant.name;
+    let closer = if d_var < d_own {
+        format!("the variant `{name}` ({})", beside.outcome.description)
+    } else {
+        format!("the run's own data ({})", own.description)
+    };
+    md.section(&format!("Both data variants side by side (variant `{name}` in `variants/{name}/`)"))
+        .paragraph(&format!(
+            "The same stages, models and seeds on two data sets of the same size: the run's own babbling and the \
+             variant `{name}` ({}). Its own report, data and models are in `variants/{name}/`.",
+            beside.variant.description
+        ))
+        .paragraph(&side_by_side(own, &beside.outcome))
+        .paragraph(&format!(
+            "Closer to the thesis's Table 5.2: {closer}. Mean |log10(ours / thesis)| over the AdamW monolithic IM, \
+             the pre-network, the assembly and the base IM given the true theta(t+1): {} for the run's own data, \
+             {} for `{name}`.",
+            format_value(d_own),
+            format_value(d_var)
+        ));
+    let key = "im.monolithic_adamw.mae_rad";
+    let floor_key = "im.floor.given_state_and_effector.mae_rad";
+    if let (Some(im), Some(floor)) = (value(&beside.outcome, key), value(&beside.outcome, floor_key))
+        && im < floor
+    {
+        md.paragraph(&format!(
+            "On `{name}`'s data the monolithic IM ({}) goes below the linear-Gaussian floor ({}), which is then no \
+             bound: with the servos at their cap nearly every step, each joint moves by +-cap, so a(t) is one of 2^7 \
+             sign patterns of known size, and the effector's change, about J a(t), tells them apart (see the \
+             variant's note 4 and its sign-decoding row). The floor models a(t) as Gaussian with the data's \
+             covariance, whose unknown part is spread over magnitudes that the capped data do not have.",
+            format_value(im),
+            format_value(floor)
+        ));
+    }
 }
 
 fn notes(config: &Exp1Config, results: &Results) -> Vec<String> {
     let floor = &results.floor;
     let residual =
         if config.models.im.residual { "`im.residual = true`" } else { "not so here: `im.residual = false`" };
-    vec![
+    let mut notes = vec![
         "Table 5.2 lists 9.594e-4 rad under \"Monolithic\" as \"Base, 100 epochs, Adam\", but the text says the \
          monolithic IM was trained with AdamW (0.0120) and that the pre-computation approach \"uses a base IM \
          trained first using Adam\". We read 9.594e-4 as that base IM, which is given the true theta(t+1), and \
@@ -244,5 +377,21 @@ fn notes(config: &Exp1Config, results: &Results) -> Vec<String> {
              function as the monolithic IM's a(t); with the same optimiser, epochs and seed as the AdamW row, its \
              errors are then the same. The assembly adds the base IM's error on top."
         ),
-    ]
+    ];
+    if let Some(d) = &results.decoding {
+        notes.push(format!(
+            "The servos are capped at {cap} rad per step and the targets uniform, so nearly every joint step is \
+             +-{cap}: a(t) is one of 2^7 sign patterns, not Gaussian, and the floor of note 2 is no bound. An \
+             estimator that knows this weighs each pattern by how well exact forward kinematics of theta(t) + a \
+             explains ef(t+1) and by the babbling's prior on each joint's direction, and takes each joint's more \
+             probable sign: on {samples} transitions it gets {right:.1}% of the signs right and an MAE of {mae} \
+             rad, an error some inverse model can reach. The joints it cannot tell apart move the effector little \
+             (the last one, about the effector's own axis, not at all).",
+            cap = format_value(d.cap_rad),
+            samples = d.samples,
+            right = 100.0 * d.signs_right,
+            mae = format_value(d.mae_rad),
+        ));
+    }
+    notes
 }

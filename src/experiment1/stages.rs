@@ -3,10 +3,11 @@
 //! `models/` and reused on a rerun ([`crate::pipeline`]); each training job is saved under
 //! `models/jobs/`, so an interrupted stage resumes job by job.
 
+use super::floor::{SignDecoding, sign_decoding};
 use super::{Exp1Config, ImFloor, im_floor};
 use crate::pipeline::{ExperimentContext, FmResults, ImVariant, Task, cached_json, fm_stage, im_fold_jobs};
 use anyhow::Result;
-use causarm_datagen::{MotorBabbling, RunConfig, generate};
+use causarm_datagen::{MotorBabbling, RunConfig, TargetDistribution, generate};
 use causarm_dataset::Dataset;
 use causarm_models::{
     CvReport, ForwardModel, ImAssembly, ImKind, InverseModel, MentalSimReport, Metrics, ThetaSource, TrainReport,
@@ -49,6 +50,8 @@ pub(super) struct Results {
     pub(super) im: ImResults,
     pub(super) mental: MentalSimReport,
     pub(super) floor: ImFloor,
+    /// The sign-pattern estimator's error, for data of uniform targets and capped servos.
+    pub(super) decoding: Option<SignDecoding>,
 }
 
 /// The stages' inputs: those every experiment has, and experiment 1's config.
@@ -61,7 +64,19 @@ pub(super) fn run_stages(cx: &Context) -> Result<Results> {
     let im = cached_json(&models.join("im_cv.json"), || im_stage(cx))?;
     let mental = cached_json(&models.join("mental_simulation.json"), || mental_stage(cx, &fm))?;
     let floor = cached_json(&models.join("im_floor.json"), || im_floor(cx.data, 20_000))?;
-    Ok(Results { fm: fm_cv, im, mental, floor })
+    let routine = &cx.config.routine;
+    let decoding = match &routine.scene.servo {
+        Some(servo) if routine.distribution == TargetDistribution::Uniform => {
+            let cap_rad = servo.max_velocity_rad_s * routine.scene.step_duration_s();
+            let bounds: Vec<[f64; 2]> =
+                routine.min_rad.iter().zip(&routine.max_rad).map(|(&lo, &hi)| [lo, hi]).collect();
+            Some(cached_json(&models.join("im_sign_decoding.json"), || {
+                sign_decoding(cx.data, cap_rad, &bounds, 20_000)
+            })?)
+        }
+        _ => None,
+    };
+    Ok(Results { fm: fm_cv, im, mental, floor, decoding })
 }
 
 /// The inverse models trained on every fold, in this order (the jobs' file names).
@@ -115,7 +130,8 @@ fn im_stage(cx: &Context) -> Result<ImResults> {
 /// Mental simulation on fresh babbling trajectories of `mental_horizon` steps.
 fn mental_stage(cx: &Context, fm: &ForwardModel) -> Result<MentalSimReport> {
     let m = &cx.config.models;
-    let routine = MotorBabbling { steps_per_episode: m.mental_horizon, ..MotorBabbling::default() };
+    // The run's own babbling, in short episodes (the same config as before for the default one).
+    let routine = MotorBabbling { steps_per_episode: m.mental_horizon, ..cx.config.routine.clone() };
     let run = RunConfig {
         episodes: m.mental_trajectories,
         episodes_per_shard: m.mental_trajectories.min(5000),

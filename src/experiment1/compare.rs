@@ -1,0 +1,169 @@
+//! Two variants of experiment 1's data side by side: the joint steps each babbling produces (a
+//! histogram and its figures), the table of both variants' rows, and which is closer to the
+//! thesis's Table 5.2.
+
+use super::DataVariant;
+use crate::report::{Row, format_value};
+use anyhow::Result;
+use causarm_datagen::{MotorBabbling, TargetDistribution};
+use causarm_dataset::Transitions;
+use causarm_explain::{LinePanel, Series, write_line_panels};
+use std::path::Path;
+
+/// The arm's joints: the first seven action columns (the Panda's eighth is the gripper, held).
+const ARM: usize = 7;
+
+/// Bins of the action-step histogram.
+const BINS: usize = 50;
+
+/// What one variant's report found, to be set beside another's.
+#[derive(Debug, Clone)]
+pub(super) struct Outcome {
+    /// What the data are, in a few words (the column's heading).
+    pub(super) description: String,
+    /// Every row of its report (models, floor, baselines, joint steps, mental simulation).
+    pub(super) rows: Vec<Row>,
+    /// Its joint steps.
+    pub(super) steps: ActionSteps,
+}
+
+/// A second data variant's outcome, for the run's report.
+#[derive(Debug, Clone)]
+pub(super) struct Beside {
+    /// The variant's config.
+    pub(super) variant: DataVariant,
+    /// What its stages found.
+    pub(super) outcome: Outcome,
+}
+
+/// The joint steps |a_j(t)| of the arm's seven joints in one variant's data.
+#[derive(Debug, Clone)]
+pub(super) struct ActionSteps {
+    /// |a_j(t)| of every transition and arm joint (rad).
+    abs_rad: Vec<f64>,
+    /// The most a capped servo moves a joint in one step (cap x step duration), if servos cap it.
+    cap_rad: Option<f64>,
+}
+
+impl ActionSteps {
+    /// The arm's joint steps in `data`, made by `routine`.
+    pub(super) fn new(data: &Transitions, routine: &MotorBabbling) -> Self {
+        let abs_rad =
+            (0..data.len()).flat_map(|r| data.actions.row(r)[..ARM].iter().map(|a| f64::from(a.abs()))).collect();
+        let cap_rad = routine.scene.servo.as_ref().map(|s| s.max_velocity_rad_s * routine.scene.step_duration_s());
+        ActionSteps { abs_rad, cap_rad }
+    }
+
+    /// Rows `actions.mean_abs_rad`, `actions.sd_abs_rad` and, with a cap, `actions.at_cap_share`
+    /// (the share of joint steps within 1% of the cap).
+    pub(super) fn rows(&self) -> Vec<Row> {
+        let (mean, sd) = causarm_layout::stats::mean_std(&self.abs_rad);
+        let mut rows =
+            vec![Row::new("actions.mean_abs_rad", "mean joint step |a_j(t)|, arm joints", mean, Some(sd), None, "rad")];
+        if let Some(cap) = self.cap_rad {
+            let at =
+                self.abs_rad.iter().filter(|&&a| a >= 0.99 * cap).count() as f64 / self.abs_rad.len().max(1) as f64;
+            rows.push(Row::new(
+                "actions.at_cap_share",
+                &format!("share of joint steps within 1% of the cap ({} rad)", format_value(cap)),
+                at,
+                None,
+                None,
+                "1",
+            ));
+        }
+        rows
+    }
+
+    /// The histogram of |a_j(t)| over `[0, top_rad]`: (bin centre, share of joint steps).
+    fn histogram(&self, top_rad: f64) -> Vec<(f64, f64, f64)> {
+        let width = top_rad / BINS as f64;
+        let mut counts = [0usize; BINS];
+        for &a in &self.abs_rad {
+            counts[((a / width) as usize).min(BINS - 1)] += 1;
+        }
+        let n = self.abs_rad.len().max(1) as f64;
+        counts.iter().enumerate().map(|(i, &c)| ((i as f64 + 0.5) * width, c as f64 / n, 0.0)).collect()
+    }
+
+    fn max(&self) -> f64 {
+        self.abs_rad.iter().copied().fold(0.0, f64::max)
+    }
+}
+
+/// What a babbling routine's data are, in a few words.
+pub(super) fn describe(routine: &MotorBabbling) -> String {
+    let targets = match routine.distribution {
+        TargetDistribution::Normal => "normal targets over Table 5.1",
+        TargetDistribution::Uniform => "uniform targets over the joint limits",
+    };
+    match &routine.scene.servo {
+        Some(s) => format!("{targets}, servos capped at {} rad/s", s.max_velocity_rad_s),
+        None => format!("{targets}, position servos"),
+    }
+}
+
+/// Writes `action_steps.{png,svg}` into `figures`: one panel per variant (own y scale; the same
+/// x range), the share of arm-joint steps per bin of |a_j(t)|.
+pub(super) fn write_step_histograms(figures: &Path, variants: &[(&str, &ActionSteps)]) -> Result<()> {
+    let top = variants.iter().map(|(_, s)| s.max()).fold(0.0, f64::max).max(1e-6);
+    let panels: Vec<LinePanel> = variants
+        .iter()
+        .map(|(name, steps)| LinePanel {
+            title: format!("joint steps: {name}"),
+            x_label: "|a_j(t)| of the 7 arm joints [rad]".into(),
+            y_label: format!("share of joint steps per {} rad", format_value(top / BINS as f64)),
+            series: vec![Series { name: (*name).into(), points: steps.histogram(top) }],
+        })
+        .collect();
+    for ext in ["png", "svg"] {
+        write_line_panels(&panels, figures.join(format!("action_steps.{ext}")), (560, 400))?;
+    }
+    Ok(())
+}
+
+/// The markdown table of two variants' rows, matched by key (a row either lacks shows "—").
+pub(super) fn side_by_side(first: &Outcome, second: &Outcome) -> String {
+    let mut s =
+        format!("| figure | {} | {} | thesis | unit |\n|---|---|---|---|---|\n", first.description, second.description);
+    let cell = |r: Option<&Row>| match r {
+        Some(Row { ours, spread: Some(sd), .. }) => format!("{} ± {}", format_value(*ours), format_value(*sd)),
+        Some(r) => format_value(r.ours),
+        None => "—".into(),
+    };
+    let mut keys: Vec<&Row> = first.rows.iter().collect();
+    keys.extend(second.rows.iter().filter(|r| !first.rows.iter().any(|f| f.key == r.key)));
+    for row in keys {
+        let find = |o: &Outcome| o.rows.iter().find(|r| r.key == row.key).cloned();
+        let (a, b) = (find(first), find(second));
+        let thesis = row.thesis.map(format_value).unwrap_or_else(|| "—".into());
+        s.push_str(&format!(
+            "| {} | {} | {} | {thesis} | {} |\n",
+            row.label,
+            cell(a.as_ref()),
+            cell(b.as_ref()),
+            row.unit
+        ));
+    }
+    s
+}
+
+/// The IM rows of Table 5.2 that have a thesis figure and are not baselines.
+const TABLE_5_2_KEYS: [&str; 4] =
+    ["im.monolithic_adamw.mae_rad", "im.pre_network.mae_rad", "im.assembly.mae_rad", "im.base_true_theta.mae_rad"];
+
+/// How far an outcome's Table 5.2 rows are from the thesis's: the mean of |log10(ours / thesis)|
+/// over [`TABLE_5_2_KEYS`] (0: the same figures; 1: a factor of ten off on average).
+pub(super) fn distance_to_table_5_2(outcome: &Outcome) -> f64 {
+    let logs: Vec<f64> = TABLE_5_2_KEYS
+        .iter()
+        .filter_map(|k| outcome.rows.iter().find(|r| r.key == *k))
+        .filter_map(|r| r.thesis.map(|t| (r.ours / t).log10().abs()))
+        .collect();
+    logs.iter().sum::<f64>() / logs.len().max(1) as f64
+}
+
+/// A row's value by key.
+pub(super) fn value(outcome: &Outcome, key: &str) -> Option<f64> {
+    outcome.rows.iter().find(|r| r.key == key).map(|r| r.ours)
+}
