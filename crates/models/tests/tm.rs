@@ -247,17 +247,22 @@ fn checkpoints_round_trip_bit_exactly_and_refuse_another_layout_or_length() {
 }
 
 #[test]
-fn the_same_seed_gives_the_same_weights() {
-    let data = set(&straight_lines(20, 5, 6), 8);
-    let run = |seed| {
-        TrajectoryModel::train(&data, &small(RecurrentCell::Lstm), &quick_train(2, seed), &default_device(), &quiet)
-            .unwrap()
-            .0
-            .flat_weights()
+fn the_same_seed_gives_the_same_weights_whatever_the_thread_count() {
+    let data = set(&straight_lines(40, 5, 6), 8);
+    // Batches of 40 rows: the fused recurrence splits them over the threads.
+    let train = TrainConfig { batch_size: 40, ..quick_train(2, 0) };
+    let run = |threads: usize, seed: u64| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| {
+            let t = TrainConfig { seed, ..train.clone() };
+            let tm = TrajectoryModel::train(&data, &small(RecurrentCell::Lstm), &t, &default_device(), &quiet);
+            tm.unwrap().0.flat_weights()
+        })
     };
-    let w = run(1);
-    assert_eq!(w, run(1));
-    assert_ne!(w, run(2));
+    let one = run(1, 1);
+    assert_eq!(one, run(1, 1), "same seed, same thread count");
+    assert_eq!(one, run(2, 1), "same seed, two threads");
+    assert_ne!(one, run(1, 2), "another seed");
 }
 
 /// A linear forward model and a linear monolithic inverse model of the linear world: exact to
