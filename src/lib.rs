@@ -15,6 +15,8 @@
 //!   and [`experiment3`] the same for experiments 2 and 3.
 //! * [`shap`]: the exported FM explained by DeepSHAP and KernelSHAP (its linear part exactly).
 //! * [`intervention`]: recorded states restored in the simulator, intervened on, re-simulated.
+//! * [`render`]: clips of recorded episodes (GIF and contact sheet; drawing with the `render`
+//!   feature), linked by the reports.
 
 pub mod config;
 pub mod experiment1;
@@ -22,6 +24,7 @@ pub mod experiment2;
 pub mod experiment3;
 pub mod intervention;
 pub mod pipeline;
+pub mod render;
 pub mod report;
 pub mod shap;
 
@@ -130,6 +133,8 @@ pub fn run(plan: &ExperimentPlan, progress: Progress) -> Result<Summary> {
     if plan.stage == Stage::Datagen {
         return Ok(summary);
     }
+    // A clip of episode 0 for the report (with the `render` feature; a failure only warns).
+    render::experiment_clip(&dir, &plan.config);
     match &plan.config {
         ExperimentConfig::One(c) => experiment1::run_models(&dir, c, progress)?,
         ExperimentConfig::Two(c) => experiment2::run_models(&dir, c, progress)?,

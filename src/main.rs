@@ -38,6 +38,37 @@ struct ExperimentArgs {
     print_config: bool,
 }
 
+/// What `causarm render` draws (see `causarm::render::ClipSpec`).
+#[derive(Args)]
+struct RenderArgs {
+    /// The run directory (`runs/experiment-N/<preset>-seed<S>`).
+    run: PathBuf,
+    /// The episode (its index in the run).
+    #[arg(long, default_value_t = 0)]
+    episode: u64,
+    /// The camera: front, side or top.
+    #[arg(long, default_value = "front")]
+    camera: String,
+    /// Frame width (px).
+    #[arg(long, default_value_t = 320)]
+    width: u32,
+    /// Frame height (px).
+    #[arg(long, default_value_t = 240)]
+    height: u32,
+    /// The first step drawn (default: one second before the magnet first switches on, or 0).
+    #[arg(long)]
+    start_step: Option<usize>,
+    /// Simulated seconds to draw.
+    #[arg(long, default_value_t = 10.0)]
+    seconds: f64,
+    /// One frame every N environment steps.
+    #[arg(long, default_value_t = 2)]
+    every: usize,
+    /// Frames on the contact sheet.
+    #[arg(long, default_value_t = 12)]
+    sheet_frames: usize,
+}
+
 #[derive(Subcommand)]
 enum Cmd {
     /// Experiment 1: learning kinematics (Franka Panda, motor babbling).
@@ -49,6 +80,9 @@ enum Cmd {
     /// Experiment 3: planning (KUKA iiwa, magnet, two cubes).
     #[command(name = "experiment-3")]
     Experiment3(ExperimentArgs),
+    /// Draw an episode of a run: an animated GIF and a contact sheet in its figures/ (needs the
+    /// `render` feature: `cargo xtask render RUN` builds with it).
+    Render(RenderArgs),
 }
 
 fn main() {
@@ -70,6 +104,7 @@ fn real_main() -> Result<()> {
         Cmd::Experiment1(a) => (1, a),
         Cmd::Experiment2(a) => (2, a),
         Cmd::Experiment3(a) => (3, a),
+        Cmd::Render(a) => return render(a),
     };
     let plan = match &args.config {
         Some(file) => ExperimentPlan::from_config_file(n, file, args.stage, &args.out)?,
@@ -116,4 +151,50 @@ fn real_main() -> Result<()> {
         println!("report in {}", plan.dir.join("report.md").display());
     }
     Ok(())
+}
+
+/// `causarm render`: one clip of a recorded episode.
+fn render(a: RenderArgs) -> Result<()> {
+    let spec = causarm::render::ClipSpec {
+        episode: a.episode,
+        camera: a.camera,
+        width: a.width,
+        height: a.height,
+        start_step: a.start_step,
+        seconds: a.seconds,
+        every: a.every,
+        sheet_frames: a.sheet_frames,
+    };
+    spec.validate()?;
+    let run = causarm::RunDir::new(&a.run);
+    let config = causarm::render::run_config(&run)?;
+    #[cfg(feature = "render")]
+    {
+        let info = causarm::render::render_clip(&run, &config, &spec)?;
+        println!(
+            "episode {} ({}), steps {}..={}: {} frames of {} x {} from the {} camera in {:.2} s ({:.1} frames/s drawn; \
+             {:.2} s in all)",
+            spec.episode,
+            info.routine,
+            info.steps[0],
+            info.steps[1],
+            info.frames,
+            spec.width,
+            spec.height,
+            spec.camera,
+            info.render_s,
+            info.frames_per_s,
+            info.total_s
+        );
+        println!("wrote {}", run.join(&info.gif).display());
+        println!("wrote {}", run.join(&info.sheet).display());
+        Ok(())
+    }
+    #[cfg(not(feature = "render"))]
+    {
+        let _ = config;
+        anyhow::bail!(
+            "this causarm binary was built without the `render` feature; `cargo xtask render RUN` builds one with it"
+        )
+    }
 }

@@ -282,6 +282,8 @@ pub(super) fn write(
     if let Some(b) = beside {
         both_variants(&mut md, &own, b);
     }
+    // The clips of the run (src/render.rs), when it has any.
+    crate::render::add_clips(&mut md, run)?;
     write_atomic(&run.join("report.md"), md.finish())?;
     Ok(own)
 }

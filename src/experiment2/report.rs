@@ -564,5 +564,7 @@ pub(super) fn write(run: &RunDir, config: &Exp2Config, data: &Transitions, resul
     md.section("State reduction")
         .paragraph(&format!("Dropped: {}. *both*: SHAP and the simulator call it unrelated by the threshold rule (an action that moves nothing; a state feature no action moves and that informs no other output); *simulator*: one of the thesis's unrelated features (colour, theta_6, a_6) that the simulator calls unrelated while SHAP does not. FM and IM were retrained on the reduced layout (`models/reduced_layout.json`; checkpoints `models/jobs/fm_reduced-fold<i>.ckpt`, `im-reduced_monolithic_adamw-fold<i>.ckpt`) with the same folds and settings ({:.0} s for the stage). A head that lost columns averages over fewer columns. Training times are wall times of models trained at different moments of the run, folds side by side; on a machine shared with other jobs they compare only roughly.", dropped.join(", "), r.wall_s))
         .paragraph(&reduction_table);
+    // The clips of the run (src/render.rs), when it has any.
+    crate::render::add_clips(&mut md, run)?;
     write_atomic(&run.join("report.md"), md.finish())
 }

@@ -3,7 +3,8 @@
 //! It is deliberately small and free of MuJoCo, so that it compiles on a fresh clone before the
 //! MuJoCo library exists. Every command first makes sure MuJoCo 3.17.0 is installed (see
 //! [`mujoco`]), then hands the real work to cargo: `cargo test --workspace`, `cargo run --release
-//! -p causarm -- experiment-N ...`, or `cargo bench -p causarm-<crate>`.
+//! -p causarm --features render -- experiment-N ...` (or `-- render RUN ...`), or `cargo bench -p
+//! causarm-<crate>`.
 
 mod mujoco;
 
@@ -43,6 +44,13 @@ enum Task {
     /// Experiment 3: planning (KUKA iiwa, magnet, two cubes).
     #[command(name = "experiment-3", disable_help_flag = true)]
     Experiment3 {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
+    /// Draw an episode of a run into its figures/: an animated GIF and a PNG contact sheet
+    /// (`causarm render RUN [--episode N] [--camera front|side|top] ...`; needs an EGL driver).
+    #[command(disable_help_flag = true)]
+    Render {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<String>,
     },
@@ -94,15 +102,19 @@ fn run() -> Result<()> {
                 }
                 _ => lib.into_os_string(),
             };
-            cargo_with_env(
-                &root,
-                ["test", "--workspace"].into_iter().map(String::from).chain(args),
-                &[("LD_LIBRARY_PATH", path)],
-            )
+            // With the `render` feature, which is off by default: the sim crate's rendering tests
+            // (pixels checked where the arm and the table project) and the clip of each smoke
+            // experiment run. They need an EGL driver; without one they fail naming the packages.
+            let head = ["test", "--workspace", "--features", "causarm/render"];
+            cargo_with_env(&root, head.into_iter().map(String::from).chain(args), &[("LD_LIBRARY_PATH", path)])
         }
         Task::Experiment1 { args } => experiment(&root, 1, args),
         Task::Experiment2 { args } => experiment(&root, 2, args),
         Task::Experiment3 { args } => experiment(&root, 3, args),
+        Task::Render { args } => {
+            mujoco::ensure_installed(&root)?;
+            cargo(&root, RELEASE_RUN.map(String::from).into_iter().chain(["render".into()]).chain(args))
+        }
         Task::Bench { which } => {
             mujoco::ensure_installed(&root)?;
             let mut names: Vec<&str> = if which.is_empty() {
@@ -138,9 +150,13 @@ fn experiment(root: &Path, n: u8, args: Vec<String>) -> Result<()> {
     mujoco::ensure_installed(root)?;
     // Not `--quiet`: the first release build takes minutes and cargo's progress shows it (on
     // stderr, so `--print-config > file` stays clean).
-    let head = ["run", "--release", "-p", "causarm", "--"].map(String::from);
-    cargo(root, head.into_iter().chain([format!("experiment-{n}")]).chain(args))
+    cargo(root, RELEASE_RUN.map(String::from).into_iter().chain([format!("experiment-{n}")]).chain(args))
 }
+
+/// `cargo run` of the causarm binary for experiments and clips: release mode, with the `render`
+/// feature (a run draws a clip for its report; building needs no GL, drawing needs EGL at run
+/// time and only warns without it).
+const RELEASE_RUN: [&str; 7] = ["run", "--release", "-p", "causarm", "--features", "render", "--"];
 
 fn workspace_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("xtask lives in the workspace root").to_owned()

@@ -9,7 +9,8 @@
 //! [`SimError::Render`] naming those packages.
 //!
 //! The renderer reads the scene (`&Scene`): it copies the joint coordinates and the cube colours
-//! into a MuJoCo data of its own, so rendering never changes a bit of the simulation.
+//! into a MuJoCo data of its own, so rendering never changes a bit of the simulation. The iiwa's
+//! magnet face is drawn red ([`MAGNET_ON_RGBA`]) while the magnet is switched on.
 //! [`clip`] turns frames into a contact sheet, a PNG and an animated GIF.
 //!
 //! ```no_run
@@ -38,7 +39,13 @@ pub const MAX_SIDE_PX: u32 = 4096;
 const HEADLIGHT_AMBIENT: f32 = 0.35;
 const HEADLIGHT_DIFFUSE: f32 = 0.5;
 /// The shadow map's side (MuJoCo's default 4096 costs a software rasteriser much time).
-const SHADOW_MAP_PX: i32 = 2048;
+const SHADOW_MAP_PX: i32 = 1024;
+
+/// The iiwa's magnet face, and its colour while the magnet is switched on (so a clip shows
+/// when it is).
+const MAGNET_FACE_GEOM: &str = "iiwa_magnet_face";
+/// Bright red.
+pub const MAGNET_ON_RGBA: [f32; 4] = [1.0, 0.1, 0.1, 1.0];
 
 /// The fixed set of viewpoints. The world frame: the robot's base at the origin, the table top at
 /// z = 0, the cubes' area in front of the robot at y ~ 0.45..0.7 m.
@@ -116,6 +123,8 @@ pub struct Renderer {
     height: u32,
     /// The OpenGL camera of the last frame, for [`Renderer::project`].
     last: Option<GlCamera>,
+    /// The magnet's face geom (the iiwa's), drawn in [`MAGNET_ON_RGBA`] while it is on.
+    magnet_face: Option<usize>,
 }
 
 impl std::fmt::Debug for Renderer {
@@ -153,7 +162,8 @@ impl Renderer {
             .camera(Camera::Front.mjv())
             .build(&model)
             .map_err(|e| SimError::Render { reason: context_failure(&e) })?;
-        Ok(Renderer { inner, data: MjData::new(Box::new(model)), width, height, last: None })
+        let magnet_face = model.name_to_id(MjtObjBase::mjOBJ_GEOM, MAGNET_FACE_GEOM);
+        Ok(Renderer { inner, data: MjData::new(Box::new(model)), width, height, last: None, magnet_face })
     }
 
     /// Frame width (px).
@@ -220,7 +230,11 @@ impl Renderer {
         }
         self.data.qpos_mut().copy_from_slice(qpos);
         // SAFETY: only the colours of existing geoms change; no size or address does.
-        unsafe { self.data.model_mut().geom_rgba_mut() }.copy_from_slice(rgba);
+        let colours = unsafe { self.data.model_mut().geom_rgba_mut() };
+        colours.copy_from_slice(rgba);
+        if let Some(face) = self.magnet_face.filter(|_| scene.observe().magnet_on) {
+            colours[face] = MAGNET_ON_RGBA;
+        }
         self.data.kinematics();
         Ok(())
     }

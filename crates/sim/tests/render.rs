@@ -65,7 +65,8 @@ const ARM: [f64; 3] = [1.0, 0.45, 0.05];
 const TABLE: [f64; 3] = [0.55, 0.42, 0.3];
 
 /// The iiwa (orange links), the brown table and the cube in its random colour, from each camera:
-/// each where its world position projects, and the picture changes when the arm moves.
+/// each where its world position projects; the picture changes when the arm moves, and the
+/// magnet's face is red while the magnet is on.
 #[test]
 fn pixels_show_the_arm_the_table_and_the_cube() {
     let mut scene = Scene::new(SceneConfig::iiwa(1)).unwrap();
@@ -98,6 +99,16 @@ fn pixels_show_the_arm_the_table_and_the_cube() {
         );
         assert_eq!(renderer.render(&scene, camera).unwrap(), frame, "{camera}: the same state, the same pixels");
     }
+    // The magnet's face turns red while the magnet is on.
+    let face = |scene: &Scene| midpoint(body_positions(scene, &["magnet"])[0], scene.observe().effector_position_m);
+    let off = renderer.render(&scene, Camera::Side).unwrap();
+    let seen_off = colour_at(&renderer, &off, face(&scene));
+    scene.step(&Command { joints: JointTarget::Delta(&[0.0; 7]), magnet: MagnetSwitch::On }).unwrap();
+    let on = renderer.render(&scene, Camera::Side).unwrap();
+    let seen_on = colour_at(&renderer, &on, face(&scene));
+    save(&on, "magnet-on");
+    assert!(has_hue(seen_on, [1.0, 0.1, 0.1], 0.08), "the magnet is on: its face is {seen_on:?}, {seen_off:?} off");
+    assert!(!has_hue(seen_off, [1.0, 0.1, 0.1], 0.08), "the magnet is off: its face is {seen_off:?}");
     let before = renderer.render(&scene, Camera::Front).unwrap();
     let delta = [0.6, 0.3, 0.0, -0.4, 0.0, 0.0, 0.0];
     for _ in 0..20 {
