@@ -352,7 +352,11 @@ pub struct TmConfig {
     /// Length `L` every state trajectory `s(1..T)` is edge-padded to (the thesis: 40).
     pub steps: usize,
     /// Predict each step's change from the start, `s(t) - s(0)` (angles wrapped), and add `s(0)`
-    /// back, instead of `s(t)` itself.
+    /// back, instead of `s(t)` itself. Measured on experiment-3 data (1,000 pick-and-place
+    /// episodes, 796 train / 200 test, LSTM 1 x 100, 40 epochs): L_TM^(I) in physical units
+    /// 0.0125 with the change against 0.111 without, mostly the effector rotation (0.020 against
+    /// 0.40 rad: near +-pi a raw angle standardises badly; its change does not), at a joint MAE of
+    /// 0.071 against 0.066 rad.
     pub predict_delta: bool,
     /// Smallest standard deviation used to normalise a column.
     pub std_floor: f64,

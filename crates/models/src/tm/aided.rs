@@ -11,6 +11,14 @@
 //! action. Nothing is detached: gradients flow from both sides of every `L_FM` through the
 //! frozen FM and IM into the TM; only the TM's parameters are trained (the FM and IM weights are
 //! constants on the device).
+//!
+//! With exact models the rectified trajectory of a plan whose IM-visible part `s'` is right is
+//! the true trajectory, and L_TM^(II) is L_TM^(I) (a unit test). With learned ones it is not
+//! minimised by the truth: on experiment-3 data (FM and IM of the default sizes, 30 epochs on
+//! 796 episodes) the true test trajectories score L_TM^(II) = 6.5 (L_TM^(I) = 0), as the rectified
+//! chain drifts over 40 steps (cube rotations 0.7-0.9 rad, cube positions 6-7 cm by step 40, from
+//! 0.005 rad and 0.4 mm at step 1), and the cubes' rotation changes, small in the data, weigh
+//! most once standardised.
 
 use crate::net::Net;
 use crate::regressor::Regressor;
