@@ -143,6 +143,20 @@ impl Markdown {
         self
     }
 
+    /// A table of cells under a header (a comparison the rows-beside-the-thesis table cannot
+    /// hold, e.g. one column per model variant); a row shorter than the header is padded.
+    pub fn grid(&mut self, header: &[&str], rows: &[Vec<String>]) -> &mut Self {
+        let line = |cells: &mut dyn Iterator<Item = &str>| format!("| {} |\n", cells.collect::<Vec<_>>().join(" | "));
+        self.text.push_str(&line(&mut header.iter().copied()));
+        self.text.push_str(&line(&mut header.iter().map(|_| "---")));
+        for row in rows {
+            let cells = (0..header.len()).map(|i| row.get(i).map_or("", String::as_str));
+            self.text.push_str(&line(&mut cells.into_iter()));
+        }
+        self.text.push('\n');
+        self
+    }
+
     /// Numbered notes.
     pub fn notes(&mut self, notes: &[String]) -> &mut Self {
         for (i, n) in notes.iter().enumerate() {
@@ -192,13 +206,16 @@ impl Markdown {
     }
 }
 
+/// Named facts of a report's settings table ([`Markdown::facts`]).
+pub type Facts = Vec<(&'static str, String)>;
+
 /// What every report says first about its run: the facts `run`, `config` (the preset, and whether
 /// it was edited) and `seed`, and the same for `metrics.json`'s `run` object (with the experiment,
 /// the episodes generated and the CPU threads), for the experiment to extend.
 pub fn run_facts(
     run: &crate::RunDir,
     config: &crate::ExperimentConfig,
-) -> Result<(Vec<(&'static str, String)>, serde_json::Map<String, serde_json::Value>)> {
+) -> Result<(Facts, serde_json::Map<String, serde_json::Value>)> {
     let edited = config.is_edited()?;
     let (preset, seed) = (config.preset(), config.seed());
     let facts = vec![

@@ -1,7 +1,12 @@
-//! Experiment 3 end to end (smoke preset): files, Table 5.4 beside the thesis, the FM against
-//! no-change, a rerun that redoes nothing.
+//! Experiment 3 end to end (smoke preset): files, Tables 5.4-5.6 beside the thesis, the FM
+//! against no-change, the executor's ceiling (recorded states, exact actions) at 100 %, every
+//! planner's success, a rerun that redoes nothing; a trajectory model of another length, layout
+//! or kind refused, and a plan of another layout refused.
 
+use causarm::experiment3::TmPlanner;
 use causarm::{ExperimentPlan, Preset, Stage, run};
+use causarm_models::TrajectoryModel;
+use causarm_plan::{ExecConfig, Executor, Start};
 use std::path::PathBuf;
 
 fn out(name: &str) -> PathBuf {
@@ -18,7 +23,22 @@ fn smoke_experiment_3_end_to_end() {
     run(&plan, &causarm::no_progress).unwrap();
     eprintln!("smoke experiment 3: {:.1} s", t.elapsed().as_secs_f64());
     let d = &plan.dir;
-    for f in ["report.md", "metrics.json", "models/fm.ckpt", "models/fm.safetensors", "models/im_cv.json"] {
+    for f in [
+        "report.md",
+        "metrics.json",
+        "models/fm.ckpt",
+        "models/fm.safetensors",
+        "models/im_cv.json",
+        "models/tm.json",
+        "models/plans.json",
+        "models/jobs/tm-v1.ckpt",
+        "models/jobs/tm-v5.safetensors",
+        "models/jobs/tm-v1-aided-0.5.ckpt",
+        "figures/tm_loss_curves.png",
+        "figures/tm_loss_curves.svg",
+        "figures/aided_loss_curves.svg",
+        "figures/success_by_length.png",
+    ] {
         assert!(d.join(f).exists(), "{f} missing");
     }
     let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("metrics.json")).unwrap()).unwrap();
@@ -41,12 +61,52 @@ fn smoke_experiment_3_end_to_end() {
     }
     assert_eq!(m["metrics"]["im.joints.mae_rad"]["thesis"].as_f64(), Some(0.0018));
     assert_eq!(m["metrics"]["im.magnet.mae"]["thesis"].as_f64(), Some(3.15e-5));
+    // Table 5.5 beside the thesis, per variant; the best head beside the thesis's best.
+    assert_eq!(m["metrics"]["tm.v1.loss_physical_mean"]["thesis"].as_f64(), Some(0.0135));
+    assert_eq!(m["metrics"]["tm.v5.loss_physical_sum"]["thesis"].as_f64(), Some(0.0170));
+    assert!(v("tm.v1.loss") > 0.0 && v("tm.v5.effector_position.mae_m") > 0.0);
+    assert_eq!(m["metrics"]["tm.best.joints.mae_rad"]["thesis"].as_f64(), Some(0.0075));
+    // The executor is right before the models are: the recorded states with exact actions place
+    // every executed cube; every planner and mode has a success rate.
+    assert_eq!(v("plan.recorded_oracle.closed.success"), 1.0);
+    for key in ["plan.tm_v1.open.success", "plan.tm_v5.replan.success", "plan.straight_line.closed.success"] {
+        assert!((0.0..=1.0).contains(&v(key)), "{key}");
+    }
+    assert!(v("padding.v1.tail_norm").is_finite() && v("padding.data_joint_norm_rad") > 0.0);
+    for key in
+        ["aided.elementwise.n8.loss", "aided.aided.n8.aided_loss", "aided.aided.n4.success", "aided.aided.n4.epoch_s"]
+    {
+        assert!(v(key).is_finite(), "{key}");
+    }
     let report = std::fs::read_to_string(d.join("report.md")).unwrap();
+    assert!(report.contains("Tables 5.5 and 5.6") && report.contains("Eq. 4.10") && report.contains("L_TM^(II)"));
     assert!(report.contains("FM object1_position MAE") && report.contains("3.500e-3"), "{report}");
     // Every stage is saved: a rerun redoes nothing and writes the same report.
     let im = std::fs::read(d.join("models/im_cv.json")).unwrap();
     run(&plan, &causarm::no_progress).unwrap();
     assert_eq!(std::fs::read(d.join("models/im_cv.json")).unwrap(), im);
     assert_eq!(std::fs::read_to_string(d.join("report.md")).unwrap(), report);
+
+    // A plan whose checkpoint, length or layout does not match is a clear error.
+    let device = causarm_models::default_device();
+    let layout = causarm_layout::Layout::experiment_3();
+    let ckpt = d.join("models/jobs/tm-v1.ckpt");
+    let err = TrajectoryModel::load_for(&ckpt, &layout, 41, &device).unwrap_err().to_string();
+    assert!(err.contains("41") && err.contains("40"), "{err}");
+    let err = TrajectoryModel::load_for(&ckpt, &causarm_layout::Layout::experiment_2(), 40, &device).unwrap_err();
+    assert!(err.to_string().to_lowercase().contains("layout"), "{err}");
+    let err = TrajectoryModel::load_for(d.join("models/fm.ckpt"), &layout, 40, &device).unwrap_err();
+    assert!(err.to_string().contains("fm.ckpt") || err.to_string().to_lowercase().contains("trajectory"), "{err}");
+    let tm = TrajectoryModel::load_for(&ckpt, &layout, 40, &device).unwrap();
+    let planner = TmPlanner::new(&tm);
+    let exec = Executor::new(causarm_layout::Layout::experiment_2(), ExecConfig::default()).unwrap();
+    let routine = causarm_datagen::MagnetPlay::default();
+    let mut scene = causarm_sim::Scene::new(causarm_datagen::Routine::scene_config(&routine)).unwrap();
+    let goal = vec![0.0; causarm_layout::Layout::experiment_2().state_dim()];
+    let oracle = causarm_plan::OracleActions::new(causarm_layout::Layout::experiment_2()).unwrap();
+    let err = exec.execute(&mut scene, Start::Seed(0), &goal, &planner, &oracle).unwrap_err().to_string();
+    assert!(err.contains("planner"), "{err}");
+    let short = causarm_plan::PlanRequest { start: &[0.0; 3], goal: &[0.0; 3], step: 0, remaining: 40 };
+    assert!(causarm_plan::Planner::plan(&planner, &short).is_err());
     std::fs::remove_dir_all(&root).unwrap();
 }

@@ -3,7 +3,9 @@
 use crate::Preset;
 use crate::config::{ModelsConfig, validate_fm_im};
 use anyhow::Result;
-use causarm_models::{FmConfig, ImConfig, TrainConfig};
+use anyhow::{Context, ensure};
+use causarm_models::{FmConfig, ImConfig, TmConfig, TrainConfig};
+use causarm_plan::{CommandMapping, ExecConfig};
 use serde::{Deserialize, Serialize};
 
 /// Experiment 3's model settings (part of the run's `config.toml`).
@@ -20,6 +22,81 @@ pub struct Exp3Models {
     pub im_train: TrainConfig,
     /// Cross-validation folds of the FM and the IM (of a 5-fold split by episode).
     pub folds: usize,
+    /// The trajectory models of Table 5.5.
+    pub tm: TmSettings,
+    /// L_TM^(I) against the FM/IM-aided L_TM^(II) at several sizes of the training split.
+    pub aided: AidedSettings,
+    /// Plans executed in the simulator.
+    pub plan: PlanSettings,
+}
+
+/// The trajectory models (Section 4.4, Table 5.5): each variant is Table 5.5's recurrent cell,
+/// `n_r` and `d_r`, with the architecture below; all train side by side on the first
+/// `1 - test_share` of the episodes (by id, as the thesis's code split them) and are tested on
+/// the rest.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TmSettings {
+    /// Table 5.5's variant numbers (1-8: LSTM then GRU; `n_r` 1, 1, 2, 2; `d_r` 100, 200, 100,
+    /// 200), each at most once.
+    pub variants: Vec<usize>,
+    /// Hidden widths of each head (the thesis's code: one layer of 20).
+    pub head: Vec<usize>,
+    /// `L`: every state trajectory is edge-padded to this many steps (thesis: 40). An episode
+    /// longer than `L` is left out of the trajectory models' data (counted in the report).
+    pub steps: usize,
+    /// Heads predict `s(t) - s(0)` (angles wrapped) instead of `s(t)`.
+    pub predict_delta: bool,
+    /// Smallest standard deviation used to normalise a column.
+    pub std_floor: f64,
+    /// Training of every variant (thesis: 1,000 epochs of Adam 1e-3, batch 256).
+    pub train: TrainConfig,
+    /// Share of the episodes held out for testing: the last ones by id (thesis: 0.2).
+    pub test_share: f64,
+}
+
+impl TmSettings {
+    /// The architecture of Table 5.5's variant `number`.
+    pub fn variant(&self, number: usize) -> Result<TmConfig> {
+        let base = TmConfig::variant(number)
+            .with_context(|| format!("models.tm.variants: there is no variant #{number}; Table 5.5 has #1 to #8"))?;
+        Ok(TmConfig {
+            head: self.head.clone(),
+            steps: self.steps,
+            predict_delta: self.predict_delta,
+            std_floor: self.std_floor,
+            ..base
+        })
+    }
+}
+
+/// The FM/IM-aided loss study (Alg. 4.2, Eq. 4.12): one variant trained on L_TM^(I) and on
+/// L_TM^(II) on the first `fractions` of the training episodes, through the FM and IM trained on
+/// the whole training split.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AidedSettings {
+    /// Table 5.5's variant studied.
+    pub variant: usize,
+    /// Shares of the training episodes (each in (0, 1], distinct).
+    pub fractions: Vec<f64>,
+    /// Training of both losses (the same epochs, optimiser and seed).
+    pub train: TrainConfig,
+}
+
+/// Plans executed in the simulator from the test episodes' recorded starts toward their
+/// recorded goals.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlanSettings {
+    /// Test episodes executed (evenly spaced over the test split; all of them if fewer).
+    pub episodes: usize,
+    /// The closed loop's third mode replans from the observed state every this many steps.
+    pub replan_every: usize,
+    /// Action to servo command.
+    pub mapping: CommandMapping,
+    /// Test episodes whose planned and executed paths are drawn.
+    pub figure_episodes: usize,
 }
 
 impl Exp3Models {
@@ -37,7 +114,36 @@ impl Exp3Models {
                 TrainConfig { epochs: size(2, 60, 0), batch_size: 256, ..TrainConfig::thesis_im_monolithic() },
             ),
         };
-        Exp3Models { fm: FmConfig::default(), fm_train, im: ImConfig::default(), im_train, folds: 5 }
+        let base = TmConfig::default();
+        let tm_train = TrainConfig { epochs: size(3, 150, 1000), ..TrainConfig::thesis_tm() };
+        Exp3Models {
+            fm: FmConfig::default(),
+            fm_train,
+            im: ImConfig::default(),
+            im_train,
+            folds: 5,
+            tm: TmSettings {
+                // Smoke: one LSTM and one GRU, the smallest; the others train the eight.
+                variants: if preset == Preset::Smoke { vec![1, 5] } else { (1..=8).collect() },
+                head: base.head,
+                steps: base.steps,
+                predict_delta: base.predict_delta,
+                std_floor: base.std_floor,
+                train: tm_train.clone(),
+                test_share: 0.2,
+            },
+            aided: AidedSettings {
+                variant: if preset == Preset::Smoke { 1 } else { 2 },
+                fractions: if preset == Preset::Smoke { vec![1.0, 0.5] } else { vec![1.0, 0.3, 0.1] },
+                train: tm_train,
+            },
+            plan: PlanSettings {
+                episodes: size(2, 100, 2400),
+                replan_every: 10,
+                mapping: CommandMapping::Track { newton_steps: 2 },
+                figure_episodes: size(1, 3, 3),
+            },
+        }
     }
 }
 
@@ -50,6 +156,38 @@ impl Default for Exp3Models {
 
 impl ModelsConfig for Exp3Models {
     fn validate(&self) -> Result<()> {
-        validate_fm_im(self.folds, &self.fm, &self.fm_train, &self.im, &self.im_train)
+        validate_fm_im(self.folds, &self.fm, &self.fm_train, &self.im, &self.im_train)?;
+        let tm = &self.tm;
+        ensure!(!tm.variants.is_empty(), "models.tm.variants must name at least one of Table 5.5's variants #1 to #8");
+        for (i, &v) in tm.variants.iter().enumerate() {
+            ensure!(!tm.variants[..i].contains(&v), "models.tm.variants names variant #{v} twice");
+            tm.variant(v)?.validate().context("in models.tm")?;
+        }
+        tm.train.validate().context("in models.tm.train")?;
+        ensure!(
+            tm.test_share.is_finite() && tm.test_share > 0.0 && tm.test_share < 1.0,
+            "models.tm.test_share must be in (0, 1), is {}",
+            tm.test_share
+        );
+        let a = &self.aided;
+        tm.variant(a.variant).context("in models.aided.variant")?;
+        ensure!(!a.fractions.is_empty(), "models.aided.fractions must hold at least one share");
+        for (i, &f) in a.fractions.iter().enumerate() {
+            ensure!(f.is_finite() && f > 0.0 && f <= 1.0, "models.aided.fractions[{i}] must be in (0, 1], is {f}");
+            ensure!(!a.fractions[..i].contains(&f), "models.aided.fractions holds {f} twice");
+        }
+        a.train.validate().context("in models.aided.train")?;
+        let p = &self.plan;
+        ensure!(p.episodes >= 1, "models.plan.episodes must be at least 1");
+        ensure!(p.replan_every >= 1, "models.plan.replan_every must be at least 1");
+        let exec = ExecConfig { mapping: p.mapping, max_steps: tm.steps, ..ExecConfig::default() };
+        exec.validate().context("in models.plan")?;
+        ensure!(
+            p.figure_episodes <= p.episodes,
+            "models.plan.figure_episodes must be at most models.plan.episodes ({}), is {}",
+            p.episodes,
+            p.figure_episodes
+        );
+        Ok(())
     }
 }

@@ -1,0 +1,413 @@
+//! Plans executed in the simulator (beyond the thesis): for each test episode, the scene of its
+//! seed (its recorded `s(0)` exactly), its recorded goal `s(T)`, a plan from a planner, actions
+//! from the inverse model of the training split (Eq. 4.9), run open loop, closed loop, and closed
+//! loop replanning every k steps; judged by [`causarm_plan`]'s rule (the moved cube within 2 cm of
+//! its goal, the magnet released, a stack still standing after the settle steps). Beside the
+//! trajectory models: the scripted routine's own rate, the recorded states executed with exact
+//! actions (the executor's ceiling) and with the IM (the IM on a perfect plan), a straight-line
+//! plan and the IM applied once to `[s(0), s(T)]`. Each (planner, mode) is a job of its own
+//! (`models/jobs/plan-<planner>-<mode>.json`), reused on a rerun.
+
+use super::stages::{Context, TmResults};
+use super::tm::{Env, TmData, load_tm};
+use crate::pipeline::{Task, counter, load_json, save_json};
+use anyhow::{Context as _, Result};
+use causarm_dataset::Matrix;
+use causarm_layout::Layout;
+use causarm_layout::groups::{EFFECTOR_POSITION, JOINTS, OBJECT1_POSITION, OBJECT2_POSITION};
+use causarm_models::{InverseModel, TrajectoryModel, cpu_threads, run_jobs};
+use causarm_plan::{
+    ActionModel, ExecConfig, Executor, Mode, OracleActions, Plan, PlanError, PlanRequest, Planner, RecordedPlanner,
+    Start, StraightLine, padding_tail,
+};
+use causarm_sim::Scene;
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+
+/// A trajectory model as a planner: `[s, s(T)] -> s^(1..L)` from the state it is asked from (the
+/// recorded `s(0)`, or an observed state when replanning). Its plan keeps all `L` steps: the
+/// planner is not told `T`, so the edge-padded tail is executed too (Eq. 4.10 says its actions
+/// should be ~0).
+pub struct TmPlanner<'a> {
+    tm: &'a TrajectoryModel,
+}
+
+impl<'a> TmPlanner<'a> {
+    /// The planner of a trained trajectory model.
+    pub fn new(tm: &'a TrajectoryModel) -> Self {
+        TmPlanner { tm }
+    }
+}
+
+impl std::fmt::Debug for TmPlanner<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TmPlanner").field("steps", &self.tm.steps()).finish_non_exhaustive()
+    }
+}
+
+impl Planner for TmPlanner<'_> {
+    fn layout(&self) -> &Layout {
+        self.tm.layout()
+    }
+
+    fn plan(&self, request: &PlanRequest<'_>) -> causarm_plan::Result<Plan> {
+        let row = |what: &'static str, v: &[f64]| {
+            Matrix::new(1, v.len(), v.iter().map(|&x| x as f32).collect())
+                .map_err(|e| PlanError::Config { field: what, reason: e.to_string() })
+        };
+        let mut plans = self.tm.predict(&row("start state", request.start)?, &row("goal state", request.goal)?)?;
+        let plan = plans.pop().expect("one plan per start");
+        Plan::new(self.tm.layout(), plan.as_slice().iter().map(|&x| f64::from(x)).collect())
+    }
+}
+
+/// How a job runs its plans.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub(super) enum RunMode {
+    /// Eq. 4.9 up front, executed blind.
+    Open,
+    /// Each action from the observed state and the next planned state.
+    Closed,
+    /// Closed loop, replanning from the observed state every `models.plan.replan_every` steps.
+    Replan,
+}
+
+impl RunMode {
+    pub(super) fn name(self) -> &'static str {
+        match self {
+            RunMode::Open => "open",
+            RunMode::Closed => "closed",
+            RunMode::Replan => "replan",
+        }
+    }
+}
+
+/// Where a job's plans come from.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub(super) enum PlannerKind {
+    /// A trajectory model (a job of [`super::tm`], by name).
+    Tm(String),
+    /// The episode's own recorded states, with exact actions: the executor's ceiling.
+    RecordedOracle,
+    /// The episode's own recorded states, with the IM.
+    Recorded,
+    /// `L` states on the straight line from `s(0)` to `s(T)`.
+    StraightLine,
+    /// The IM applied to `[s(0), s(T)]` as one step.
+    OneStep,
+}
+
+impl PlannerKind {
+    pub(super) fn name(&self) -> String {
+        match self {
+            PlannerKind::Tm(name) => format!("tm_{name}"),
+            PlannerKind::RecordedOracle => "recorded_oracle".into(),
+            PlannerKind::Recorded => "recorded".into(),
+            PlannerKind::StraightLine => "straight_line".into(),
+            PlannerKind::OneStep => "one_step".into(),
+        }
+    }
+}
+
+/// One executed test episode.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(super) struct EpisodeRun {
+    pub(super) episode: u64,
+    /// Its recorded steps `T`.
+    pub(super) length: usize,
+    pub(super) success: bool,
+    pub(super) stacking: bool,
+    /// The moved cube's distance from its goal at the end (m).
+    pub(super) cube_error_m: f64,
+    /// Plan steps executed.
+    pub(super) steps: usize,
+    /// Mean over the executed steps of the effector's and the moved cube's distance from the
+    /// planned state aimed at (m).
+    pub(super) effector_step_error_m: f64,
+    pub(super) cube_step_error_m: f64,
+    pub(super) ended_early: bool,
+}
+
+/// The planned and executed paths of one episode, for the figures: `[x, y, z]` rows.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(super) struct Paths {
+    pub(super) episode: u64,
+    pub(super) planned_effector: Vec<[f64; 3]>,
+    pub(super) executed_effector: Vec<[f64; 3]>,
+    pub(super) planned_cube: Vec<[f64; 3]>,
+    pub(super) executed_cube: Vec<[f64; 3]>,
+    pub(super) goal: [f64; 3],
+}
+
+/// A job: one planner in one mode over the executed test episodes.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(super) struct PlanRun {
+    pub(super) planner: PlannerKind,
+    pub(super) mode: RunMode,
+    pub(super) episodes: Vec<EpisodeRun>,
+    /// The paths of the first `models.plan.figure_episodes` episodes (trajectory models only).
+    pub(super) paths: Vec<Paths>,
+    pub(super) wall_s: f64,
+}
+
+impl PlanRun {
+    pub(super) fn success_rate(&self) -> f64 {
+        self.episodes.iter().filter(|e| e.success).count() as f64 / self.episodes.len().max(1) as f64
+    }
+}
+
+/// Eq. 4.10 measured on a trajectory model's plans for every test episode: the IM's actions on
+/// the padded tail against those on the true steps.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(super) struct PaddingRecord {
+    pub(super) tm: String,
+    /// Test episodes with a padded tail (`T < L`).
+    pub(super) episodes: usize,
+    /// Mean over those episodes of the mean `||a||_2` (joints and magnet) on the tail.
+    pub(super) tail_norm: f64,
+    /// The same for the joint changes alone (rad).
+    pub(super) tail_joint_norm: f64,
+    /// Largest `||a||_2` on any tail step.
+    pub(super) tail_max_norm: f64,
+    /// Mean joint-change norm of the IM's actions on the plans' true steps (rad), for scale.
+    pub(super) true_joint_norm: f64,
+}
+
+/// The planning stage's results (`models/plans.json`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(super) struct PlanResults {
+    /// The test episodes executed (ids).
+    pub(super) executed: Vec<u64>,
+    pub(super) runs: Vec<PlanRun>,
+    pub(super) padding: Vec<PaddingRecord>,
+    /// The recorded joint actions' mean norm per step on the test episodes (rad), for scale.
+    pub(super) data_joint_norm: f64,
+    /// The scripted routine's own placement success over the run (datagen's `summary.json`).
+    pub(super) routine_success: Option<f64>,
+    pub(super) wall_s: f64,
+}
+
+/// Every (planner, mode) job of the stage.
+fn plan_jobs(tm: &TmResults) -> Vec<(PlannerKind, RunMode)> {
+    let mut jobs = Vec::new();
+    for v in &tm.variants {
+        for mode in [RunMode::Open, RunMode::Closed, RunMode::Replan] {
+            jobs.push((PlannerKind::Tm(v.name.clone()), mode));
+        }
+    }
+    for a in &tm.aided {
+        if !tm.variants.iter().any(|v| v.name == a.name) {
+            jobs.push((PlannerKind::Tm(a.name.clone()), RunMode::Closed));
+        }
+    }
+    jobs.push((PlannerKind::RecordedOracle, RunMode::Closed));
+    for mode in [RunMode::Open, RunMode::Closed] {
+        jobs.push((PlannerKind::Recorded, mode));
+        jobs.push((PlannerKind::StraightLine, mode));
+    }
+    jobs.push((PlannerKind::OneStep, RunMode::Open));
+    jobs
+}
+
+/// `n` indices spread evenly over `0..of` (all of them if `n` is larger).
+fn evenly_spaced(of: usize, n: usize) -> Vec<usize> {
+    let n = n.min(of);
+    (0..n).map(|k| k * of / n).collect()
+}
+
+fn f64s(v: &[f32]) -> Vec<f64> {
+    v.iter().map(|&x| f64::from(x)).collect()
+}
+
+/// Episode `i`'s recorded states `s(0..T)` from the trajectory set (start, then the true rows).
+fn recorded_states(data: &causarm_models::TrajectorySet, i: usize) -> Vec<f64> {
+    let sd = data.layout().state_dim();
+    let mut states = f64s(data.starts().row(i));
+    states.extend(f64s(&data.padded(i).as_slice()[..data.lengths()[i] * sd]));
+    states
+}
+
+/// Runs the stage: every job side by side, each reused when saved.
+pub(super) fn planning_stage(cx: &Context, data: &TmData, tm: &TmResults, im: &InverseModel) -> Result<PlanResults> {
+    let t = Instant::now();
+    let p = &cx.config.models.plan;
+    let layout = cx.data.layout.clone();
+    let picked = evenly_spaced(data.test.len(), p.episodes);
+    let jobs = plan_jobs(tm);
+    let tick = counter((cx.progress)(&Task::new("plans", (jobs.len() * picked.len()) as u64, "episodes")));
+    let im_path = cx.run.jobs()?.join("im-tm_split.ckpt");
+    let env = Env::new(cx);
+    let runs = run_jobs(jobs.len(), cpu_threads(), |j| -> Result<PlanRun> {
+        let (planner, mode) = &jobs[j];
+        let path = env.run.jobs()?.join(format!("plan-{}-{}.json", planner.name(), mode.name()));
+        if let Some(run) = load_json::<PlanRun>(&path)? {
+            picked.iter().for_each(|_| tick());
+            return Ok(run);
+        }
+        // Each job loads its own models: nothing is shared across the worker threads.
+        let im = InverseModel::load_for(&im_path, &layout, env.device)
+            .with_context(|| format!("loading {}", im_path.display()))?;
+        let tm = match planner {
+            PlannerKind::Tm(name) => Some(load_tm(env, name)?),
+            _ => None,
+        };
+        let run = execute_job(env, data, &picked, planner, *mode, tm.as_ref(), &im, &tick)?;
+        save_json(&path, run)
+    })?;
+    let mut padding = Vec::new();
+    for v in &tm.variants {
+        padding.push(padding_record(env, data, &v.name, im)?);
+    }
+    let joints = layout.require_action(JOINTS)?.1;
+    let test = super::tm::episode_transitions(cx.data, data.test.episodes());
+    let data_joint_norm = (0..test.len())
+        .map(|r| test.actions.row(r)[joints.clone()].iter().map(|a| f64::from(*a).powi(2)).sum::<f64>().sqrt())
+        .sum::<f64>()
+        / test.len().max(1) as f64;
+    let summary: Option<causarm_datagen::Summary> = load_json(&cx.run.data().join("summary.json"))?;
+    Ok(PlanResults {
+        executed: picked.iter().map(|&i| data.test.episodes()[i]).collect(),
+        runs,
+        padding,
+        data_joint_norm,
+        routine_success: summary.and_then(|s| s.place_success_rate),
+        wall_s: t.elapsed().as_secs_f64(),
+    })
+}
+
+/// One job's episodes, executed in a scene of its own.
+#[allow(clippy::too_many_arguments)]
+fn execute_job(
+    cx: Env,
+    data: &TmData,
+    picked: &[usize],
+    planner: &PlannerKind,
+    mode: RunMode,
+    tm: Option<&TrajectoryModel>,
+    im: &InverseModel,
+    tick: &(dyn Fn() + Sync),
+) -> Result<PlanRun> {
+    let t = Instant::now();
+    let p = &cx.config.models.plan;
+    let layout = &cx.data.layout;
+    let steps = cx.config.models.tm.steps;
+    let routine = &cx.config.routine;
+    let exec_mode = match mode {
+        RunMode::Open => Mode::OpenLoop,
+        RunMode::Closed => Mode::ClosedLoop { replan_every: None },
+        RunMode::Replan => Mode::ClosedLoop { replan_every: Some(p.replan_every) },
+    };
+    let exec = Executor::new(
+        layout.clone(),
+        ExecConfig {
+            mode: exec_mode,
+            mapping: p.mapping,
+            max_steps: steps,
+            settle_steps: routine.settle_steps,
+            tolerance_m: routine.tolerance_m,
+            ..ExecConfig::default()
+        },
+    )?;
+    let mut scene = Scene::new(causarm_datagen::Routine::scene_config(routine))?;
+    let oracle = OracleActions::new(layout.clone())?;
+    let straight = StraightLine::new(layout.clone(), steps)?;
+    let one_step = StraightLine::new(layout.clone(), 1)?;
+    let effector = layout.require_state(EFFECTOR_POSITION)?.1;
+    let cubes = [layout.require_state(OBJECT1_POSITION)?.1, layout.require_state(OBJECT2_POSITION)?.1];
+    let sd = layout.state_dim();
+    let xyz = |rows: &[f64], r: &std::ops::Range<usize>| -> Vec<[f64; 3]> {
+        rows.chunks_exact(sd).map(|s| [s[r.start], s[r.start + 1], s[r.start + 2]]).collect()
+    };
+    let mut episodes = Vec::with_capacity(picked.len());
+    let mut paths = Vec::new();
+    for &i in picked {
+        let id = data.test.episodes()[i];
+        let recorded = recorded_states(&data.test, i);
+        let goal = &recorded[recorded.len() - sd..];
+        let replay;
+        let tm_planner;
+        let (plan_from, actions): (&dyn Planner, &dyn ActionModel) = match planner {
+            PlannerKind::Tm(_) => {
+                tm_planner = TmPlanner::new(tm.context("a trajectory-model job has its model")?);
+                (&tm_planner, im)
+            }
+            PlannerKind::RecordedOracle | PlannerKind::Recorded => {
+                replay = RecordedPlanner::new(layout.clone(), recorded.clone())?;
+                let actions: &dyn ActionModel = if *planner == PlannerKind::RecordedOracle { &oracle } else { im };
+                (&replay, actions)
+            }
+            PlannerKind::StraightLine => (&straight, im),
+            PlannerKind::OneStep => (&one_step, im),
+        };
+        let out = exec
+            .execute(&mut scene, Start::episode(cx.config.datagen.seed, id), goal, plan_from, actions)
+            .with_context(|| format!("executing test episode {id} ({} plan, {})", planner.name(), mode.name()))?;
+        let mean = out.mean_step_error();
+        episodes.push(EpisodeRun {
+            episode: id,
+            length: data.test.lengths()[i],
+            success: out.success,
+            stacking: out.task.stacking,
+            cube_error_m: out.judgement.cube_error_m,
+            steps: out.steps,
+            effector_step_error_m: mean.map_or(f64::NAN, |m| m.effector_m),
+            cube_step_error_m: mean.map_or(f64::NAN, |m| m.cube_m),
+            ended_early: out.ended_early.is_some(),
+        });
+        if tm.is_some() && paths.len() < p.figure_episodes {
+            let cube = &cubes[out.task.moved_cube];
+            paths.push(Paths {
+                episode: id,
+                planned_effector: xyz(&out.planned, &effector),
+                executed_effector: xyz(&out.executed, &effector),
+                planned_cube: xyz(&out.planned, cube),
+                executed_cube: xyz(&out.executed, cube),
+                goal: out.task.goal_m,
+            });
+        }
+        tick();
+    }
+    Ok(PlanRun { planner: planner.clone(), mode, episodes, paths, wall_s: t.elapsed().as_secs_f64() })
+}
+
+/// Eq. 4.10 for one trajectory model over every test episode.
+fn padding_record(cx: Env, data: &TmData, name: &str, im: &InverseModel) -> Result<PaddingRecord> {
+    let tm = load_tm(cx, name)?;
+    let layout = &cx.data.layout;
+    let sd = layout.state_dim();
+    let joints = layout.require_action(JOINTS)?.1;
+    let ad = layout.action_dim();
+    let plans = tm.predict_set(&data.test)?;
+    let (mut n, mut tail, mut tail_joint, mut max) = (0usize, 0.0, 0.0, 0.0f64);
+    let (mut true_sum, mut true_n) = (0.0, 0usize);
+    for (i, plan) in plans.iter().enumerate() {
+        let length = data.test.lengths()[i];
+        let plan = Plan::new(layout, f64s(plan.as_slice()))?;
+        let t = padding_tail(im, &plan, length)?;
+        if let (Some(m), Some(j), Some(x)) = (t.mean_norm, t.mean_joint_norm, t.max_norm) {
+            n += 1;
+            tail += m;
+            tail_joint += j;
+            max = max.max(x);
+        }
+        // The IM's actions on the true steps: from s(0), s^(1..T-1) to s^(1..T).
+        let mut from = f64s(data.test.starts().row(i));
+        from.extend_from_slice(&plan.states()[..(length - 1) * sd]);
+        let actions = im.actions(&from, &plan.states()[..length * sd])?;
+        for a in actions.chunks_exact(ad) {
+            true_sum += a[joints.clone()].iter().map(|x| x * x).sum::<f64>().sqrt();
+            true_n += 1;
+        }
+    }
+    let mean = |s: f64, n: usize| if n > 0 { s / n as f64 } else { f64::NAN };
+    Ok(PaddingRecord {
+        tm: name.to_owned(),
+        episodes: n,
+        tail_norm: mean(tail, n),
+        tail_joint_norm: mean(tail_joint, n),
+        tail_max_norm: max,
+        true_joint_norm: mean(true_sum, true_n),
+    })
+}

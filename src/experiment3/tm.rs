@@ -1,0 +1,255 @@
+//! The trajectory models: the 80:20 split by episode, the variants of Table 5.5 side by side,
+//! and L_TM^(I) against the FM/IM-aided L_TM^(II) on shares of the training split. Every model
+//! is a job of its own (`models/jobs/tm-<name>.ckpt`, `.safetensors` and `.json`), reused on a
+//! rerun, so an interrupted stage resumes model by model.
+
+use super::Exp3Config;
+use super::stages::Context;
+use crate::pipeline::{RunDir, Task, counter, load_json, load_model, save_json};
+use anyhow::{Context as _, Result, ensure};
+use causarm_dataset::{Dataset, Transitions};
+use causarm_models::{
+    Device, ForwardModel, InverseModel, TmConfig, TmMetrics, TrainConfig, TrainReport, TrajectoryModel, TrajectorySet,
+    cpu_threads, run_jobs,
+};
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+/// The episodes of the trajectory models: the first `1 - test_share` by id train, the rest test
+/// (the thesis's code split them so); episodes longer than `L` are left out of both.
+pub(super) struct TmData {
+    pub(super) train: TrajectorySet,
+    pub(super) test: TrajectorySet,
+    /// Episodes left out as longer than `L`: `(id, steps)`.
+    pub(super) too_long: Vec<(u64, usize)>,
+}
+
+/// The split the trajectory models, the FM and IM they lean on, and the planner share.
+pub(super) fn tm_data(cx: &Context) -> Result<TmData> {
+    let s = &cx.config.models.tm;
+    let dataset = Dataset::open(cx.run.data()).context("opening the experiment's data")?;
+    let mut trajectories = dataset.trajectories()?;
+    trajectories.sort_by_key(|t| t.episode);
+    let (kept, long): (Vec<_>, Vec<_>) = trajectories.into_iter().partition(|t| t.actions.rows() <= s.steps);
+    let too_long: Vec<(u64, usize)> = long.iter().map(|t| (t.episode, t.actions.rows())).collect();
+    let n = kept.len();
+    let n_test = ((n as f64 * s.test_share).round() as usize).clamp(usize::from(n > 1), n.saturating_sub(1));
+    ensure!(
+        n >= 2 && n_test >= 1,
+        "the trajectory models need at least 2 episodes of at most models.tm.steps = {} steps; the data have {n}",
+        s.steps
+    );
+    let layout = dataset.layout();
+    let (train, test) = kept.split_at(n - n_test);
+    Ok(TmData {
+        train: TrajectorySet::from_trajectories(layout, train, s.steps)?,
+        test: TrajectorySet::from_trajectories(layout, test, s.steps)?,
+        too_long,
+    })
+}
+
+/// The transitions of the given episodes (the trajectory models' training episodes are what the
+/// FM and IM of the aided loss and the planner train on, so no test episode is ever seen).
+pub(super) fn episode_transitions(data: &Transitions, episodes: &[u64]) -> Transitions {
+    let wanted: std::collections::HashSet<u64> = episodes.iter().copied().collect();
+    let rows: Vec<usize> = (0..data.len()).filter(|&r| wanted.contains(&data.episode[r])).collect();
+    data.select(&rows)
+}
+
+/// Which loss a trajectory model is trained on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub(super) enum TmLoss {
+    /// L_TM^(I) (Eq. 4.11).
+    Elementwise,
+    /// The first epoch on L_TM^(I), then L_TM^(II) (Alg. 4.2, Eq. 4.12).
+    Aided,
+}
+
+impl TmLoss {
+    pub(super) fn label(self) -> &'static str {
+        match self {
+            TmLoss::Elementwise => "L_TM^(I)",
+            TmLoss::Aided => "L_TM^(II)",
+        }
+    }
+}
+
+/// One trajectory model to train: its name (in the job files), Table 5.5 variant, loss and
+/// training episodes.
+#[derive(Debug, Clone)]
+pub(super) struct TmJob {
+    pub(super) name: String,
+    pub(super) variant: usize,
+    pub(super) config: TmConfig,
+    pub(super) train: TrainConfig,
+    pub(super) loss: TmLoss,
+    /// Train on the first this many training episodes.
+    pub(super) episodes: usize,
+}
+
+/// A trained trajectory model's record (`models/jobs/tm-<name>.json`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(super) struct TmRun {
+    pub(super) name: String,
+    pub(super) variant: usize,
+    pub(super) config: TmConfig,
+    pub(super) loss: TmLoss,
+    pub(super) train_episodes: usize,
+    pub(super) report: TrainReport,
+    /// Errors on the test split.
+    pub(super) test: TmMetrics,
+    /// L_TM^(II) of its plans for the test split, through the FM and IM of the training split.
+    pub(super) test_aided_loss: f64,
+    /// Trainable parameters.
+    pub(super) params: usize,
+}
+
+/// What the jobs read on the worker threads: the stage context without its progress callback.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Env<'a> {
+    pub(super) run: &'a RunDir,
+    pub(super) data: &'a Transitions,
+    pub(super) device: &'a Device,
+    pub(super) config: &'a Exp3Config,
+}
+
+impl<'a> Env<'a> {
+    pub(super) fn new(cx: &'a Context) -> Self {
+        Env { run: cx.run, data: cx.data, device: cx.device, config: cx.config }
+    }
+}
+
+/// The checkpoint of a trajectory model job.
+pub(super) fn tm_path(env: Env, name: &str) -> Result<PathBuf> {
+    Ok(env.run.jobs()?.join(format!("tm-{name}.ckpt")))
+}
+
+/// A trajectory model trained before, checked against the run's layout and `L`.
+pub(super) fn load_tm(env: Env, name: &str) -> Result<TrajectoryModel> {
+    let path = tm_path(env, name)?;
+    let steps = env.config.models.tm.steps;
+    load_model(&path, |p| TrajectoryModel::load_for(p, &env.data.layout, steps, env.device))?.with_context(|| {
+        format!("{} is missing; delete {} to retrain it", path.display(), path.with_extension("json").display())
+    })
+}
+
+/// The FM and IM the aided loss and the planner use (trained on the training split).
+pub(super) struct Helpers<'a> {
+    pub(super) fm: &'a ForwardModel,
+    pub(super) im: &'a InverseModel,
+}
+
+/// Trains the jobs side by side (largest first), each reused when its checkpoint and record
+/// exist; returns the records in job order.
+pub(super) fn train_tms(
+    cx: &Context,
+    task: &str,
+    data: &TmData,
+    jobs: &[TmJob],
+    helpers: &Helpers,
+) -> Result<Vec<TmRun>> {
+    let total: usize = jobs.iter().map(|j| j.train.epochs).sum();
+    let tick = counter((cx.progress)(&Task::new(task, total as u64, "epochs")));
+    // The costliest first, so that the last job to start is a short one.
+    let mut order: Vec<usize> = (0..jobs.len()).collect();
+    let cost = |j: &TmJob| j.config.layers * j.config.units * j.episodes * j.train.epochs;
+    order.sort_by_key(|&i| std::cmp::Reverse(cost(&jobs[i])));
+    let env = Env::new(cx);
+    let runs = run_jobs(jobs.len(), cpu_threads(), |k| -> Result<TmRun> {
+        let job = &jobs[order[k]];
+        let ckpt = tm_path(env, &job.name)?;
+        let record = ckpt.with_extension("json");
+        if ckpt.exists()
+            && let Some(run) = load_json::<TmRun>(&record)?
+        {
+            load_tm(env, &job.name)?;
+            (0..job.train.epochs).for_each(|_| tick());
+            return Ok(run);
+        }
+        let subset = data.train.select(&(0..job.episodes.min(data.train.len())).collect::<Vec<_>>())?;
+        let on_epoch = |_: usize, _: f64| tick();
+        let (tm, report) = match job.loss {
+            TmLoss::Elementwise => TrajectoryModel::train(&subset, &job.config, &job.train, env.device, &on_epoch)?,
+            TmLoss::Aided => TrajectoryModel::train_aided(
+                &subset,
+                &job.config,
+                &job.train,
+                helpers.fm,
+                helpers.im,
+                env.device,
+                &on_epoch,
+            )?,
+        };
+        tm.save(&ckpt)?;
+        tm.export_safetensors(ckpt.with_extension("safetensors"))?;
+        let run = TmRun {
+            name: job.name.clone(),
+            variant: job.variant,
+            config: job.config.clone(),
+            loss: job.loss,
+            train_episodes: subset.len(),
+            report,
+            test: tm.evaluate(&data.test)?,
+            test_aided_loss: tm.aided_loss(&data.test, helpers.fm, helpers.im)?,
+            params: tm.flat_weights().len(),
+        };
+        save_json(&record, run)
+    })?;
+    let mut out: Vec<Option<TmRun>> = vec![None; jobs.len()];
+    for (k, run) in runs.into_iter().enumerate() {
+        out[order[k]] = Some(run);
+    }
+    Ok(out.into_iter().map(|r| r.expect("every job ran")).collect())
+}
+
+/// The jobs of Table 5.5: every configured variant on the whole training split, L_TM^(I).
+pub(super) fn variant_jobs(cx: &Context, data: &TmData) -> Result<Vec<TmJob>> {
+    let s = &cx.config.models.tm;
+    s.variants
+        .iter()
+        .map(|&v| {
+            Ok(TmJob {
+                name: format!("v{v}"),
+                variant: v,
+                config: s.variant(v)?,
+                train: s.train.clone(),
+                loss: TmLoss::Elementwise,
+                episodes: data.train.len(),
+            })
+        })
+        .collect()
+}
+
+/// The jobs of the aided study: the variant on each share of the training split, on both losses.
+/// A job identical to one of Table 5.5's (L_TM^(I), all episodes, the same training) is not
+/// repeated: it is returned by name (`v<n>`) and trained there.
+pub(super) fn aided_jobs(cx: &Context, data: &TmData) -> Result<Vec<TmJob>> {
+    let (s, a) = (&cx.config.models.tm, &cx.config.models.aided);
+    let config = s.variant(a.variant)?;
+    let mut jobs = Vec::new();
+    for &f in &a.fractions {
+        let episodes = ((f * data.train.len() as f64).round() as usize).max(1);
+        for loss in [TmLoss::Elementwise, TmLoss::Aided] {
+            let same_as_table = loss == TmLoss::Elementwise
+                && episodes == data.train.len()
+                && a.train == s.train
+                && s.variants.contains(&a.variant);
+            let name = if same_as_table {
+                format!("v{}", a.variant)
+            } else {
+                let tag = if loss == TmLoss::Aided { "aided" } else { "elementwise" };
+                format!("v{}-{tag}-{f}", a.variant)
+            };
+            jobs.push(TmJob {
+                name,
+                variant: a.variant,
+                config: config.clone(),
+                train: a.train.clone(),
+                loss,
+                episodes,
+            });
+        }
+    }
+    Ok(jobs)
+}
