@@ -5,10 +5,13 @@
 //! preset's), the thesis's FM, and the reference MLP `19 -> 256 -> 256 -> [8], [3]` at batch 256
 //! with Adam. Each figure is the best of three timed one-epoch trainings (32,768 transitions,
 //! including normalisation and initialisation) after a warm-up. The FM and IM at their default
-//! sizes are timed with the project's tanh and with Burn's own `x.tanh()` in interleaved rounds.
-//! `RAYON_NUM_THREADS` sets the thread count. Arguments after `--`: `recurrent` (the recurrent
-//! stacks only), `fmim` (the FM / IM rows only), `profile lstm|gru` (our 2 x 200 stack alone,
-//! for a profiler, with its CPU time split into forward, backward and the rest).
+//! sizes are timed as one training on one thread and on two (`with_threads`), interleaved.
+//! `RAYON_NUM_THREADS` sets the thread count of the other rows. Arguments after `--`:
+//! `recurrent` (the recurrent stacks only), `fmim` (the FM / IM rows only), `threads` (one
+//! training's epoch from the main thread on the global pool and inside pools of one and two
+//! threads: rate, CPU time, context switches), `profile lstm|gru|mlp` (our 2 x 200 stack or the
+//! reference MLP alone, for a profiler; the stacks with their CPU time split into forward,
+//! backward and the rest).
 //!
 //! Then (issue 11) the reference MLP in a plain Burn loop with each tanh of
 //! `causarm_models::activation` (Burn's, the sigmoid form, the fused exact one, the fused
@@ -61,39 +64,35 @@ fn measure(name: &str, reps: usize, mut epoch: impl FnMut() -> TrainReport) -> f
     best
 }
 
-/// Samples per second of one epoch with the project's tanh (whichever of
-/// `activation::fused_tanh` / `fast_tanh` the dense layers use) and with Burn's own `x.tanh()`
-/// (`activation::use_burns_tanh`), interleaved: best of `reps` rounds after a warm-up.
-fn measure_tanh(name: &str, reps: usize, mut epoch: impl FnMut() -> TrainReport) {
+/// Samples per second of one epoch trained in a rayon pool of one thread and in one of two
+/// (the training runs on a worker of the pool), interleaved: best of `reps` rounds after a
+/// warm-up; and the ratio.
+fn measure_threads(name: &str, reps: usize, epoch: impl Fn() -> TrainReport + Sync) {
     let mut best = [0.0f64; 2];
     for round in 0..=reps {
-        for (burns, b) in [false, true].into_iter().zip(best.iter_mut()) {
-            causarm_models::activation::use_burns_tanh(burns);
-            let t = Instant::now();
-            let r = epoch();
+        for (threads, b) in [1, 2].into_iter().zip(best.iter_mut()) {
+            let sps = with_threads(threads, || {
+                let t = Instant::now();
+                let r = epoch();
+                r.samples as f64 / t.elapsed().as_secs_f64()
+            });
             if round > 0 {
-                *b = b.max(r.samples as f64 / t.elapsed().as_secs_f64());
+                *b = b.max(sps);
             }
         }
     }
-    causarm_models::activation::use_burns_tanh(false);
-    println!(
-        "{name:<58} {:>12.0} samples/s  (with Burn's x.tanh(): {:.0}; our tanh buys {:.2}x)",
-        best[0],
-        best[1],
-        best[0] / best[1]
-    );
+    println!("{name:<58} {:>12.0} samples/s on 1 thread, {:>8.0} on 2 ({:.2}x)", best[0], best[1], best[1] / best[0]);
 }
 
-/// The FM and the monolithic IM at their default sizes, each with the fused and Burn's tanh.
+/// The FM and the monolithic IM at their default sizes, each on one thread and on two.
 fn fm_im(d: &Transitions, device: &Device) {
     let quiet = |_: usize, _: f64| {};
     let train = TrainConfig { epochs: 1, ..TrainConfig::default() };
     let (fm, im) = (FmConfig::default(), ImConfig::default());
     let label = format!("FM {:?} heads {:?} batch {} (default)", fm.trunk, fm.head, train.batch_size);
-    measure_tanh(&label, 3, || ForwardModel::train(d, &fm, &train, device, &quiet).unwrap().1);
+    measure_threads(&label, 3, || ForwardModel::train(d, &fm, &train, device, &quiet).unwrap().1);
     let label = format!("IM monolithic {:?} batch {} (default)", im.hidden, train.batch_size);
-    measure_tanh(&label, 3, || InverseModel::train(ImKind::Monolithic, d, &im, &train, device, &quiet).unwrap().1);
+    measure_threads(&label, 3, || InverseModel::train(ImKind::Monolithic, d, &im, &train, device, &quiet).unwrap().1);
 }
 
 fn main() {
@@ -106,6 +105,10 @@ fn main() {
     }
     if args.first().map(String::as_str) == Some("fmim") {
         fm_im(&data(32_768), &default_device());
+        return;
+    }
+    if args.first().map(String::as_str) == Some("threads") {
+        threads();
         return;
     }
     if args.first().map(String::as_str) == Some("profile") {
@@ -137,15 +140,7 @@ fn main() {
         ForwardModel::train(&d, &thesis, &t_train, &device, &quiet).unwrap().1
     });
 
-    // A plain MLP, as the PyTorch baseline was: no bypass.
-    let reference = FmConfig { trunk: vec![256, 256], head: vec![], linear_skip: false, ..FmConfig::default() };
-    let r_train = TrainConfig {
-        epochs: 1,
-        batch_size: 256,
-        optimizer: OptimizerConfig::adam(1e-3),
-        schedule: LrSchedule::Constant,
-        seed: 0,
-    };
+    let (reference, r_train) = reference_mlp();
     let sps = measure("reference 19 -> 256 -> 256 -> [8], [3] batch 256 Adam", 3, || {
         ForwardModel::train(&d, &reference, &r_train, &device, &quiet).unwrap().1
     });
@@ -153,6 +148,20 @@ fn main() {
 
     tanh_variants();
     recurrent();
+}
+
+/// The reference MLP `19 -> 256 -> 256 -> [8], [3]` as an FM config (a plain MLP, as the PyTorch
+/// baseline: no bypass) and one epoch of batch 256, Adam 1e-3.
+fn reference_mlp() -> (FmConfig, TrainConfig) {
+    let reference = FmConfig { trunk: vec![256, 256], head: vec![], linear_skip: false, ..FmConfig::default() };
+    let train = TrainConfig {
+        epochs: 1,
+        batch_size: 256,
+        optimizer: OptimizerConfig::adam(1e-3),
+        schedule: LrSchedule::Constant,
+        seed: 0,
+    };
+    (reference, train)
 }
 
 // --- Issue 11: the reference MLP's tanh -------------------------------------------------------
@@ -340,6 +349,17 @@ fn recurrent() {
 
 /// Our 2 x 200 stack (`lstm` or `gru`) alone, 30 training steps, for a profiler.
 fn profile(cell: &str) {
+    if cell == "mlp" {
+        // The reference MLP's training alone, 20 epochs.
+        let d = data(32_768);
+        let (reference, train) = reference_mlp();
+        let t = Instant::now();
+        for _ in 0..20 {
+            ForwardModel::train(&d, &reference, &train, &default_device(), &|_, _| {}).unwrap();
+        }
+        println!("reference MLP: {:.0} samples/s over 20 epochs", 20.0 * 32_768.0 / t.elapsed().as_secs_f64());
+        return;
+    }
     let ad = default_device().autodiff();
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     let hidden = 200;
@@ -415,4 +435,77 @@ fn phases<M: Module>(
     }
     let c2 = cpu();
     ((c1 - c0) * 1e3 / steps as f64, (c2 - c1) * 1e3 / steps as f64)
+}
+
+// --- Issue 11: one training on one thread and on two ------------------------------------------
+
+
+/// The process's (context switches of all its threads, user CPU s, system CPU s) from /proc
+/// (zeros elsewhere).
+fn proc_counters() -> [f64; 3] {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let after = stat.rsplit(')').next().unwrap_or("");
+    // Fields 14 and 15 (utime, stime) are the 12th and 13th after the name.
+    let f: Vec<f64> = after.split_whitespace().map(|v| v.parse().unwrap_or(0.0)).collect();
+    let get = |i: usize| f.get(i).copied().unwrap_or(0.0);
+    let mut switches = 0.0;
+    for task in std::fs::read_dir("/proc/self/task").into_iter().flatten().flatten() {
+        let status = std::fs::read_to_string(task.path().join("status")).unwrap_or_default();
+        for line in status.lines().filter(|l| l.contains("ctxt_switches:")) {
+            switches += line.split_whitespace().nth(1).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+        }
+    }
+    [switches, get(11) / 100.0, get(12) / 100.0]
+}
+
+/// Where the second thread's time goes in one training: the reference MLP's and the default
+/// FM's epoch (wall rate, and per epoch the user and system CPU seconds and minor page faults of
+/// the whole process, and the context switches of its threads), each on the global pool from the main thread and inside pools of one and
+/// two threads, interleaved round by round (best rate and least CPU of 5 rounds).
+fn threads() {
+    let device = default_device();
+    let d = data(32_768);
+    let quiet = |_: usize, _: f64| {};
+    let (reference, r_train) = reference_mlp();
+    let fm = FmConfig::default();
+    let train = TrainConfig { epochs: 1, ..TrainConfig::default() };
+    let epoch = |c: &FmConfig, t: &TrainConfig| {
+        let (start, c0) = (Instant::now(), proc_counters());
+        let r = ForwardModel::train(&d, c, t, &device, &quiet).unwrap().1;
+        let wall = start.elapsed().as_secs_f64();
+        let c1 = proc_counters();
+        [r.samples as f64 / wall, c1[1] - c0[1], c1[2] - c0[2], c1[0] - c0[0]]
+    };
+    let modes = ["global pool, from main", "pool of 1, inside", "pool of 2, inside"];
+    println!("global pool: {} threads; 5 interleaved rounds", cpu_threads());
+    let mut best = [[[0.0f64; 4]; 2]; 3];
+    for round in 0..5 {
+        for (k, b) in best.iter_mut().enumerate() {
+            let run = || [epoch(&reference, &r_train), epoch(&fm, &train)];
+            let r = match k {
+                0 => run(),
+                1 => with_threads(1, run),
+                _ => with_threads(2, run),
+            };
+            for (b, r) in b.iter_mut().zip(r) {
+                for (j, (b, r)) in b.iter_mut().zip(r).enumerate() {
+                    *b = if round == 0 {
+                        r
+                    } else if j == 0 {
+                        b.max(r)
+                    } else {
+                        b.min(r)
+                    };
+                }
+            }
+        }
+    }
+    for (m, b) in modes.iter().zip(best) {
+        for (name, b) in ["reference", "FM default"].iter().zip(b) {
+            println!(
+                "  {m:<24} {name:<11} {:>9.0} samples/s   user {:.2} s  sys {:.2} s  context switches {:>7.0}",
+                b[0], b[1], b[2], b[3]
+            );
+        }
+    }
 }

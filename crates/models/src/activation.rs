@@ -7,7 +7,8 @@
 //! `x.tanh()` on any device:
 //!
 //! * [`fused_tanh`]: one custom autodiff operation: the forward keeps `y = tanh(x)` for the
-//!   backward, which is one pass `g * (1 - y * y)`; both split over the rayon pool. The values are
+//!   backward, which is one pass `g * (1 - y * y)`; both split over the rayon pool from 256K
+//!   values on (smaller passes are cheaper than a hand-over to another thread). The values are
 //!   those of Burn's tanh bit for bit (the same `f32::tanh`, the same rounding in the backward).
 //! * [`fast_tanh`]: the same operation with a branch-free rational approximation of tanh
 //!   ([`tanh_approx`], within 3e-7 of the exact value) that the compiler vectorises (AVX2 + FMA
@@ -25,10 +26,19 @@ use burn::backend::flex::FlexTensor;
 use burn::backend::{Autodiff, Flex};
 use burn::tensor::{DType, Tensor, TensorData};
 use rayon::prelude::*;
-use std::sync::atomic::{AtomicBool, Ordering};
 
-/// Elements per rayon task in the pointwise kernels; below two tasks' worth they run serially.
-pub(crate) const CHUNK: usize = 8 * 1024;
+/// Elements per rayon task in the pointwise kernels.
+const CHUNK: usize = 64 * 1024;
+
+/// Elements below which a pointwise kernel runs on the calling thread alone: a pass over 256K
+/// values takes about as long as handing half of it to another thread and waiting for it (the
+/// issue-11 note has the measurements; flex's own pointwise kernels split at the same size).
+const PARALLEL_ELEMENTS: usize = 256 * 1024;
+
+/// Whether a pointwise pass over `len` values is split over the rayon pool.
+fn split(len: usize) -> bool {
+    len >= PARALLEL_ELEMENTS && rayon::current_num_threads() > 1
+}
 
 /// Clamp beyond which the rational approximation is exactly ±1 to f32 precision.
 const TANH_CLAMP: f32 = 7.905_311;
@@ -109,9 +119,9 @@ fn tanh_grad_slice(y: &[f32], g: &[f32], out: &mut [f32]) {
     }
 }
 
-/// Applies `f(input chunk, output chunk)` over the slice, in parallel above two chunks.
-pub(crate) fn par_zip(x: &[f32], out: &mut [f32], f: impl Fn(&[f32], &mut [f32]) + Sync) {
-    if x.len() < 2 * CHUNK || rayon::current_num_threads() == 1 {
+/// Applies `f(input chunk, output chunk)` over the slice, in parallel for large slices.
+fn par_zip(x: &[f32], out: &mut [f32], f: impl Fn(&[f32], &mut [f32]) + Sync) {
+    if !split(x.len()) {
         f(x, out);
     } else {
         out.par_chunks_mut(CHUNK).zip(x.par_chunks(CHUNK)).for_each(|(o, x)| f(x, o));
@@ -147,7 +157,7 @@ fn tanh_backward(y: &FlexTensor, grad: &FlexTensor) -> FlexTensor {
     let ys = flex_values(y);
     let gs = flex_values(grad);
     let mut out = vec![0.0f32; ys.len()];
-    if ys.len() < 2 * CHUNK || rayon::current_num_threads() == 1 {
+    if !split(ys.len()) {
         with_simd(|| tanh_grad_slice(&ys, &gs, &mut out));
     } else {
         out.par_chunks_mut(CHUNK)
@@ -171,7 +181,7 @@ impl Backward<Flex, 1> for TanhBackward {
 }
 
 fn fused<const D: usize>(x: Tensor<D>, kind: TanhKind) -> Tensor<D> {
-    if x.dtype() != DType::F32 || BURNS_TANH.load(Ordering::Relaxed) {
+    if x.dtype() != DType::F32 {
         return x.tanh();
     }
     if let Ok(p) = x.clone().try_into_primitive::<Flex>() {
@@ -191,27 +201,14 @@ fn fused<const D: usize>(x: Tensor<D>, kind: TanhKind) -> Tensor<D> {
     Tensor::from_primitive::<Autodiff<Flex, NoCheckpointing>>(out)
 }
 
-/// Whether [`fused_tanh`] and [`fast_tanh`] hand over to Burn's own `x.tanh()` (see
-/// [`use_burns_tanh`]).
-static BURNS_TANH: AtomicBool = AtomicBool::new(false);
-
-/// Makes [`fused_tanh`] and [`fast_tanh`] (and so every tanh layer of the dense models) run
-/// Burn's own `x.tanh()` instead (`true`), or their fused operations again (`false`);
-/// process-wide. For the benchmark, to show what the project's tanh buys on the FM / IM (with
-/// [`fused_tanh`] the values are the same bit for bit either way).
-#[doc(hidden)]
-pub fn use_burns_tanh(on: bool) {
-    BURNS_TANH.store(on, Ordering::Relaxed);
-}
-
 /// `tanh(x)` with Burn's values bit for bit, as one fused forward and one fused backward pass,
-/// both split over the rayon pool (see the module notes).
+/// both split over the rayon pool above 256K values (see the module notes).
 pub fn fused_tanh<const D: usize>(x: Tensor<D>) -> Tensor<D> {
     fused(x, TanhKind::Exact)
 }
 
 /// `tanh(x)` by [`tanh_approx`] (within 3e-7 of Burn's), fused and vectorised, forward and
-/// backward split over the rayon pool (see the module notes).
+/// backward split over the rayon pool above 256K values (see the module notes).
 pub fn fast_tanh<const D: usize>(x: Tensor<D>) -> Tensor<D> {
     fused(x, TanhKind::Approx)
 }

@@ -80,3 +80,20 @@ pub fn default_device() -> Device {
 pub fn cpu_threads() -> usize {
     rayon::current_num_threads()
 }
+
+/// Runs `f` as one job whose CPU kernels use `threads` threads (at least 1): on a worker of a
+/// rayon pool of its own, so that each parallel kernel inside hands half of its work to the
+/// pool's other threads and does the rest itself, instead of queueing all of it on another pool
+/// and sleeping until it is done (which costs a wake-up of two threads per kernel; see the
+/// issue-11 note for what that costs a training). If no pool can be made, `f` runs on the
+/// current thread. Results do not depend on `threads`: the kernels sum in the same order on any
+/// number of threads.
+pub fn with_threads<R: Send>(threads: usize, f: impl FnOnce() -> R + Send) -> R {
+    match rayon::ThreadPoolBuilder::new().num_threads(threads.max(1)).build() {
+        Ok(pool) => pool.install(f),
+        Err(e) => {
+            tracing::warn!(error = %e, "no rayon pool of {threads} threads; running on the current thread");
+            f()
+        }
+    }
+}

@@ -141,7 +141,7 @@ mod regressor;
 mod tm;
 mod trainer;
 
-pub use backend::{BackendKind, Device, cpu_threads, default_device};
+pub use backend::{BackendKind, Device, cpu_threads, default_device, with_threads};
 pub use checkpoint::{CHECKPOINT_FORMAT, ModelKind, NetworkKind};
 pub use config::{
     Activation, FmConfig, ImConfig, LrSchedule, OptimizerConfig, OptimizerKind, RecurrentCell, TmConfig, TrainConfig,
@@ -157,4 +157,6 @@ pub use model::{Model, ModelSpec};
 pub use tm::{TmMetrics, TrajectoryModel, TrajectorySet, edge_pad};
 pub use trainer::TrainReport;
 // Issue 11: fused recurrent layers.
-pub use recurrent::{Gru, Lstm, LstmState, NamedTensor, RecurrentConfig, RecurrentLayer, write_safetensors};
+pub use recurrent::{
+    Gru, Lstm, LstmState, NamedTensor, RecurrentConfig, RecurrentLayer, RecurrentPath, write_safetensors,
+};

@@ -52,7 +52,7 @@ use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, Flex};
 use burn::module::{Module, Param, ParamId};
 use burn::tensor::{DType, Device, Tensor, TensorData};
-use gemm::{Packed, Rhs, View, gemm};
+use gemm::{Kernel, Packed, Rhs, View, gemm};
 use pool::{give, scratch, zeroed};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -62,6 +62,33 @@ use std::sync::Arc;
 
 /// Flex under autodiff, the backend the fused recurrence is written for.
 type Ad = Autodiff<Flex, NoCheckpointing>;
+
+/// How [`Lstm::forward_with`] and [`Gru::forward_with`] compute a stack (per call; the backward
+/// pass follows the forward's choice).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum RecurrentPath {
+    /// The fused recurrence on flex with the fastest matrix kernel this CPU runs (AVX-512 where
+    /// present), plain Burn operations on other backends: what `forward` does.
+    #[default]
+    Fused,
+    /// The fused recurrence with the portable matrix kernel even where AVX-512 runs (what a CPU
+    /// without it runs; for tests of that path).
+    FusedPortable,
+    /// Plain Burn operations step by step on every backend (the reference the fused path is
+    /// tested against).
+    Unfused,
+}
+
+impl RecurrentPath {
+    /// The matrix kernel of a fused path (`None`: unfused).
+    fn kernel(self) -> Option<Kernel> {
+        match self {
+            RecurrentPath::Fused => Some(Kernel::best()),
+            RecurrentPath::FusedPortable => Some(Kernel::Portable),
+            RecurrentPath::Unfused => None,
+        }
+    }
+}
 
 /// The size of a recurrent stack.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -119,13 +146,6 @@ impl RecurrentConfig {
             })
             .collect();
         Ok(layers)
-    }
-
-    /// Forces (`true`) the portable matrix kernel of the fused layers even where the AVX-512 one
-    /// runs, or releases it (`false`); process-wide. For tests of the fallback path.
-    #[doc(hidden)]
-    pub fn force_portable_kernel(on: bool) {
-        gemm::set_portable(on);
     }
 
     /// An LSTM stack with weights drawn from `rng`, parameters numbered from 0.
@@ -378,16 +398,17 @@ impl Lstm {
     /// last layer's hidden state at every step (`[batch, time, H]`) and the final states. The
     /// recurrence is fused on flex (see the module notes), plain Burn operations elsewhere.
     pub fn forward(&self, x: Tensor<3>, state: Option<LstmState>) -> (Tensor<3>, LstmState) {
-        self.run(x, state, true)
+        self.forward_with(x, state, RecurrentPath::Fused)
     }
 
     /// [`Self::forward`] in plain Burn operations on every backend, step by step (the reference
     /// the fused path is tested against).
     pub fn forward_unfused(&self, x: Tensor<3>, state: Option<LstmState>) -> (Tensor<3>, LstmState) {
-        self.run(x, state, false)
+        self.forward_with(x, state, RecurrentPath::Unfused)
     }
 
-    fn run(&self, x: Tensor<3>, state: Option<LstmState>, fused: bool) -> (Tensor<3>, LstmState) {
+    /// [`Self::forward`] computed the way `path` says.
+    pub fn forward_with(&self, x: Tensor<3>, state: Option<LstmState>, path: RecurrentPath) -> (Tensor<3>, LstmState) {
         let [b, t, _] = x.dims();
         let h = self.hidden();
         let device = x.device();
@@ -398,7 +419,7 @@ impl Lstm {
                 Some(s) => (layer_state(&s.h, l), layer_state(&s.c, l)),
                 None => (Tensor::zeros([b, h], &device), Tensor::zeros([b, h], &device)),
             };
-            let fast = if fused { lstm_layer_fused(&seq, layer, &h0, &c0) } else { None };
+            let fast = path.kernel().and_then(|k| lstm_layer_fused(&seq, layer, &h0, &c0, k));
             let (out, hn, cn) = match fast {
                 Some(ext) => {
                     // `ext` is `[batch * time + batch, H]`: the outputs (batch-major), then the
@@ -423,15 +444,16 @@ impl Gru {
     /// if `None`): the last layer's hidden state at every step (`[batch, time, H]`) and the final
     /// hidden states `[layers, batch, H]`. Fused on flex (see the module notes).
     pub fn forward(&self, x: Tensor<3>, h0: Option<Tensor<3>>) -> (Tensor<3>, Tensor<3>) {
-        self.run(x, h0, true)
+        self.forward_with(x, h0, RecurrentPath::Fused)
     }
 
     /// [`Self::forward`] in plain Burn operations on every backend, step by step.
     pub fn forward_unfused(&self, x: Tensor<3>, h0: Option<Tensor<3>>) -> (Tensor<3>, Tensor<3>) {
-        self.run(x, h0, false)
+        self.forward_with(x, h0, RecurrentPath::Unfused)
     }
 
-    fn run(&self, x: Tensor<3>, state: Option<Tensor<3>>, fused: bool) -> (Tensor<3>, Tensor<3>) {
+    /// [`Self::forward`] computed the way `path` says.
+    pub fn forward_with(&self, x: Tensor<3>, state: Option<Tensor<3>>, path: RecurrentPath) -> (Tensor<3>, Tensor<3>) {
         let [b, t, _] = x.dims();
         let h = self.hidden();
         let device = x.device();
@@ -442,7 +464,7 @@ impl Gru {
                 Some(s) => layer_state(s, l),
                 None => Tensor::zeros([b, h], &device),
             };
-            let fast = if fused { gru_layer_fused(&seq, layer, &h0) } else { None };
+            let fast = path.kernel().and_then(|k| gru_layer_fused(&seq, layer, &h0, k));
             let (out, hn) = match fast {
                 Some(out) => {
                     let out = out.reshape([b, t, h]);
@@ -585,17 +607,17 @@ type Grad = Option<Vec<f32>>;
 /// `(dx_in [B, T, in], dw_ih [G H, in], dw_hh [G H, H])`, each only if `want`ed.
 fn weight_grads(s: &SavedCommon, dx: &[f32], dr: &[f32], g: usize, want: [bool; 3]) -> (Grad, Grad, Grad) {
     let Dims { batch: nb, time: nt, inputs: nin, hidden: nh } = s.dims;
-    let rows = nt * nb;
+    let (rows, k) = (nt * nb, s.kernel);
     let d_in = want[0].then(|| {
         let mut out = scratch(rows * nin);
-        gemm(View::rows(dx, rows, g), Rhs::View(View::rows(&s.w_ih, g, nin)), &mut out, false, true);
+        gemm(k, View::rows(dx, rows, g), Rhs::View(View::rows(&s.w_ih, g, nin)), &mut out, false, true);
         let d = time_to_batch_major(&out, nt, nb, nin);
         give(out);
         d
     });
     let dw_ih = want[1].then(|| {
         let mut out = scratch(nin * g);
-        gemm(View::transposed(&s.x_tm, nin, rows), Rhs::View(View::rows(dx, rows, g)), &mut out, false, true);
+        gemm(k, View::transposed(&s.x_tm, nin, rows), Rhs::View(View::rows(dx, rows, g)), &mut out, false, true);
         let t = gemm::transpose(&out, nin, g);
         give(out);
         t
@@ -603,6 +625,7 @@ fn weight_grads(s: &SavedCommon, dx: &[f32], dr: &[f32], g: usize, want: [bool; 
     let dw_hh = want[2].then(|| {
         let mut out = scratch(nh * g);
         gemm(
+            k,
             View::transposed(&s.hiddens[..rows * nh], nh, rows),
             Rhs::View(View::rows(dr, rows, g)),
             &mut out,
@@ -620,6 +643,8 @@ fn weight_grads(s: &SavedCommon, dx: &[f32], dr: &[f32], g: usize, want: [bool; 
 #[derive(Debug)]
 struct SavedCommon {
     dims: Dims,
+    /// The matrix kernel of the forward (the backward runs the same).
+    kernel: Kernel,
     /// `[T B, in]`: the input, time-major.
     x_tm: Vec<f32>,
     /// `[G H, in]`.
@@ -710,6 +735,7 @@ struct LayerArgs<'a> {
     w_hh: &'a [f32],
     h0: &'a [f32],
     c0: &'a [f32],
+    kernel: Kernel,
 }
 
 /// One LSTM layer over time. Returns `[B T + B, H]` (the hidden states, then the final cell
@@ -743,8 +769,8 @@ fn lstm_forward(a: LayerArgs, d: Dims, save: bool) -> (Vec<f32>, Option<LstmSave
             let (cp, cn) = cs.split_at_mut(t + 1);
             let (h_prev, h_new, c_prev, c_new) = (&*hp[t], &mut *hn[0], &*cp[t], &mut *cn[0]);
             let (gt, tc) = (&mut *gs[t], &mut *tcs[t]);
-            gemm(View::rows(&x_tm[(t * nb + b0) * nin..], nr, nin), Rhs::Packed(&wi), gt, false, false);
-            gemm(View::rows(h_prev, nr, nh), Rhs::Packed(&wt), gt, true, false);
+            gemm(a.kernel, View::rows(&x_tm[(t * nb + b0) * nin..], nr, nin), Rhs::Packed(&wi), gt, false, false);
+            gemm(a.kernel, View::rows(h_prev, nr, nh), Rhs::Packed(&wt), gt, true, false);
             with_simd(|| {
                 for b in 0..nr {
                     lstm_cell(
@@ -764,7 +790,7 @@ fn lstm_forward(a: LayerArgs, d: Dims, save: bool) -> (Vec<f32>, Option<LstmSave
     out[nb * nt * nh..].copy_from_slice(&cells[nt * bh..]);
     // Built either way: dropped unsaved, it gives its buffers back.
     let saved = LstmSaved {
-        common: SavedCommon { dims: d, x_tm, w_ih: a.w_ih.to_vec(), w_hh: a.w_hh.to_vec(), hiddens },
+        common: SavedCommon { dims: d, kernel: a.kernel, x_tm, w_ih: a.w_ih.to_vec(), w_hh: a.w_hh.to_vec(), hiddens },
         acts,
         cells,
         tanh_cells,
@@ -829,7 +855,7 @@ fn lstm_backward(s: &LstmSaved, grad: &[f32], want: [bool; 6]) -> [Grad; 6] {
                     );
                 }
             });
-            gemm(View::rows(da_t, nr, g), Rhs::Packed(&w), &mut dh, false, false);
+            gemm(s.common.kernel, View::rows(da_t, nr, g), Rhs::Packed(&w), &mut dh, false, false);
         }
         dh_out[0].copy_from_slice(&dh);
         dc_out[0].copy_from_slice(&dc);
@@ -927,8 +953,8 @@ fn gru_forward(a: LayerArgs, d: Dims, save: bool) -> (Vec<f32>, Option<GruSaved>
             let (before, after) = hs.split_at_mut(t + 1);
             let (h_prev, h_new) = (&*before[t], &mut *after[0]);
             let (gt, hn_t) = (&mut *gs[t], &mut *hns[t]);
-            gemm(View::rows(&x_tm[(t * nb + b0) * nin..], nr, nin), Rhs::Packed(&wi), gt, false, false);
-            gemm(View::rows(h_prev, nr, nh), Rhs::Packed(&wt), &mut hp, false, false);
+            gemm(a.kernel, View::rows(&x_tm[(t * nb + b0) * nin..], nr, nin), Rhs::Packed(&wi), gt, false, false);
+            gemm(a.kernel, View::rows(h_prev, nr, nh), Rhs::Packed(&wt), &mut hp, false, false);
             with_simd(|| {
                 for b in 0..nr {
                     gru_cell(
@@ -947,7 +973,7 @@ fn gru_forward(a: LayerArgs, d: Dims, save: bool) -> (Vec<f32>, Option<GruSaved>
     let mut out = scratch(nb * nt * nh);
     batch_major(&hiddens, nb, nt, nh, &mut out);
     let saved = GruSaved {
-        common: SavedCommon { dims: d, x_tm, w_ih: a.w_ih.to_vec(), w_hh: a.w_hh.to_vec(), hiddens },
+        common: SavedCommon { dims: d, kernel: a.kernel, x_tm, w_ih: a.w_ih.to_vec(), w_hh: a.w_hh.to_vec(), hiddens },
         acts,
         hn,
     };
@@ -994,7 +1020,7 @@ fn gru_backward(s: &GruSaved, grad: &[f32], want: [bool; 6]) -> [Grad; 6] {
                     );
                 }
             });
-            gemm(View::rows(dh_t, nr, g), Rhs::Packed(&w), &mut dh, true, false);
+            gemm(s.common.kernel, View::rows(dh_t, nr, g), Rhs::Packed(&w), &mut dh, true, false);
         }
         dh_out[0].copy_from_slice(&dh);
     });
@@ -1081,10 +1107,16 @@ impl Backward<Flex, 7> for LstmBackward {
     }
 }
 
-/// The fused LSTM layer (see the module notes): `[B T + B, H]` (the outputs, then the final
-/// cell state), or `None` off flex.
-fn lstm_layer_fused(x: &Tensor<3>, layer: &RecurrentLayer, h0: &Tensor<2>, c0: &Tensor<2>) -> Option<Tensor<2>> {
-    layer_fused(LstmBackward, x, layer, &[h0, c0], 1, lstm_forward)
+/// The fused LSTM layer (see the module notes) on `kernel`: `[B T + B, H]` (the outputs, then
+/// the final cell state), or `None` off flex.
+fn lstm_layer_fused(
+    x: &Tensor<3>,
+    layer: &RecurrentLayer,
+    h0: &Tensor<2>,
+    c0: &Tensor<2>,
+    kernel: Kernel,
+) -> Option<Tensor<2>> {
+    layer_fused(LstmBackward, x, layer, &[h0, c0], 1, kernel, lstm_forward)
 }
 
 /// Registers each gradient that was computed with the parent it belongs to.
@@ -1105,7 +1137,7 @@ fn register<const N: usize>(
 type LayerForward<S> = fn(LayerArgs, Dims, bool) -> (Vec<f32>, Option<S>);
 
 /// One fused layer as the custom operation `op` (`N` operands: `x, w_ih, b_ih, b_hh, w_hh`,
-/// then the initial states): `forward` over the flat values; its output is
+/// then the initial states): `forward` over the flat values on `kernel`; its output is
 /// `[B T + extra B, H]`.
 fn layer_fused<const N: usize, O, S>(
     op: O,
@@ -1113,6 +1145,7 @@ fn layer_fused<const N: usize, O, S>(
     layer: &RecurrentLayer,
     states: &[&Tensor<2>],
     extra: usize,
+    kernel: Kernel,
     forward: LayerForward<S>,
 ) -> Option<Tensor<2>>
 where
@@ -1124,7 +1157,7 @@ where
     let run = |v: &[FlexTensor], save: bool| {
         let v: Vec<_> = v.iter().map(flex_values).collect();
         let c0: &[f32] = v.get(6).map(|c| &c[..]).unwrap_or(&[]);
-        let args = LayerArgs { x: &v[0], w_ih: &v[1], b_ih: &v[2], b_hh: &v[3], w_hh: &v[4], h0: &v[5], c0 };
+        let args = LayerArgs { x: &v[0], w_ih: &v[1], b_ih: &v[2], b_hh: &v[3], w_hh: &v[4], h0: &v[5], c0, kernel };
         forward(args, d, save)
     };
     if let Some(p) = primitives(x, layer, states, plain, plain, plain) {
@@ -1164,7 +1197,7 @@ impl Backward<Flex, 6> for GruBackward {
     }
 }
 
-/// The fused GRU layer: `[B T, H]`, or `None` off flex.
-fn gru_layer_fused(x: &Tensor<3>, layer: &RecurrentLayer, h0: &Tensor<2>) -> Option<Tensor<2>> {
-    layer_fused(GruBackward, x, layer, &[h0], 0, gru_forward)
+/// The fused GRU layer on `kernel`: `[B T, H]`, or `None` off flex.
+fn gru_layer_fused(x: &Tensor<3>, layer: &RecurrentLayer, h0: &Tensor<2>, kernel: Kernel) -> Option<Tensor<2>> {
+    layer_fused(GruBackward, x, layer, &[h0], 0, kernel, gru_forward)
 }

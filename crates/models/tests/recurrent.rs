@@ -6,7 +6,7 @@ use burn::module::Param;
 use burn::nn::{GateController, GruConfig, Linear, LstmConfig};
 use burn::tensor::{Device, Tensor, TensorData};
 use causarm_models::activation::{fast_tanh, fused_tanh, sigmoid_tanh, tanh_approx};
-use causarm_models::{Gru, Lstm, LstmState, NamedTensor, RecurrentConfig};
+use causarm_models::{Gru, Lstm, LstmState, NamedTensor, RecurrentConfig, RecurrentPath};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -547,10 +547,9 @@ fn tanh_variants_match_burns_tanh() {
 
 /// Fused against unfused at a batch that splits over threads (20 rows: chunks of 16 and 4 on two
 /// threads) with sizes off the kernels' blocks (9 units: panels of 32 padded, rows of 8 split):
-/// outputs, final states and every gradient, with the AVX-512 kernel where it runs and with the
-/// portable fallback forced.
+/// outputs, final states and every gradient, the fused ones computed the way `fused_path` says.
 /// Returns the fused runs' results.
-fn fused_matches_unfused_at_batch_20() -> Vec<Vec<Vec<f32>>> {
+fn fused_matches_unfused_at_batch_20(fused_path: RecurrentPath) -> Vec<Vec<Vec<f32>>> {
     const B: usize = 20;
     const T: usize = 6;
     const IN: usize = 5;
@@ -564,7 +563,7 @@ fn fused_matches_unfused_at_batch_20() -> Vec<Vec<Vec<f32>>> {
     for cell in ["lstm", "gru"] {
         let config = RecurrentConfig::new(IN, H, L);
         let mut runs: Vec<Vec<Vec<f32>>> = Vec::new();
-        for fused in [true, false] {
+        for path in [fused_path, RecurrentPath::Unfused] {
             let mut rng = ChaCha8Rng::seed_from_u64(54);
             let xt = tensor(x.clone(), [B, T, IN], &ad).require_grad();
             let h0t = tensor(h0.clone(), [L, B, H], &ad).require_grad();
@@ -573,13 +572,13 @@ fn fused_matches_unfused_at_batch_20() -> Vec<Vec<Vec<f32>>> {
             let (loss, out, layers) = if cell == "lstm" {
                 let m = config.init_lstm(&mut rng, &ad).unwrap();
                 let state = Some(LstmState { h: h0t.clone(), c: c0t.clone() });
-                let (o, s) = if fused { m.forward(xt.clone(), state) } else { m.forward_unfused(xt.clone(), state) };
+                let (o, s) = m.forward_with(xt.clone(), state, path);
                 let loss = (o.clone() * rt).sum() + s.h.clone().sum() + s.c.clone().mul_scalar(0.5).sum();
                 (loss, vec![values(o), values(s.h), values(s.c)], m.layers)
             } else {
                 let m = config.init_gru(&mut rng, &ad).unwrap();
                 let h = Some(h0t.clone());
-                let (o, s) = if fused { m.forward(xt.clone(), h) } else { m.forward_unfused(xt.clone(), h) };
+                let (o, s) = m.forward_with(xt.clone(), h, path);
                 let loss = (o.clone() * rt).sum() + s.clone().sum();
                 (loss, vec![values(o), values(s)], m.layers)
             };
@@ -611,13 +610,9 @@ fn fused_matches_unfused_at_batch_20() -> Vec<Vec<Vec<f32>>> {
 fn fused_layers_match_unfused_ones_across_threads_and_kernels() {
     // Bit for bit the same on one thread and on three (the batch splits differently).
     let pool = |n: usize| rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap();
-    let one = pool(1).install(fused_matches_unfused_at_batch_20);
-    let three = pool(3).install(fused_matches_unfused_at_batch_20);
+    let one = pool(1).install(|| fused_matches_unfused_at_batch_20(RecurrentPath::Fused));
+    let three = pool(3).install(|| fused_matches_unfused_at_batch_20(RecurrentPath::Fused));
     assert!(one == three, "results depend on the thread count");
-    // The fallback a CPU without AVX-512 runs (process-wide switch; the other tests pass with
-    // either kernel).
-    RecurrentConfig::force_portable_kernel(true);
-    let result = std::panic::catch_unwind(fused_matches_unfused_at_batch_20);
-    RecurrentConfig::force_portable_kernel(false);
-    result.unwrap();
+    // The fallback a CPU without AVX-512 runs, chosen for these calls alone.
+    fused_matches_unfused_at_batch_20(RecurrentPath::FusedPortable);
 }

@@ -10,12 +10,11 @@
 //! blocks are split over the rayon pool when the product is large enough; each output entry is
 //! summed in the same order whatever the split, so results do not depend on the thread count.
 //!
-//! The AVX-512 kernel is chosen at run time; elsewhere (or when [`set_portable`] forces it) a
-//! portable kernel over the same packed panels runs (AVX2 + FMA vectorised where present).
+//! Each call names its [`Kernel`]: the AVX-512 one ([`Kernel::best`] where the CPU has it) or a
+//! portable kernel over the same packed panels (AVX2 + FMA vectorised where present).
 
 use crate::activation::with_simd;
 use rayon::prelude::*;
-use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Columns per packed panel (two AVX-512 registers).
 pub(crate) const NR: usize = 32;
@@ -30,12 +29,20 @@ const MC: usize = 64;
 /// Multiply-adds above which row blocks are split over threads.
 const PARALLEL_MACS: usize = 1 << 22;
 
-/// Forces the portable kernel even where AVX-512 runs (tests of the fallback).
-static PORTABLE: AtomicBool = AtomicBool::new(false);
+/// The micro-kernel a product runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Kernel {
+    /// AVX-512F (only where the CPU has it: see [`Kernel::best`]).
+    Avx512,
+    /// Plain Rust, vectorised by the compiler (AVX2 + FMA where present).
+    Portable,
+}
 
-/// Forces (`true`) or releases the portable kernel.
-pub(crate) fn set_portable(on: bool) {
-    PORTABLE.store(on, Ordering::Relaxed);
+impl Kernel {
+    /// The fastest kernel this CPU runs.
+    pub(crate) fn best() -> Kernel {
+        if avx512_present() { Kernel::Avx512 } else { Kernel::Portable }
+    }
 }
 
 /// Whether the AVX-512 kernel runs on this CPU.
@@ -48,11 +55,6 @@ fn avx512_present() -> bool {
     {
         false
     }
-}
-
-/// Whether products use the AVX-512 kernel now.
-fn use_avx512() -> bool {
-    !PORTABLE.load(Ordering::Relaxed) && avx512_present()
 }
 
 /// A strided `rows x cols` matrix: entry `(r, i)` is `data[r * rs + i * cs]` (bounds checked on
@@ -163,9 +165,10 @@ impl Rhs<'_> {
     }
 }
 
-/// `c = a b`, or `c += a b` if `accumulate`; `c` row-major `m x n` (its first `m n` entries).
-/// `parallel`: whether large products may split their rows over the rayon pool.
-pub(crate) fn gemm(a: View, b: Rhs, c: &mut [f32], accumulate: bool, parallel: bool) {
+/// `c = a b`, or `c += a b` if `accumulate`, on `kernel` (the AVX-512 one only where present);
+/// `c` row-major `m x n` (its first `m n` entries). `parallel`: whether large products may split
+/// their rows over the rayon pool.
+pub(crate) fn gemm(kernel: Kernel, a: View, b: Rhs, c: &mut [f32], accumulate: bool, parallel: bool) {
     let (m, k) = (a.rows, a.cols);
     let (kb, n) = b.dims();
     assert_eq!(k, kb, "inner dimensions differ");
@@ -180,7 +183,8 @@ pub(crate) fn gemm(a: View, b: Rhs, c: &mut [f32], accumulate: bool, parallel: b
         }
         return;
     }
-    let avx = use_avx512();
+    // Checked here, not trusted: the AVX-512 kernel runs only on a CPU that has it.
+    let avx = kernel == Kernel::Avx512 && avx512_present();
     let threads = rayon::current_num_threads();
     let split = parallel && threads > 1 && m * n * k >= PARALLEL_MACS && m > MR;
     let task_rows = if split { MC.min(m.div_ceil(threads).div_ceil(MR) * MR) } else { MC };
@@ -250,7 +254,7 @@ fn micro(
     assert!(row0 + r <= a.rows && k0 + kc <= a.cols && out.len() >= (r - 1) * ldc + cols);
     if avx {
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: AVX-512 is present (`use_avx512`). The asserts above bound every access: `a`'s
+        // SAFETY: AVX-512 is present (`avx` is checked in `gemm`). The asserts above bound every access: `a`'s
         // rows `row0 .. row0 + r` and columns `k0 .. k0 + kc` lie in the view, whose entries lie in
         // its slice (checked by `View::new`); the panel holds `kc x NR` values; the output holds
         // `r` rows of `cols` values at stride `ldc`.
@@ -405,8 +409,7 @@ mod tests {
         c
     }
 
-    fn check(portable: bool) {
-        set_portable(portable);
+    fn check(kernel: Kernel) {
         let shapes = [
             (1, 1, 1),
             (3, 5, 7),
@@ -435,11 +438,11 @@ mod tests {
             for (case, (av, bv)) in cases.into_iter().enumerate() {
                 for parallel in [false, true] {
                     let mut got = vec![0.0f32; m * n];
-                    gemm(av, bv, &mut got, false, parallel);
+                    gemm(kernel, av, bv, &mut got, false, parallel);
                     let d = want.iter().zip(&got).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
                     assert!(d < tol, "{m}x{k}x{n} case {case} parallel {parallel}: {d}");
                     // Accumulating adds the product once more.
-                    gemm(av, bv, &mut got, true, parallel);
+                    gemm(kernel, av, bv, &mut got, true, parallel);
                     let d = want.iter().zip(&got).map(|(x, y)| (2.0 * x - y).abs()).fold(0.0f32, f32::max);
                     assert!(d < 2.0 * tol, "{m}x{k}x{n} case {case} accumulate: {d}");
                 }
@@ -449,9 +452,8 @@ mod tests {
 
     #[test]
     fn products_match_a_naive_loop() {
-        check(false);
-        check(true);
-        set_portable(false);
+        check(Kernel::best());
+        check(Kernel::Portable);
     }
 
     /// GFLOP/s of the products of a 2 x 200 LSTM step at batch 64, sequence 40 (`cargo test
@@ -486,37 +488,79 @@ mod tests {
         let wb = Packed::new(View::rows(&b[..800 * 200], 800, 200));
         let mut c = vec![0.0f32; 2560 * 800];
         time("per step fwd (packed, 32 rows)", 32, 200, 800, 200, &mut || {
-            gemm(View::rows(&a, 32, 200), Rhs::Packed(&w), &mut c, true, false)
+            gemm(Kernel::best(), View::rows(&a, 32, 200), Rhs::Packed(&w), &mut c, true, false)
         });
         time("per step fwd (packed, 64 rows)", 64, 200, 800, 200, &mut || {
-            gemm(View::rows(&a, 64, 200), Rhs::Packed(&w), &mut c, true, false)
+            gemm(Kernel::best(), View::rows(&a, 64, 200), Rhs::Packed(&w), &mut c, true, false)
         });
         let w2 = Packed::new(View::rows(&b[..200 * 256], 200, 256));
         time("per step fwd (packed, 32 rows, n 256)", 32, 200, 256, 500, &mut || {
-            gemm(View::rows(&a, 32, 200), Rhs::Packed(&w2), &mut c, true, false)
+            gemm(Kernel::best(), View::rows(&a, 32, 200), Rhs::Packed(&w2), &mut c, true, false)
         });
         time("per step bwd (packed, 32 rows)", 32, 800, 200, 200, &mut || {
-            gemm(View::rows(&a, 32, 800), Rhs::Packed(&wb), &mut c, false, false)
+            gemm(Kernel::best(), View::rows(&a, 32, 800), Rhs::Packed(&wb), &mut c, false, false)
         });
         {
             let parallel = false;
             time("input projection", 2560, 200, 800, 10, &mut || {
-                gemm(View::rows(&a, 2560, 200), Rhs::View(View::transposed(&b, 200, 800)), &mut c, false, parallel)
+                gemm(
+                    Kernel::best(),
+                    View::rows(&a, 2560, 200),
+                    Rhs::View(View::transposed(&b, 200, 800)),
+                    &mut c,
+                    false,
+                    parallel,
+                )
             });
             time("dW (a^T b)", 200, 2560, 800, 10, &mut || {
-                gemm(View::transposed(&a, 200, 2560), Rhs::View(View::rows(&b, 2560, 800)), &mut c, false, parallel)
+                gemm(
+                    Kernel::best(),
+                    View::transposed(&a, 200, 2560),
+                    Rhs::View(View::rows(&b, 2560, 800)),
+                    &mut c,
+                    false,
+                    parallel,
+                )
             });
             time("dW other way (a^T b)", 800, 2560, 200, 10, &mut || {
-                gemm(View::transposed(&a, 800, 2560), Rhs::View(View::rows(&b, 2560, 200)), &mut c, false, parallel)
+                gemm(
+                    Kernel::best(),
+                    View::transposed(&a, 800, 2560),
+                    Rhs::View(View::rows(&b, 2560, 200)),
+                    &mut c,
+                    false,
+                    parallel,
+                )
             });
             time("dW_ih layer 0 (a^T b)", 52, 2560, 800, 10, &mut || {
-                gemm(View::transposed(&a, 52, 2560), Rhs::View(View::rows(&b, 2560, 800)), &mut c, false, parallel)
+                gemm(
+                    Kernel::best(),
+                    View::transposed(&a, 52, 2560),
+                    Rhs::View(View::rows(&b, 2560, 800)),
+                    &mut c,
+                    false,
+                    parallel,
+                )
             });
             time("dW_ih layer 0 other way", 800, 2560, 52, 10, &mut || {
-                gemm(View::transposed(&a, 800, 2560), Rhs::View(View::rows(&b, 2560, 52)), &mut c, false, parallel)
+                gemm(
+                    Kernel::best(),
+                    View::transposed(&a, 800, 2560),
+                    Rhs::View(View::rows(&b, 2560, 52)),
+                    &mut c,
+                    false,
+                    parallel,
+                )
             });
             time("dX", 2560, 800, 200, 10, &mut || {
-                gemm(View::rows(&a, 2560, 800), Rhs::View(View::rows(&b, 800, 200)), &mut c, false, parallel)
+                gemm(
+                    Kernel::best(),
+                    View::rows(&a, 2560, 800),
+                    Rhs::View(View::rows(&b, 800, 200)),
+                    &mut c,
+                    false,
+                    parallel,
+                )
             });
         }
     }
