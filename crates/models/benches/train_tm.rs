@@ -7,7 +7,8 @@
 //! second, best of three one-epoch trainings of 512 sequences after a warm-up. Then the FM/IM-aided
 //! training (Alg. 4.2): its epochs after the first run L_TM^(II) through a frozen FM and
 //! monolithic IM of this crate's default sizes (40 IM and 40 FM steps per batch, backpropagated),
-//! timed per epoch from the progress callback, and its cost beside the L_TM^(I) epoch above. `RAYON_NUM_THREADS` sets the thread count.
+//! timed per epoch from the progress callback, and its cost beside the L_TM^(I) epoch above.
+//! `RAYON_NUM_THREADS` sets the thread count.
 
 use causarm_dataset::{Matrix, Trajectory, Transitions};
 use causarm_layout::Layout;
@@ -71,7 +72,8 @@ fn main() {
     let device = default_device();
     let data = TrajectorySet::from_trajectories(&layout, &episodes(&layout, SEQUENCES), 40).unwrap();
     println!(
-        "causarm-models trajectory model: backend flex, {} threads; L = 40, input {}, batch {BATCH}, {SEQUENCES} sequences",
+        "causarm-models trajectory model: backend flex, {} threads; L = 40, input {}, batch {BATCH}, {SEQUENCES} \
+         sequences",
         cpu_threads(),
         2 * layout.state_dim()
     );

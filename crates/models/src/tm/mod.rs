@@ -84,7 +84,48 @@ impl TmMetrics {
     }
 }
 
-/// A trained (or loaded) trajectory model; see the module notes.
+/// A trained (or loaded) trajectory model: `[s(0), s(T)] -> s^(1..L)` in physical units. Its
+/// inputs are standardised, its targets are the standardised changes `s(t) - s(0)` (or states,
+/// without [`TmConfig::predict_delta`]) over every padded step; L_TM^(I) is Eq. 4.11 on those.
+///
+/// ```
+/// use causarm_dataset::{Matrix, Trajectory};
+/// use causarm_layout::groups::{EFFECTOR_POSITION, JOINTS};
+/// use causarm_layout::{FeatureKind, Group, Layout};
+/// use causarm_models::{RecurrentCell, TmConfig, TrainConfig, TrajectoryModel, TrajectorySet, default_device};
+///
+/// let layout = Layout {
+///     state: vec![
+///         Group::indexed(JOINTS, "theta_", 1, FeatureKind::Joint, "rad"),
+///         Group::suffixed(EFFECTOR_POSITION, "ef_", &["x"], FeatureKind::Position, "m"),
+///     ],
+///     action: vec![Group::indexed(JOINTS, "a_", 1, FeatureKind::Joint, "rad")],
+///     command: vec![],
+/// };
+/// // Episodes of 2 and 3 steps, edge-padded to L = 4.
+/// let episode = |id: u64, states: Vec<f32>| {
+///     let t = states.len() / 2 - 1;
+///     let (states, actions) = (Matrix::new(t + 1, 2, states).unwrap(), Matrix::new(t, 1, vec![0.1; t]).unwrap());
+///     Trajectory { episode: id, states, actions }
+/// };
+/// let data = TrajectorySet::from_trajectories(
+///     &layout,
+///     &[episode(0, vec![0.0, 0.0, 0.1, 0.05, 0.2, 0.1]), episode(1, vec![0.5, 0.2, 0.4, 0.15, 0.3, 0.1, 0.2, 0.05])],
+///     4,
+/// )?;
+/// assert_eq!(data.lengths(), &[2, 3]);
+///
+/// let config =
+///     TmConfig { cell: RecurrentCell::Gru, layers: 1, units: 8, head: vec![4], steps: 4, ..TmConfig::default() };
+/// let train = TrainConfig { epochs: 3, batch_size: 2, ..TrainConfig::thesis_tm() };
+/// let (tm, report) = TrajectoryModel::train(&data, &config, &train, &default_device(), &|_epoch, _loss| {})?;
+/// assert_eq!(report.epoch_losses.len(), 3);
+/// let plans = tm.predict(&data.starts(), &data.goals())?; // one L x state_dim plan per episode
+/// assert_eq!((plans.len(), plans[0].rows(), plans[0].cols()), (2, 4, 2));
+/// let metrics = tm.evaluate(&data)?; // per head, over the padded and the true steps
+/// assert!(metrics.true_steps.mae(EFFECTOR_POSITION).is_finite());
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Debug, Clone)]
 pub struct TrajectoryModel {
     config: TmConfig,
