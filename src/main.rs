@@ -3,6 +3,7 @@
 //! Usually started through `cargo xtask experiment-N`, which installs MuJoCo first.
 
 use anyhow::Result;
+use causarm::render::ClipSpec;
 use causarm::{ExperimentPlan, Preset, Stage, Task, run};
 use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -38,34 +39,34 @@ struct ExperimentArgs {
     print_config: bool,
 }
 
-/// What `causarm render` draws (see `causarm::render::ClipSpec`).
+/// What `causarm render` draws (defaults: [`ClipSpec::default`]).
 #[derive(Args)]
 struct RenderArgs {
     /// The run directory (`runs/experiment-N/<preset>-seed<S>`).
     run: PathBuf,
     /// The episode (its index in the run).
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = ClipSpec::default().episode)]
     episode: u64,
     /// The camera: front, side or top.
-    #[arg(long, default_value = "front")]
+    #[arg(long, default_value_t = ClipSpec::default().camera)]
     camera: String,
     /// Frame width (px).
-    #[arg(long, default_value_t = 320)]
+    #[arg(long, default_value_t = ClipSpec::default().width)]
     width: u32,
     /// Frame height (px).
-    #[arg(long, default_value_t = 240)]
+    #[arg(long, default_value_t = ClipSpec::default().height)]
     height: u32,
     /// The first step drawn (default: one second before the magnet first switches on, or 0).
     #[arg(long)]
     start_step: Option<usize>,
     /// Simulated seconds to draw.
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = ClipSpec::default().seconds)]
     seconds: f64,
     /// One frame every N environment steps.
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = ClipSpec::default().every)]
     every: usize,
     /// Frames on the contact sheet.
-    #[arg(long, default_value_t = 12)]
+    #[arg(long, default_value_t = ClipSpec::default().sheet_frames)]
     sheet_frames: usize,
 }
 
@@ -155,7 +156,7 @@ fn real_main() -> Result<()> {
 
 /// `causarm render`: one clip of a recorded episode.
 fn render(a: RenderArgs) -> Result<()> {
-    let spec = causarm::render::ClipSpec {
+    let spec = ClipSpec {
         episode: a.episode,
         camera: a.camera,
         width: a.width,

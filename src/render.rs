@@ -39,14 +39,14 @@ pub struct ClipSpec {
 }
 
 impl Default for ClipSpec {
-    /// Episode 0 from the front, 320 x 240, 10 s from the automatic start, every 2nd step (12
+    /// Episode 0 from the front, 480 x 360, 10 s from the automatic start, every 2nd step (12
     /// frames a second at the thesis's 1/24 s steps), 12 frames on the sheet.
     fn default() -> Self {
         ClipSpec {
             episode: 0,
             camera: "front".into(),
-            width: 320,
-            height: 240,
+            width: 480,
+            height: 360,
             start_step: None,
             seconds: 10.0,
             every: 2,

@@ -85,8 +85,8 @@ impl Camera {
     /// `(cos el cos az, cos el sin az, sin el)`).
     pub fn pose(self) -> ([f64; 3], f64, f64, f64) {
         match self {
-            Camera::Front => ([0.0, 0.25, 0.4], 2.0, -90.0, -20.0),
-            Camera::Side => ([0.0, 0.25, 0.4], 2.0, 180.0, -20.0),
+            Camera::Front => ([0.0, 0.25, 0.5], 2.6, -90.0, -20.0),
+            Camera::Side => ([0.0, 0.25, 0.5], 2.6, 180.0, -20.0),
             Camera::Top => ([0.0, 0.3, 0.0], 2.2, 90.0, -90.0),
         }
     }

@@ -107,8 +107,10 @@ fn pixels_show_the_arm_the_table_and_the_cube() {
     let on = renderer.render(&scene, Camera::Side).unwrap();
     let seen_on = colour_at(&renderer, &on, face(&scene));
     save(&on, "magnet-on");
-    assert!(has_hue(seen_on, [1.0, 0.1, 0.1], 0.08), "the magnet is on: its face is {seen_on:?}, {seen_off:?} off");
-    assert!(!has_hue(seen_off, [1.0, 0.1, 0.1], 0.08), "the magnet is off: its face is {seen_off:?}");
+    // The face is a few pixels wide here: red dominates where it is drawn, not its exact hue.
+    let red = |p: [u8; 3]| u16::from(p[0]) > 2 * u16::from(p[1]) && u16::from(p[0]) > 2 * u16::from(p[2]);
+    assert!(red(seen_on), "the magnet is on: its face is {seen_on:?}, {seen_off:?} off");
+    assert!(!red(seen_off), "the magnet is off: its face is {seen_off:?}");
     let before = renderer.render(&scene, Camera::Front).unwrap();
     let delta = [0.6, 0.3, 0.0, -0.4, 0.0, 0.0, 0.0];
     for _ in 0..20 {
@@ -122,8 +124,9 @@ fn pixels_show_the_arm_the_table_and_the_cube() {
     save(&sheet, "moved");
 }
 
-/// The Panda (white links) renders too, from a renderer of another size; a renderer refuses a
-/// scene of another model, a size out of range and an unknown camera name.
+/// The Panda (white links) renders too, from a renderer of another size, and each camera frames
+/// its whole reach; a renderer refuses a scene of another model, a size out of range and an
+/// unknown camera name.
 #[test]
 fn panda_and_refusals() {
     let scene = Scene::new(SceneConfig::panda()).unwrap();
@@ -133,6 +136,15 @@ fn panda_and_refusals() {
     let at = body_positions(&scene, &["link3", "link4"]);
     let seen = colour_at(&renderer, &frame, midpoint(at[0], at[1]));
     assert!(seen.iter().all(|&c| c > 120) && has_hue(seen, [1.0; 3], 0.05), "the white Panda is {seen:?}");
+
+    // Each camera frames the arm's whole reach: up to 1.3 m above the base, 0.85 m to either
+    // side and over the cubes' area on the table.
+    for camera in Camera::ALL {
+        renderer.render(&scene, camera).unwrap();
+        for p in [[0.0, 0.0, 1.3], [0.85, 0.25, 0.0], [-0.85, 0.25, 0.0], [0.0, -0.5, 0.0], [0.0, 0.85, 0.0]] {
+            assert!(renderer.project(p).is_some(), "{camera}: {p:?} is out of the frame");
+        }
+    }
 
     let iiwa = Scene::new(SceneConfig::iiwa(2)).unwrap();
     let err = renderer.render(&iiwa, Camera::Side).unwrap_err().to_string();
