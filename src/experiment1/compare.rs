@@ -58,8 +58,14 @@ impl ActionSteps {
     /// (the share of joint steps within 1% of the cap).
     pub(super) fn rows(&self) -> Vec<Row> {
         let (mean, sd) = causarm_layout::stats::mean_std(&self.abs_rad);
-        let mut rows =
-            vec![Row::new("actions.mean_abs_rad", "mean joint step |a_j(t)|, arm joints", mean, Some(sd), None, "rad")];
+        let mut rows = vec![Row::new(
+            "actions.mean_abs_rad",
+            "mean joint step size abs(a_j(t)), arm joints",
+            mean,
+            Some(sd),
+            None,
+            "rad",
+        )];
         if let Some(cap) = self.cap_rad {
             let at =
                 self.abs_rad.iter().filter(|&&a| a >= 0.99 * cap).count() as f64 / self.abs_rad.len().max(1) as f64;
@@ -75,27 +81,32 @@ impl ActionSteps {
         rows
     }
 
-    /// The histogram of |a_j(t)| over `[0, top_rad]`: (bin centre, share of joint steps).
+    /// The histogram of |a_j(t)| over `[0, top_rad]`: (bin centre, share of all joint steps);
+    /// steps beyond `top_rad` are left out.
     fn histogram(&self, top_rad: f64) -> Vec<(f64, f64, f64)> {
         let width = top_rad / BINS as f64;
         let mut counts = [0usize; BINS];
-        for &a in &self.abs_rad {
+        for &a in self.abs_rad.iter().filter(|&&a| a <= top_rad) {
             counts[((a / width) as usize).min(BINS - 1)] += 1;
         }
         let n = self.abs_rad.len().max(1) as f64;
         counts.iter().enumerate().map(|(i, &c)| ((i as f64 + 0.5) * width, c as f64 / n, 0.0)).collect()
     }
 
-    fn max(&self) -> f64 {
-        self.abs_rad.iter().copied().fold(0.0, f64::max)
+    /// The 99.9th percentile of |a_j(t)|: the histogram's range, so that the rare large steps (a
+    /// joint kicked by a contact) do not squeeze the rest into a few bins.
+    fn top(&self) -> f64 {
+        let mut sorted = self.abs_rad.clone();
+        sorted.sort_by(f64::total_cmp);
+        sorted.get((sorted.len() as f64 * 0.999) as usize).or(sorted.last()).copied().unwrap_or(0.0)
     }
 }
 
 /// What a babbling routine's data are, in a few words.
 pub(super) fn describe(routine: &MotorBabbling) -> String {
     let targets = match routine.distribution {
-        TargetDistribution::Normal => "normal targets over Table 5.1",
-        TargetDistribution::Uniform => "uniform targets over the joint limits",
+        TargetDistribution::Normal => "normal targets (Table 5.1)",
+        TargetDistribution::Uniform => "uniform targets",
     };
     match &routine.scene.servo {
         Some(s) => format!("{targets}, servos capped at {} rad/s", s.max_velocity_rad_s),
@@ -104,16 +115,17 @@ pub(super) fn describe(routine: &MotorBabbling) -> String {
 }
 
 /// Writes `action_steps.{png,svg}` into `figures`: one panel per variant (own y scale; the same
-/// x range), the share of arm-joint steps per bin of |a_j(t)|.
+/// x range, up to the largest 99.9th percentile), the share of arm-joint steps per bin of
+/// |a_j(t)|.
 pub(super) fn write_step_histograms(figures: &Path, variants: &[(&str, &ActionSteps)]) -> Result<()> {
-    let top = variants.iter().map(|(_, s)| s.max()).fold(0.0, f64::max).max(1e-6);
+    let top = variants.iter().map(|(_, s)| s.top()).fold(0.0, f64::max).max(1e-6);
     let panels: Vec<LinePanel> = variants
         .iter()
         .map(|(name, steps)| LinePanel {
-            title: format!("joint steps: {name}"),
+            title: (*name).into(),
             x_label: "|a_j(t)| of the 7 arm joints [rad]".into(),
             y_label: format!("share of joint steps per {} rad", format_value(top / BINS as f64)),
-            series: vec![Series { name: (*name).into(), points: steps.histogram(top) }],
+            series: vec![Series { name: "joint steps".into(), points: steps.histogram(top) }],
         })
         .collect();
     for ext in ["png", "svg"] {

@@ -357,6 +357,12 @@ fn notes(config: &Exp1Config, results: &Results) -> Vec<String> {
     let floor = &results.floor;
     let residual =
         if config.models.im.residual { "`im.residual = true`" } else { "not so here: `im.residual = false`" };
+    let reading = if results.decoding.is_some() {
+        "; for these capped data it is no bound at all (note 4)"
+    } else {
+        ", but it says that the thesis's 0.0120 implies smaller or more predictable actions than ours (our mean \
+         |a(t)| is the joints' no-change error above)"
+    };
     let mut notes = vec![
         "Table 5.2 lists 9.594e-4 rad under \"Monolithic\" as \"Base, 100 epochs, Adam\", but the text says the \
          monolithic IM was trained with AdamW (0.0120) and that the pre-computation approach \"uses a base IM \
@@ -367,9 +373,8 @@ fn notes(config: &Exp1Config, results: &Results) -> Vec<String> {
             "The monolithic IM sees ef(t+1) (3 numbers) but must give 8 joint changes. Linearised at theta(t), \
              ef(t+1) fixes 3 directions of a(t) and leaves 4 free, so with a(t) Gaussian given theta(t) the best \
              possible MAE is {with:.3e} rad ({samples} transitions; {alone:.3e} from theta(t) alone). It is an \
-             estimate, not a strict bound (the actions are not exactly Gaussian nor the kinematics linear), but it \
-             says that the thesis's 0.0120 implies smaller or more predictable actions than ours (our mean |a(t)| \
-             is the joints' no-change error above). See `docs/metrics.md`.",
+             estimate, not a strict bound (the actions are not exactly Gaussian nor the kinematics linear){reading}. \
+             See `docs/metrics.md`.",
             with = floor.given_state_and_effector,
             samples = floor.samples,
             alone = floor.given_state,
