@@ -67,8 +67,8 @@ impl ActionSteps {
             "rad",
         )];
         if let Some(cap) = self.cap_rad {
-            let at =
-                self.abs_rad.iter().filter(|&&a| a >= 0.99 * cap).count() as f64 / self.abs_rad.len().max(1) as f64;
+            let at = self.abs_rad.iter().filter(|&&a| (a - cap).abs() <= 0.01 * cap).count() as f64
+                / self.abs_rad.len().max(1) as f64;
             rows.push(Row::new(
                 "actions.at_cap_share",
                 &format!("share of joint steps within 1% of the cap ({} rad)", format_value(cap)),
@@ -178,4 +178,59 @@ pub(super) fn distance_to_table_5_2(outcome: &Outcome) -> f64 {
 /// A row's value by key.
 pub(super) fn value(outcome: &Outcome, key: &str) -> Option<f64> {
     outcome.rows.iter().find(|r| r.key == key).map(|r| r.ours)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn outcome(description: &str, rows: Vec<Row>) -> Outcome {
+        Outcome { description: description.into(), rows, steps: ActionSteps { abs_rad: vec![], cap_rad: None } }
+    }
+
+    fn thesis_row(key: &str, thesis_key: &str, factor: f64) -> Row {
+        let t = crate::report::thesis_value(&format!("experiment_1.{thesis_key}")).unwrap();
+        Row::new(key, key, t * factor, None, Some(&format!("experiment_1.{thesis_key}")), "rad")
+    }
+
+    #[test]
+    fn the_distance_to_table_5_2_is_the_mean_log_ratio_either_way() {
+        let keys = [
+            ("im.monolithic_adamw.mae_rad", "im_monolithic_adamw_mae_rad"),
+            ("im.pre_network.mae_rad", "im_prenet_mae_rad"),
+            ("im.assembly.mae_rad", "im_assembly_mae_rad"),
+            ("im.base_true_theta.mae_rad", "im_monolithic_adam_mae_rad"),
+        ];
+        let at = |factor: f64| outcome("x", keys.iter().map(|(k, t)| thesis_row(k, t, factor)).collect());
+        assert!(distance_to_table_5_2(&at(1.0)) < 1e-12);
+        assert!((distance_to_table_5_2(&at(10.0)) - 1.0).abs() < 1e-12);
+        assert!((distance_to_table_5_2(&at(0.1)) - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_side_by_side_table_matches_rows_by_key_and_marks_a_missing_one() {
+        let a = outcome("first", vec![Row::new("k1", "one", 1.0, Some(0.5), None, "rad")]);
+        let b = outcome(
+            "second",
+            vec![Row::new("k2", "two", 2.0, None, None, "1"), Row::new("k1", "one", 3.0, None, None, "rad")],
+        );
+        let t = side_by_side(&a, &b);
+        assert!(t.starts_with("| figure | first | second | thesis | unit |"), "{t}");
+        assert!(t.contains("| one | 1.0000 ± 0.5000 | 3.0000 | — | rad |"), "{t}");
+        assert!(t.contains("| two | — | 2.0000 | — | 1 |"), "{t}");
+    }
+
+    #[test]
+    fn the_step_histogram_counts_shares_and_the_cap_share_counts_steps_at_the_cap() {
+        let steps = ActionSteps { abs_rad: vec![0.01, 0.0833, 0.0833, 0.0833, 0.5], cap_rad: Some(0.0833) };
+        let top = 0.1;
+        let h = steps.histogram(top);
+        assert_eq!(h.len(), BINS);
+        // The step beyond the range is left out: four of five shown.
+        assert!((h.iter().map(|p| p.1).sum::<f64>() - 0.8).abs() < 1e-12);
+        let rows = steps.rows();
+        let share = rows.iter().find(|r| r.key == "actions.at_cap_share").unwrap().ours;
+        assert!((share - 0.6).abs() < 1e-12);
+        assert_eq!(steps.top(), 0.5);
+    }
 }
