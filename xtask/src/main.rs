@@ -71,6 +71,7 @@ const BENCHES: &[(&str, &str, &str)] = &[
     ("explain", "causarm-explain", "explain"),
     // Knowledge extraction on experiment 2's trained FM (root crate: it needs Burn and MuJoCo).
     ("explain", "causarm", "explain_fm"),
+    ("plan", "causarm-plan", "plan"),
 ];
 
 fn main() {

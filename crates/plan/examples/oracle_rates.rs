@@ -17,16 +17,28 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let layout = routine.layout();
     let mut scene = Scene::new(routine.scene_config())?;
     let oracle = OracleActions::new(layout.clone())?;
+    const CLOSED: Mode = Mode::ClosedLoop { replan_every: None };
+    let track = |newton_steps| CommandMapping::Track { newton_steps };
+    let scaled = |gain| CommandMapping::Scaled { gain };
     let variants = [
         ("open loop, delta", Mode::OpenLoop, CommandMapping::Delta),
-        ("open loop, track 6", Mode::OpenLoop, CommandMapping::Track { newton_steps: 6 }),
-        ("closed loop, delta", Mode::ClosedLoop { replan_every: None }, CommandMapping::Delta),
-        ("closed loop, track 6", Mode::ClosedLoop { replan_every: None }, CommandMapping::Track { newton_steps: 6 }),
+        ("open loop, scaled 2", Mode::OpenLoop, scaled(2.0)),
+        ("open loop, track 2", Mode::OpenLoop, track(2)),
+        ("open loop, track 4", Mode::OpenLoop, track(4)),
+        ("open loop, track 6", Mode::OpenLoop, track(6)),
+        ("closed loop, delta", CLOSED, CommandMapping::Delta),
+        ("closed loop, scaled 1.5", CLOSED, scaled(1.5)),
+        ("closed loop, scaled 2", CLOSED, scaled(2.0)),
+        ("closed loop, scaled 3", CLOSED, scaled(3.0)),
+        ("closed loop, track 2", CLOSED, track(2)),
+        ("closed loop, track 6", CLOSED, track(6)),
+        ("replan every 5, track 6", Mode::ClosedLoop { replan_every: Some(5) }, track(6)),
     ];
     let mut routine_ok = 0;
     let mut recorded = 0;
     let mut wins = vec![0usize; variants.len()];
     let mut errors = vec![Vec::new(); variants.len()];
+    let mut seconds = vec![0.0; variants.len()];
     let started = std::time::Instant::now();
     for index in 0..episodes {
         let Ok(rec) = run_episode(&routine, &mut scene, index, run_seed) else { continue };
@@ -36,9 +48,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         for (v, (_, mode, mapping)) in variants.iter().enumerate() {
             let config = ExecConfig { mode: *mode, mapping: *mapping, ..ExecConfig::default() };
             let exec = Executor::new(layout.clone(), config)?;
+            let t = std::time::Instant::now();
             let out = exec.execute(&mut scene, Start::episode(run_seed, index), planner.goal(), &planner, &oracle)?;
             wins[v] += usize::from(out.success);
             errors[v].push(out.judgement.cube_error_m);
+            seconds[v] += t.elapsed().as_secs_f64();
         }
     }
     println!(
@@ -50,7 +64,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         e.sort_by(f64::total_cmp);
         let median = e.get(e.len() / 2).copied().unwrap_or(f64::NAN);
         let max = e.last().copied().unwrap_or(f64::NAN);
-        println!("{name:<24} success {}/{recorded}  cube error median {median:.4} m, max {max:.4} m", wins[v]);
+        println!(
+            "{name:<26} success {:>3}/{recorded}  cube error median {median:.4} m, max {max:.4} m, {:.1} ms per episode",
+            wins[v],
+            1e3 * seconds[v] / recorded.max(1) as f64
+        );
     }
     Ok(())
 }

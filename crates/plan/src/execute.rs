@@ -30,13 +30,19 @@ pub enum Mode {
 
 /// How an action's joint change `a_0..a_6` (the change *achieved* in one step, as the data
 /// records it) becomes the servo command.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum CommandMapping {
     /// Servo targets `theta(t) + a`: the observed joints plus the change. The servos lag (in one
     /// 42 ms step a joint covers only part of the way, depending on its velocity), so each step
     /// achieves less than `a`.
     Delta,
+    /// Servo targets `theta(t) + gain a`: a fixed lead for the servos' lag, no model of the arm
+    /// (the scripted routine's commands were 2-3 times the change they achieved).
+    Scaled {
+        /// The factor (> 0; 1 is `Delta`).
+        gain: f64,
+    },
     /// The command whose *achieved* change is `a`: a low-level tracking controller that knows the
     /// arm's dynamics, as a real robot's joint controller does. It tries the step on a snapshot
     /// of the scene: once with `theta(t) + a`, once per joint nudged by 1e-4 rad (the Jacobian of
@@ -75,7 +81,7 @@ impl Default for ExecConfig {
     fn default() -> Self {
         ExecConfig {
             mode: Mode::ClosedLoop { replan_every: None },
-            mapping: CommandMapping::Delta,
+            mapping: CommandMapping::Track { newton_steps: 6 },
             max_steps: 60,
             settle_steps: 2,
             tolerance_m: GOAL_TOLERANCE_M,
@@ -93,6 +99,11 @@ impl ExecConfig {
         }
         if let Mode::ClosedLoop { replan_every: Some(0) } = self.mode {
             return bad("mode.replan_every", "replanning every 0 steps; use None to never replan".into());
+        }
+        if let CommandMapping::Scaled { gain } = self.mapping
+            && !(gain.is_finite() && gain > 0.0)
+        {
+            return bad("mapping.gain", format!("{gain} must be positive"));
         }
         if let CommandMapping::Track { newton_steps: 0 } = self.mapping {
             return bad("mapping.newton_steps", "tracking needs at least one Newton step".into());
@@ -377,6 +388,10 @@ impl Executor {
         };
         match self.config.mapping {
             CommandMapping::Delta => scene.step(&Command { joints: JointTarget::Delta(wanted), magnet }),
+            CommandMapping::Scaled { gain } => {
+                let scaled: Vec<f64> = wanted.iter().map(|a| gain * a).collect();
+                scene.step(&Command { joints: JointTarget::Delta(&scaled), magnet })
+            }
             CommandMapping::Track { newton_steps } => track(scene, wanted, magnet, newton_steps),
         }
     }
