@@ -45,8 +45,21 @@ pub const MAX_JOINT_SPEED_RAD_S: f64 = 100.0;
 /// The largest torque cap accepted (N·m): far beyond the iiwa 14's strongest joint (320 N·m).
 pub const MAX_SERVO_TORQUE_NM: f64 = 10_000.0;
 
-/// A velocity-capped servo for each arm joint (see the [module](self)); part of a
-/// [`SceneConfig`](crate::SceneConfig). Without one, the joints keep the MJCF's position servos.
+/// A velocity-capped servo for each arm joint, as PyBullet's position motor with `maxVelocity`
+/// (the thesis's code's); part of a [`SceneConfig`](crate::SceneConfig). Without one, the joints
+/// keep the MJCF's position servos.
+///
+/// Before every physics substep each arm joint is given Bullet's target velocity
+/// `v* = clamp(position_gain (target - q) / dt - velocity_gain qdot, -max_velocity_rad_s,
+/// max_velocity_rad_s)` (dt: the physics timestep), and its actuator, turned into a stiff velocity
+/// servo that MuJoCo's `implicitfast` integrator handles implicitly, brings the joint to that speed
+/// within the substep. A far target therefore moves a joint by `max_velocity_rad_s` x the step
+/// duration in every step, from the first one on and after a reversal; a near one is approached
+/// geometrically, without overshoot. (Rate-limiting the position servo's target instead would keep
+/// that servo's lag of kv / kp = 0.1 s, 0.2 rad at 2 rad/s.) The Panda's gripper keeps its position
+/// servo; gravity stays compensated outside the actuators. A joint pushed by a contact can move
+/// past the cap for a step (rare: 17 of 70,000 joint steps in the Panda's babbling of
+/// `MotorBabbling::thesis_code`, with the effector near the table).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ServoConfig {
