@@ -26,8 +26,13 @@ fn layer(rng: &mut ChaCha8Rng, inputs: usize, outputs: usize, act: Activation) -
     DenseLayer::new(inputs, outputs, w, b, act).expect("valid layer")
 }
 
-/// Trunk of tanh layers, then seven heads (tanh 20, linear output) summing to 23 outputs.
+/// Trunk of tanh layers, then seven heads (tanh `HEAD_HIDDEN`, linear output) summing to 23 outputs.
 fn forward_model(trunk: &[usize], seed: u64) -> DenseChain {
+    forward_model_with_heads(trunk, HEAD_HIDDEN, seed)
+}
+
+/// [`forward_model`] with heads of `head_hidden` units.
+fn forward_model_with_heads(trunk: &[usize], head_hidden: usize, seed: u64) -> DenseChain {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut layers = Vec::new();
     let mut width = INPUTS;
@@ -39,8 +44,8 @@ fn forward_model(trunk: &[usize], seed: u64) -> DenseChain {
         .iter()
         .map(|&k| {
             vec![
-                layer(&mut rng, width, HEAD_HIDDEN, Activation::Tanh),
-                layer(&mut rng, HEAD_HIDDEN, k, Activation::Identity),
+                layer(&mut rng, width, head_hidden, Activation::Tanh),
+                layer(&mut rng, head_hidden, k, Activation::Identity),
             ]
         })
         .collect();
@@ -120,6 +125,9 @@ fn main() {
     );
     let fm = forward_model(&[50], 1);
     let wide = forward_model(&[256, 256], 2);
+    // The shape experiment 2 trains (FmConfig::default(): trunk 128-128, heads of 64; ~80k
+    // parameters): `cargo bench -p causarm --bench explain_fm` times the trained one.
+    let exp2 = forward_model_with_heads(&[128, 128], 64, 4);
     let rows = data(ROWS, 3);
 
     for bg in [1_000, 10_000] {
@@ -130,6 +138,12 @@ fn main() {
             continue;
         }
         deep_case("wide", &wide, &rows, bg);
+    }
+    for bg in [1_000, 10_000] {
+        if quick && bg > 1_000 {
+            continue;
+        }
+        deep_case("exp2", &exp2, &rows, bg);
     }
 
     // KernelSHAP: 100 background rows, shap's default budget 2 * 31 + 2048 coalitions, the model

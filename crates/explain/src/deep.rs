@@ -11,7 +11,15 @@
 //! and a block of `n` background rows, the backward pass of output `j` is an `n x width` matrix
 //! per layer, and outputs whose heads read the same units are stacked into one tall matrix. The
 //! sparsity of the heads (output `j` only reads its head's units) is kept by tracking, per layer,
-//! which units each output depends on.
+//! which units each output depends on. Each head (outputs reading the same units of the last
+//! layer's input) runs down to the inputs on its own, so that a block's buffers stay in the L2
+//! cache at blocks of ~150 rows; each task explains a chunk of rows against one block, so the
+//! block's background activations are read from memory once per chunk rather than once per row.
+//!
+//! The work is bounded below by its multiply-adds: for a trunk of widths `w_1 .. w_k` and heads
+//! of `h` units, each (row, background row) pair costs about
+//! `outputs * (h * w_k + w_k * w_{k-1} + ... + w_1 * inputs)` of them (experiment 2's FM, trunk
+//! 128-128, heads of 64, 31 inputs, 23 outputs: 0.66 M), all in `f64`.
 
 use crate::attributions::Attributions;
 use crate::error::{ExplainError, Result};
@@ -35,10 +43,10 @@ struct Group {
     parent: usize,
     /// Where this group's outputs start among the parent's outputs.
     parent_offset: usize,
-    /// Level >= 1, below the top: `W_l[support, parent support]` (`|S| x |S'|`).
+    /// Level >= 1: `W_l[support, parent support]` (`|S| x |S'|`).
     w_sub: Mat<f64>,
-    /// Top level, one per output: `diag(W_L[j, S]) W_{L-1}[S, S']` (`|S| x |S'|`).
-    top: Vec<Mat<f64>>,
+    /// Top level: the last layer's weights `W_L[j, S]` of each output `j`, `|J| x |S|` row-major.
+    w_last: Vec<f64>,
 }
 
 /// Which outputs depend on which units at every level (level 0 is the input, level `l` the output
@@ -67,14 +75,33 @@ fn submatrix(layer: &crate::model::DenseLayer, rows: &[usize], cols: &[usize]) -
     Mat::from_fn(rows.len(), cols.len(), |r, c| layer.weight(rows[r], cols[c]))
 }
 
+/// The outputs of `chain` grouped by the units of the last layer's input they read (outputs that
+/// read none are constant and left out).
+fn top_groups(chain: &DenseChain) -> Vec<Vec<usize>> {
+    let last = chain.layers().last().expect("non-empty chain");
+    let mut groups: Vec<(Vec<usize>, Vec<usize>)> = Vec::new();
+    for j in 0..last.outputs() {
+        let support = support_of(last, &[j]);
+        if support.is_empty() {
+            continue;
+        }
+        match groups.iter_mut().find(|(s, _)| *s == support) {
+            Some((_, outputs)) => outputs.push(j),
+            None => groups.push((support, vec![j])),
+        }
+    }
+    groups.into_iter().map(|(_, outputs)| outputs).collect()
+}
+
 impl Plan {
-    fn new(chain: &DenseChain) -> Self {
+    /// The plan for `outputs` of `chain` alone.
+    fn new(chain: &DenseChain, outputs: &[usize]) -> Self {
         let layers = chain.layers();
         let depth = layers.len();
         let last = &layers[depth - 1];
         let mut levels: Vec<Vec<Group>> = (0..depth).map(|_| Vec::new()).collect();
         // Top level (depth - 1): outputs grouped by the units of the last layer's input they read.
-        for j in 0..last.outputs() {
+        for &j in outputs {
             let support = support_of(last, &[j]);
             if support.is_empty() {
                 continue; // a constant output: all its attributions are zero
@@ -109,17 +136,10 @@ impl Plan {
             let (below, above) = levels.split_at_mut(l);
             for g in above[0].iter_mut() {
                 let parent_support = &below[l - 1][g.parent].support;
+                g.w_sub = submatrix(&layers[l - 1], &g.support, parent_support);
                 if l == depth - 1 {
-                    let base = submatrix(&layers[l - 1], &g.support, parent_support);
-                    g.top = g
-                        .outputs
-                        .iter()
-                        .map(|&j| {
-                            Mat::from_fn(base.nrows(), base.ncols(), |r, c| last.weight(j, g.support[r]) * base[(r, c)])
-                        })
-                        .collect();
-                } else {
-                    g.w_sub = submatrix(&layers[l - 1], &g.support, parent_support);
+                    g.w_last =
+                        g.outputs.iter().flat_map(|&j| g.support.iter().map(move |&u| last.weight(j, u))).collect();
                 }
             }
         }
@@ -130,7 +150,7 @@ impl Plan {
 impl Group {
     fn new(outputs: Vec<usize>, support: Vec<usize>) -> Self {
         let contiguous = contiguous_start(&support);
-        Self { outputs, support, contiguous, parent: 0, parent_offset: 0, w_sub: Mat::new(), top: Vec::new() }
+        Self { outputs, support, contiguous, parent: 0, parent_offset: 0, w_sub: Mat::new(), w_last: Vec::new() }
     }
 }
 
@@ -162,8 +182,8 @@ impl ColMajor {
 struct Scratch {
     /// Multipliers of each layer's units, `n x width` column-major (index `l - 1` for layer `l`).
     mult: Vec<Vec<f64>>,
-    /// Per level and group: the stacked backward matrices, `(n * |J|) x |S|` column-major.
-    back: Vec<Vec<Vec<f64>>>,
+    /// Per plan, level and group: the stacked backward matrices, `(n * |J|) x |S|` column-major.
+    back: Vec<Vec<Vec<Vec<f64>>>>,
     /// `x - b` for the block, `n x inputs` column-major.
     delta: Vec<f64>,
     /// Gathered columns when a support is not contiguous.
@@ -182,7 +202,10 @@ struct Scratch {
 #[derive(Debug)]
 pub struct DeepExplainer<'a> {
     chain: &'a DenseChain,
-    plan: Plan,
+    /// One plan per group of outputs that read the same units of the last layer (a head): each is
+    /// run down to the inputs on its own, so that its stacked buffers stay small enough for the
+    /// cache at blocks of many background rows.
+    plans: Vec<Plan>,
     /// Background inputs, `B x inputs` column-major.
     bg_x: ColMajor,
     /// Background pre-activations and activations per layer, `B x width` column-major.
@@ -192,17 +215,26 @@ pub struct DeepExplainer<'a> {
     block: usize,
 }
 
-/// Background rows per block: the stacked backward buffers of one block stay near 1 MiB (the L2
-/// cache holds them), but at least 32 rows so that the products stay efficient.
-fn default_block(plan: &Plan) -> usize {
-    let depth = plan.levels.len();
-    let first = if depth > 2 { 1 } else { 0 };
-    let per_row: usize = plan.levels[first.min(depth - 1)..depth.saturating_sub(1).max(first)]
-        .iter()
-        .flatten()
-        .map(|g| g.outputs.len() * g.support.len())
-        .sum();
-    (128 * 1024 / per_row.max(1)).clamp(32, 512)
+/// Rows explained together against each block of background rows.
+const ROW_CHUNK: usize = 8;
+
+/// Background rows per block: the widest head's stacked backward buffers of one block stay near
+/// 2 MiB (with the block's background activations they stay in the L2 cache), but at least 32
+/// rows so that the products stay efficient. On experiment 2's FM (146 rows) this was the fastest
+/// per CPU second of 16 to 512 rows (measured: 22.8 G multiply-adds per CPU second at 128 rows,
+/// 20.5 at 73, 17.4 at 32, 18.3 at 512).
+fn default_block(plans: &[Plan]) -> usize {
+    let per_row = |plan: &Plan| -> usize {
+        let depth = plan.levels.len();
+        let first = if depth > 2 { 1 } else { 0 };
+        plan.levels[first.min(depth - 1)..depth.saturating_sub(1).max(first)]
+            .iter()
+            .flatten()
+            .map(|g| g.outputs.len() * g.support.len())
+            .sum()
+    };
+    let widest = plans.iter().map(per_row).max().unwrap_or(1);
+    (256 * 1024 / widest.max(1)).clamp(32, 512)
 }
 
 impl<'a> DeepExplainer<'a> {
@@ -230,9 +262,9 @@ impl<'a> DeepExplainer<'a> {
         }
         let out = bg_a.last().expect("non-empty chain");
         let base_values = (0..out.cols).map(|j| out.col(j).iter().sum::<f64>() / nb as f64).collect();
-        let plan = Plan::new(chain);
-        let block = default_block(&plan);
-        Ok(Self { chain, plan, bg_x, bg_z, bg_a, base_values, block })
+        let plans: Vec<Plan> = top_groups(chain).iter().map(|outputs| Plan::new(chain, outputs)).collect();
+        let block = default_block(&plans);
+        Ok(Self { chain, plans, bg_x, bg_z, bg_a, base_values, block })
     }
 
     /// Sets how many background rows one block (one task) processes; mainly for tuning.
@@ -256,28 +288,43 @@ impl<'a> DeepExplainer<'a> {
         rows.check_finite("rows")?;
         let nb = self.bg_x.rows;
         let blocks: Vec<(usize, usize)> = (0..nb).step_by(self.block).map(|s| (s, self.block.min(nb - s))).collect();
-        let per_row: Vec<(Vec<f64>, Vec<f64>)> = (0..rows.rows())
+        // Tasks are (chunk of rows, block of background rows): a block's background activations
+        // are read once from memory for the whole chunk (reading them for every row made the
+        // multipliers memory-bound).
+        let row_chunks: Vec<Vec<usize>> =
+            (0..rows.rows()).collect::<Vec<_>>().chunks(ROW_CHUNK).map(<[usize]>::to_vec).collect();
+        let per_row: Vec<(Vec<f64>, Vec<f64>)> = row_chunks
             .into_par_iter()
-            .map(|r| {
-                let x = rows.row(r);
-                let (zx, ax) = self.forward_row(x);
+            .flat_map_iter(|chunk| {
+                let forward: Vec<_> = chunk.iter().map(|&r| self.forward_row(rows.row(r))).collect();
                 let partials: Vec<Vec<f64>> = blocks
                     .par_iter()
-                    .map_init(Scratch::default, |s, &(start, n)| self.block_phi(x, &zx, &ax, start, n, s))
+                    .map_init(Scratch::default, |s, &(start, n)| {
+                        let mut phi = vec![0.0; chunk.len() * o * d];
+                        for ((&r, (zx, ax)), out) in chunk.iter().zip(&forward).zip(phi.chunks_exact_mut(o * d)) {
+                            self.block_phi(rows.row(r), zx, ax, start, n, s, out);
+                        }
+                        phi
+                    })
                     .collect();
                 // Fixed summation order over blocks: the result does not depend on scheduling.
-                let mut phi = vec![0.0; o * d];
+                let mut phi = vec![0.0; chunk.len() * o * d];
                 for p in &partials {
                     phi.iter_mut().zip(p).for_each(|(a, b)| *a += b);
                 }
                 // Transpose [output][input] to [input][output] and take the mean over the background.
-                let mut out = vec![0.0; d * o];
-                for j in 0..o {
-                    for i in 0..d {
-                        out[i * o + j] = phi[j * d + i] / nb as f64;
-                    }
-                }
-                (out, ax.last().expect("non-empty").clone())
+                phi.chunks_exact(o * d)
+                    .zip(forward)
+                    .map(|(phi, (_, ax))| {
+                        let mut out = vec![0.0; d * o];
+                        for j in 0..o {
+                            for i in 0..d {
+                                out[i * o + j] = phi[j * d + i] / nb as f64;
+                            }
+                        }
+                        (out, ax.last().expect("non-empty").clone())
+                    })
+                    .collect::<Vec<_>>()
             })
             .collect();
         Attributions::from_rows(d, o, per_row, self.base_values.clone())
@@ -303,7 +350,9 @@ impl<'a> DeepExplainer<'a> {
         (zs, acts)
     }
 
-    /// Sum over background rows `start..start + n` of `(x - b) * C_b`, as `[output][input]`.
+    /// Adds the sum over background rows `start..start + n` of `(x - b) * C_b` to `phi`
+    /// (`[output][input]`).
+    #[allow(clippy::too_many_arguments)]
     fn block_phi(
         &self,
         x: &[f64],
@@ -312,11 +361,11 @@ impl<'a> DeepExplainer<'a> {
         start: usize,
         n: usize,
         s: &mut Scratch,
-    ) -> Vec<f64> {
+        phi: &mut [f64],
+    ) {
         let layers = self.chain.layers();
         let depth = layers.len();
-        let (d, o) = (self.chain.n_inputs(), self.chain.n_outputs());
-        let mut phi = vec![0.0; o * d];
+        let d = self.chain.n_inputs();
 
         // Multipliers of every layer's units for this block.
         s.mult.resize_with(depth, Vec::new);
@@ -346,79 +395,88 @@ impl<'a> DeepExplainer<'a> {
             }
         }
 
-        let levels = &self.plan.levels;
+        s.back.resize_with(self.plans.len(), Vec::new);
+        for p in 0..self.plans.len() {
+            self.backward(p, n, s, phi);
+        }
+    }
+
+    /// Adds the block's `sum_b (x - b) * C_b` of `plan`'s outputs to `phi` (`[output][input]`),
+    /// from the multipliers and `x - b` in `s`.
+    fn backward(&self, p: usize, n: usize, s: &mut Scratch, phi: &mut [f64]) {
+        let plan = &self.plans[p];
+        let Scratch { mult, back, delta, gather, t, acc } = s;
+        let (mult, delta) = (&*mult, &*delta);
+        let back = &mut back[p];
+        let layers = self.chain.layers();
+        let depth = layers.len();
+        let d = self.chain.n_inputs();
+        let levels = &plan.levels;
         if depth == 1 {
             // One layer: C_b[j, i] = m_b[j] W[j, i].
-            let mult = &s.mult[0];
+            let mult = &mult[0];
             for g in &levels[0] {
                 for &j in &g.outputs {
                     let mj = &mult[j * n..(j + 1) * n];
                     for &i in &g.support {
-                        let di = &s.delta[i * n..(i + 1) * n];
+                        let di = &delta[i * n..(i + 1) * n];
                         phi[j * d + i] += layers[0].weight(j, i) * dot(mj, di);
                     }
                 }
             }
-            return phi;
+            return;
         }
 
         // Stacked backward buffers for levels 0..depth-2 (level 0 only with two layers: deeper
         // chains contract level 1 with the inputs directly).
-        s.back.resize_with(depth - 1, Vec::new);
+        back.resize_with(depth - 1, Vec::new);
         for (l, groups) in levels[..depth - 1].iter().enumerate() {
             if l == 0 && depth > 2 {
                 continue;
             }
-            s.back[l].resize_with(groups.len(), Vec::new);
+            back[l].resize_with(groups.len(), Vec::new);
             for (g, grp) in groups.iter().enumerate() {
-                s.back[l][g].resize(n * grp.outputs.len() * grp.support.len(), 0.0);
+                back[l][g].resize(n * grp.outputs.len() * grp.support.len(), 0.0);
             }
         }
 
-        // Top: R^{L-2}_j = diag(m^L_j) M^{L-1}[:, S] P_j, written into the parent's row block.
+        // Top: R^{L-2}_j = (diag(m^L_j) M^{L-1}[:, S] diag(W_L[j, S])) W_{L-1}[S, S'], every output
+        // of the group stacked into one product that writes the parent's rows of those outputs.
         let top_level = depth - 1;
         let out_act = layers[depth - 1].activation();
         for grp in &levels[top_level] {
-            let width = layers[top_level - 1].outputs();
-            let mult = &s.mult[top_level - 1];
-            let lhs = match grp.contiguous {
-                Some(c) => {
-                    MatRef::from_column_major_slice(&mult[c * n..(c + grp.support.len()) * n], n, grp.support.len())
-                }
-                None => {
-                    s.gather.resize(n * grp.support.len(), 0.0);
-                    for (k, &u) in grp.support.iter().enumerate() {
-                        s.gather[k * n..(k + 1) * n].copy_from_slice(&mult[u * n..(u + 1) * n]);
-                    }
-                    MatRef::from_column_major_slice(&s.gather, n, grp.support.len())
-                }
-            };
-            debug_assert!(grp.support.iter().all(|&u| u < width));
-            let parent = &levels[top_level - 1][grp.parent];
-            let pw = parent.support.len();
-            let pbuf = &mut s.back[top_level - 1][grp.parent];
-            let mut pmat = MatMut::from_column_major_slice_mut(pbuf, n * parent.outputs.len(), pw);
-            for (k, &j) in grp.outputs.iter().enumerate() {
-                let row0 = (grp.parent_offset + k) * n;
-                let mut dst = pmat.as_mut().submatrix_mut(row0, 0, n, pw);
-                matmul(dst.as_mut(), Accum::Replace, lhs, grp.top[k].as_ref(), 1.0, Par::Seq);
-                if out_act != Activation::Identity {
-                    let mj = &s.mult[depth - 1][j * n..(j + 1) * n];
-                    for c in 0..pw {
-                        let col = dst.as_mut().col_mut(c).try_as_col_major_mut().expect("contiguous column");
-                        col.as_slice_mut().iter_mut().zip(mj).for_each(|(v, m)| *v *= m);
+            let below = &mult[top_level - 1];
+            let (nj, sl) = (grp.outputs.len(), grp.support.len());
+            let lhs = grown(gather, nj * n * sl);
+            for (c, &u) in grp.support.iter().enumerate() {
+                let m = &below[u * n..(u + 1) * n];
+                for (k, &j) in grp.outputs.iter().enumerate() {
+                    let dst = &mut lhs[(c * nj + k) * n..(c * nj + k + 1) * n];
+                    let w = grp.w_last[k * sl + c];
+                    if out_act == Activation::Identity {
+                        dst.iter_mut().zip(m).for_each(|(v, m)| *v = m * w);
+                    } else {
+                        let mj = &mult[depth - 1][j * n..(j + 1) * n];
+                        dst.iter_mut().zip(m).zip(mj).for_each(|((v, m), mj)| *v = m * w * mj);
                     }
                 }
             }
+            let lhs = MatRef::from_column_major_slice(lhs, nj * n, sl);
+            let parent = &levels[top_level - 1][grp.parent];
+            let pw = parent.support.len();
+            let pbuf = &mut back[top_level - 1][grp.parent];
+            let mut pmat = MatMut::from_column_major_slice_mut(pbuf, n * parent.outputs.len(), pw);
+            let dst = pmat.as_mut().submatrix_mut(grp.parent_offset * n, 0, nj * n, pw);
+            matmul(dst, Accum::Replace, lhs, grp.w_sub.as_ref(), 1.0, Par::Seq);
         }
 
         // Middle levels: R^{l-1} = (R^l (.) M^l[:, S]) W_l[S, S'], for l = L-2 down to 2.
         for l in (2..top_level).rev() {
-            let (below, here) = s.back.split_at_mut(l);
+            let (below, here) = back.split_at_mut(l);
             for (g, grp) in levels[l].iter().enumerate() {
                 let rows_here = n * grp.outputs.len();
                 let buf = &mut here[0][g];
-                apply_multipliers(layers[l - 1].activation(), &s.mult[l - 1], &grp.support, n, buf);
+                apply_multipliers(layers[l - 1].activation(), &mult[l - 1], &grp.support, n, buf);
                 let lhs = MatRef::from_column_major_slice(buf, rows_here, grp.support.len());
                 let parent = &levels[l - 1][grp.parent];
                 let mut pmat = MatMut::from_column_major_slice_mut(
@@ -434,17 +492,17 @@ impl<'a> DeepExplainer<'a> {
         if top_level == 1 {
             // Two layers: the top step wrote R^0; phi_j[i] += sum_b (x_i - b_i) R^0_j[b, i].
             for (g, grp) in levels[0].iter().enumerate() {
-                let buf = &s.back[0][g];
+                let buf = &back[0][g];
                 let rows_here = n * grp.outputs.len();
                 for (k, &i) in grp.support.iter().enumerate() {
-                    let di = &s.delta[i * n..(i + 1) * n];
+                    let di = &delta[i * n..(i + 1) * n];
                     let col = &buf[k * rows_here..(k + 1) * rows_here];
                     for (p, &j) in grp.outputs.iter().enumerate() {
                         phi[j * d + i] += dot(&col[p * n..(p + 1) * n], di);
                     }
                 }
             }
-            return phi;
+            return;
         }
 
         // Level 1 to the inputs, contracted over the block first:
@@ -453,35 +511,49 @@ impl<'a> DeepExplainer<'a> {
         // buffer, read row-major, is exactly the (unit, output) x row matrix it needs.
         for (g, grp) in levels[1].iter().enumerate() {
             let nj = grp.outputs.len();
-            let buf = &mut s.back[1][g];
-            apply_multipliers(layers[0].activation(), &s.mult[0], &grp.support, n, buf);
+            let buf = &mut back[1][g];
+            apply_multipliers(layers[0].activation(), &mult[0], &grp.support, n, buf);
             let x_mat = MatRef::from_row_major_slice(buf, grp.support.len() * nj, n);
             let parent = &levels[0][grp.parent];
             let s0 = &parent.support;
-            let delta = match parent.contiguous {
-                Some(c) => MatRef::from_column_major_slice(&s.delta[c * n..(c + s0.len()) * n], n, s0.len()),
+            let delta_mat = match parent.contiguous {
+                Some(c) => MatRef::from_column_major_slice(&delta[c * n..(c + s0.len()) * n], n, s0.len()),
                 None => {
-                    s.gather.resize(n * s0.len(), 0.0);
+                    let g = grown(gather, n * s0.len());
                     for (k, &u) in s0.iter().enumerate() {
-                        s.gather[k * n..(k + 1) * n].copy_from_slice(&s.delta[u * n..(u + 1) * n]);
+                        g[k * n..(k + 1) * n].copy_from_slice(&delta[u * n..(u + 1) * n]);
                     }
-                    MatRef::from_column_major_slice(&s.gather, n, s0.len())
+                    MatRef::from_column_major_slice(g, n, s0.len())
                 }
             };
             let t_rows = grp.support.len() * nj;
-            s.t.resize(t_rows * s0.len(), 0.0);
-            let mut t = MatMut::from_column_major_slice_mut(&mut s.t, t_rows, s0.len());
-            matmul(t.as_mut(), Accum::Replace, x_mat, delta, 1.0, Par::Seq);
-            s.acc.resize(nj, 0.0);
+            let t = grown(t, t_rows * s0.len());
+            matmul(
+                MatMut::from_column_major_slice_mut(t, t_rows, s0.len()),
+                Accum::Replace,
+                x_mat,
+                delta_mat,
+                1.0,
+                Par::Seq,
+            );
+            let acc = grown(acc, nj);
             for (c, &i) in s0.iter().enumerate() {
-                contract(&s.t[c * t_rows..(c + 1) * t_rows], grp.w_sub.col_as_slice(c), &mut s.acc);
-                for (p, &j) in grp.outputs.iter().enumerate() {
-                    phi[j * d + i] += s.acc[p];
+                contract(&t[c * t_rows..(c + 1) * t_rows], grp.w_sub.col_as_slice(c), acc);
+                for (k, &j) in grp.outputs.iter().enumerate() {
+                    phi[j * d + i] += acc[k];
                 }
             }
         }
-        phi
     }
+}
+
+/// The first `len` elements of `v`, which grows (zero-filled) when shorter: buffers of the
+/// plans' different sizes are reused without being cleared.
+fn grown(v: &mut Vec<f64>, len: usize) -> &mut [f64] {
+    if v.len() < len {
+        v.resize(len, 0.0);
+    }
+    &mut v[..len]
 }
 
 /// `R (.) M[:, S]` in place, for every output's row block of the stacked buffer.
@@ -514,9 +586,13 @@ simd::multiversion! {
 }
 
 simd::multiversion! {
+    /// `(ax - ab) / (zx - zb)` elementwise, the division by Newton steps (a tenth of the whole
+    /// run was vector division). Where `zx - zb` is zero or tiny the result is meaningless and
+    /// [`rescale_column`] replaces it.
     fn quotients(ax: f64, zx: f64, zb: &[f64], ab: &[f64], out: &mut [f64]) {
         for ((m, &z), &a) in out.iter_mut().zip(zb).zip(ab) {
-            *m = (ax - a) / (zx - z);
+            let d = zx - z;
+            *m = (ax - a) * simd::recip(d.abs().max(f64::MIN_POSITIVE)).copysign(d);
         }
     }
 }

@@ -48,11 +48,12 @@ pub(crate) fn exp(x: f64) -> f64 {
     p * f64::from_bits(ki.wrapping_add(1023) << 52)
 }
 
-/// `1 / a` for `a >= 1` (and `1 / a` normal) without a division: vector division was the slowest
-/// instruction of these kernels and bounded the whole KernelSHAP run. A bit-trick first guess
-/// (relative error below 0.13) and five Newton steps `y (2 - a y)` reach full precision.
+/// `1 / a` for positive `a` with `a` and `1 / a` normal, without a division: vector division was
+/// the slowest instruction of these kernels and bounded the whole KernelSHAP run (and DeepSHAP's
+/// multipliers). A bit-trick first guess (relative error below 0.13) and five Newton steps
+/// `y (2 - a y)` reach full precision.
 #[inline(always)]
-fn recip(a: f64) -> f64 {
+pub(crate) fn recip(a: f64) -> f64 {
     let mut y = f64::from_bits(0x7FDE_6238_2000_0000u64.wrapping_sub(a.to_bits()));
     for _ in 0..5 {
         y *= (-a).mul_add(y, 2.0);
@@ -228,7 +229,7 @@ mod tests {
             worst_sig = worst_sig.max((sigmoid(x) - 1.0 / (1.0 + (-x).exp())).abs());
         }
         assert!(worst_sig < 4e-16, "sigmoid absolute error {worst_sig}");
-        for a in [1.0, 1.5, 2.0, 3.7, 1e3, 1e10, 1e300] {
+        for a in [1e-300, 1e-7, 0.3, 1.0, 1.5, 2.0, 3.7, 1e3, 1e10, 1e300] {
             assert!((recip(a) * a - 1.0).abs() < 3e-16, "recip({a})");
         }
         for a in [1.0f32, 1.5, 2.0, 3.7, 1e3, 1e10, 1e30] {

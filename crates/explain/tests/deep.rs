@@ -97,6 +97,45 @@ fn fast_deep_shap_equals_the_naive_backpropagation_on_many_shapes() {
     }
 }
 
+/// The shape of experiment 2's forward model, small: a two-layer trunk, heads of unequal output
+/// counts (each explained down to the inputs on its own), one constant output, and a background
+/// holding the explained rows themselves and near-copies of them (pre-activation differences of
+/// zero, below and just above the rescale rule's threshold, where the Newton-step quotients must
+/// agree with plain division).
+#[test]
+fn trunk_and_heads_explained_head_by_head_equal_the_naive_backpropagation() {
+    let mut r = rng(30);
+    let trunk = vec![layer(&mut r, 6, 9, Tanh), layer(&mut r, 9, 8, Tanh)];
+    let mut heads: Vec<Vec<DenseLayer>> =
+        [3, 1, 4, 2].iter().map(|&k| vec![layer(&mut r, 8, 5, Tanh), layer(&mut r, 5, k, Identity)]).collect();
+    // Head 1's single output reads nothing: a constant, whose attributions are all zero.
+    let h = &heads[1][1];
+    heads[1][1] = DenseLayer::new(5, 1, vec![0.0; 5], h.bias().to_vec(), Identity).unwrap();
+    let model = DenseChain::trunk_with_heads(trunk, heads).unwrap();
+    assert_eq!(model.n_outputs(), 10);
+    let rows = data(31, 4, 6);
+    let mut bg = data(32, 45, 6).into_vec();
+    for (k, scale) in [0.0, 1e-12, 1e-9, 3e-7, 1e-4].into_iter().enumerate() {
+        for c in 0..6 {
+            bg[k * 6 + c] = rows.get(k % 4, c) + scale * (c as f64 - 2.5);
+        }
+    }
+    let bg = Matrix::new(45, 6, bg).unwrap();
+    let want = naive_deep_shap(&model, &rows, &bg);
+    for block in [None, Some(1), Some(7), Some(45), Some(512)] {
+        let explainer = DeepExplainer::new(&model, &bg).unwrap();
+        let explainer = match block {
+            Some(b) => explainer.with_block_rows(b),
+            None => explainer,
+        };
+        let got = explainer.explain(&rows).unwrap();
+        let diff = max_abs_diff(got.as_slice(), &want);
+        assert!(diff < 1e-12, "block {block:?}: diff {diff}");
+        assert!(got.efficiency_gap() < 1e-12, "block {block:?}: gap {}", got.efficiency_gap());
+        assert!((0..4).all(|r| (0..6).all(|i| got.get(r, i, 3) == 0.0)), "the constant output has attributions");
+    }
+}
+
 #[test]
 fn deeper_heads_and_heads_of_unequal_depth() {
     let mut r = rng(20);
