@@ -99,7 +99,7 @@ impl ExperimentConfig {
                 preset,
                 seed,
                 datagen: run(size(preset, 5, 50, 500), 10),
-                routine: MotorBabbling { steps_per_episode: size(preset, 100, 1000, 1000), ..Default::default() },
+                routine: crate::experiment1::babbling_for_preset(preset),
                 models: Exp1Models::for_preset(preset),
             }),
             2 => ExperimentConfig::Two(Config {

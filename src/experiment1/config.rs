@@ -83,6 +83,21 @@ impl DataVariant {
     }
 }
 
+/// Experiment 1's babbling at a preset: the thesis's text's (normal targets over Table 5.1,
+/// position servos) for `smoke` and `quick`, whose figures stay as they were; the thesis's code's
+/// (uniform targets, servos capped at 2 rad/s) for `thesis`, because only on those data can a
+/// monolithic inverse model reach Table 5.2's figures: on the text's data no inverse model does
+/// better than about 0.04 rad (the floor of the report), while on the code's an estimator reaches
+/// 0.014 rad and the quick preset's IMs fall below 0.04 rad with more epochs (see the report's
+/// sign decoding and the issue 14 note).
+pub fn babbling_for_preset(preset: Preset) -> MotorBabbling {
+    match preset {
+        Preset::Thesis => MotorBabbling { steps_per_episode: 1000, ..MotorBabbling::thesis_code(Robot::Panda) },
+        Preset::Quick => MotorBabbling { steps_per_episode: 1000, ..MotorBabbling::default() },
+        Preset::Smoke => MotorBabbling { steps_per_episode: 100, ..MotorBabbling::default() },
+    }
+}
+
 impl Exp1Models {
     /// The settings of a preset. `thesis` takes the thesis's epochs (Table 5.2; 60 for the FM).
     /// `quick` fits in about 15 minutes on 2 cores: the FM gets more epochs than the thesis's
@@ -170,6 +185,18 @@ mod tests {
         // Smoke has none, so its config is what it was.
         let smoke = ExperimentConfig::new(1, Preset::Smoke, 0).unwrap().to_toml();
         assert!(!smoke.contains("variant") && !smoke.contains("servo"), "{smoke}");
+    }
+
+    #[test]
+    fn thesis_babbles_as_the_thesis_code_did_and_the_other_presets_as_before() {
+        let thesis = babbling_for_preset(Preset::Thesis);
+        assert_eq!(thesis.distribution, causarm_datagen::TargetDistribution::Uniform);
+        assert_eq!(thesis.scene.servo, Some(causarm_sim::ServoConfig::thesis_code()));
+        assert_eq!(thesis.steps_per_episode, 1000);
+        for (preset, steps) in [(Preset::Smoke, 100), (Preset::Quick, 1000)] {
+            assert_eq!(babbling_for_preset(preset), MotorBabbling { steps_per_episode: steps, ..Default::default() });
+        }
+        assert!(Exp1Models::for_preset(Preset::Thesis).variant.is_none());
     }
 
     #[test]

@@ -13,7 +13,7 @@ pub mod floor;
 mod report;
 mod stages;
 
-pub use config::{DataVariant, Exp1Models};
+pub use config::{DataVariant, Exp1Models, babbling_for_preset};
 pub use floor::{ImFloor, im_floor};
 
 use crate::ExperimentConfig;

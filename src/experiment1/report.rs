@@ -336,8 +336,21 @@ fn both_variants(md: &mut Markdown, own: &Outcome, beside: &Beside) {
             format_value(d_own),
             format_value(d_var)
         ));
-    let key = "im.monolithic_adamw.mae_rad";
     let floor_key = "im.floor.given_state_and_effector.mae_rad";
+    if let (Some(decoded), Some(own_floor)) =
+        (value(&beside.outcome, "im.floor.sign_decoding.mae_rad"), value(own, floor_key))
+        && decoded < own_floor
+    {
+        md.paragraph(&format!(
+            "Which data can reproduce Table 5.2 at the thesis's epochs (1,000 for the AdamW IM) is another \
+             question: on the run's own data no monolithic IM does much better than their floor, {} rad, while on \
+             `{name}`'s an estimator that knows the cap reaches {} rad (the sign-decoding row), near the thesis's \
+             0.0120. The `thesis` preset therefore babbles as the thesis's code did.",
+            format_value(own_floor),
+            format_value(decoded)
+        ));
+    }
+    let key = "im.monolithic_adamw.mae_rad";
     if let (Some(im), Some(floor)) = (value(&beside.outcome, key), value(&beside.outcome, floor_key))
         && im < floor
     {
