@@ -32,12 +32,14 @@
 //! * **Command mapping** ([`CommandMapping`]). An action's joint change is the change the data
 //!   recorded as *achieved*; the position servos lag, so targets at `theta(t) + a` achieve only
 //!   part of it (in the scripted routine's data the commands were 2-3 times the achieved change).
-//!   Measured on 100 recorded episodes with the oracle (the `oracle_rates` example):
-//!   `Delta` succeeds on none, open or closed loop (the magnet never comes within reach of the
-//!   cube); `Scaled { gain: 2 }`, a fixed lead, on 94 closed loop and none open loop (open loop,
-//!   every shortfall stays); `Track`, a tracking controller that finds on a snapshot the command
-//!   achieving `a` (a Jacobian by finite differences, then Newton steps with Broyden updates), on
-//!   95 open loop and 97 closed loop, at ~0.1 s per episode. `Track { newton_steps: 6 }` is the
+//!   Measured with the oracle on 100 recorded episodes of each of run seeds 0 and 1 (the
+//!   `oracle_rates` example; the routine itself placed all 200): `Delta` succeeds on none, open
+//!   or closed loop (the magnet never comes within reach of the cube); `Scaled { gain: 2 }`, a
+//!   fixed lead, on 94 and 97 closed loop and none open loop (open loop, every shortfall stays);
+//!   `Track`, a tracking controller that finds on a snapshot the command achieving `a` (a
+//!   Jacobian by finite differences, then Newton steps with Broyden updates), with 6 Newton
+//!   steps on 95 and 92 open loop and 97 and 99 closed loop, at ~0.1 s per episode (with 2
+//!   steps: 71 and 73 open loop, 97 and 97 closed). `Track { newton_steps: 6 }` is the
 //!   default. Its misses are steps where the servos saturate and the arm's velocity, which a
 //!   joint-position plan does not fix, builds up.
 //! * **Magnet.** `a_mgt > 0.5` switches the magnet on, `< -0.5` off ([`ExecConfig::magnet_threshold`]).

@@ -86,8 +86,8 @@ fn recorded_plans_execute_to_success_with_the_oracle() {
 #[test]
 fn the_plain_delta_mapping_lags_and_a_lead_makes_up_for_it() {
     // Servo targets at theta(t) + a achieve only part of a in 42 ms: the magnet never comes
-    // close enough to the cube, even closed loop. A lead of 2 brings it back (measured on 20
-    // episodes: 19 of 20 succeed; this one does).
+    // close enough to the cube, even closed loop. A lead of 2 brings it back (measured on 100
+    // episodes each of run seeds 0 and 1: 94 and 97 succeed; this one does).
     let mut f = fixture(1);
     let lagging = f.run(CLOSED, CommandMapping::Delta);
     assert!(!lagging.success && lagging.judgement.cube_error_m > 0.1, "{:?}", lagging.judgement);
