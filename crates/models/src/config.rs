@@ -360,6 +360,84 @@ pub struct TmConfig {
     pub predict_delta: bool,
     /// Smallest standard deviation used to normalise a column.
     pub std_floor: f64,
+    /// How [`crate::TrajectoryModel::train_aided`] forms its loss after the first epoch; the
+    /// default is L_TM^(II) as Alg. 4.2 and Eq. 4.12 write it. Ignored by plain training.
+    pub aided: AidedConfig,
+}
+
+/// The loss of the FM/IM-aided training from its second epoch on. The default,
+/// [`AidedConfig::as_written`], is the thesis's L_TM^(II): the rectified chain
+/// `s~(t) = FM[s~(t-1), IM[s~(t-1), s^'(t)]]` runs from `s(0)` over all `L` steps, and nothing else
+/// is added. The other settings go beyond the thesis (see [`AidedConfig::anchored`] for the
+/// measured reason).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AidedConfig {
+    /// Restart the rectified chain from the plan's own state every `k` steps: at the steps
+    /// `t = 1 + j k` (`j >= 1`) the IM and FM read `s^(t-1)` instead of `s~(t-1)`, so the FM rolls
+    /// out at most `k` steps. `Some(1)` makes every term a one-step check of the plan's own
+    /// transition, `s^(t)` against `FM[s^(t-1), IM[s^(t-1), s^'(t)]]`. `None` (as written): never.
+    pub anchor_every: Option<usize>,
+    /// Weight `w` of L_TM^(I) in the loss `L_TM^(II) + w L_TM^(I)` (0 as written: no ground-truth
+    /// trajectory after the first epoch). Adam is nearly blind to the loss's overall scale, so
+    /// only the ratio of the two terms matters.
+    pub elementwise_weight: f64,
+}
+
+impl Default for AidedConfig {
+    fn default() -> Self {
+        Self::as_written()
+    }
+}
+
+impl AidedConfig {
+    /// The thesis's L_TM^(II) (Alg. 4.2, Eq. 4.12): the chain from `s(0)` over every step, alone.
+    pub fn as_written() -> Self {
+        AidedConfig { anchor_every: None, elementwise_weight: 0.0 }
+    }
+
+    /// Beyond the thesis: L_TM^(II) with the chain re-anchored on the plan at every step (the
+    /// learned FM's multi-step drift removed: each term checks one planned transition through the
+    /// IM and the FM), added to L_TM^(I) with weight 1 (the ground truth keeps the plan on the
+    /// data; the FM/IM term asks that its steps be feasible).
+    pub fn anchored() -> Self {
+        AidedConfig { anchor_every: Some(1), elementwise_weight: 1.0 }
+    }
+
+    /// Whether this is the thesis's scheme as written.
+    pub fn is_as_written(&self) -> bool {
+        *self == Self::as_written()
+    }
+
+    /// A short name for reports: `as written`, or e.g. `anchored every 1 + 1 x L_TM^(I)`.
+    pub fn name(&self) -> String {
+        if self.is_as_written() {
+            return "as written".to_owned();
+        }
+        let mut parts = Vec::new();
+        match self.anchor_every {
+            Some(k) => parts.push(format!("anchored every {k}")),
+            None => parts.push("chain from s(0)".to_owned()),
+        }
+        if self.elementwise_weight != 0.0 {
+            parts.push(format!("{} x L_TM^(I)", self.elementwise_weight));
+        }
+        parts.join(" + ")
+    }
+
+    /// Checks every field.
+    pub fn validate(&self) -> Result<()> {
+        if self.anchor_every == Some(0) {
+            return Err(invalid("tm.aided.anchor_every", "must be at least 1 (or absent: never)"));
+        }
+        if !(self.elementwise_weight.is_finite() && self.elementwise_weight >= 0.0) {
+            return Err(invalid(
+                "tm.aided.elementwise_weight",
+                format!("must be finite and non-negative, not {}", self.elementwise_weight),
+            ));
+        }
+        Ok(())
+    }
 }
 
 impl Default for TmConfig {
@@ -374,6 +452,7 @@ impl Default for TmConfig {
             steps: 40,
             predict_delta: true,
             std_floor: causarm_dataset::DEFAULT_STD_FLOOR,
+            aided: AidedConfig::as_written(),
         }
     }
 }
@@ -411,7 +490,8 @@ impl TmConfig {
             return Err(invalid("tm.steps", "must be at least 1"));
         }
         check_widths("tm.head", &self.head)?;
-        check_floor("tm.std_floor", self.std_floor)
+        check_floor("tm.std_floor", self.std_floor)?;
+        self.aided.validate()
     }
 }
 

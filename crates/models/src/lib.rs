@@ -144,7 +144,8 @@ mod trainer;
 pub use backend::{BackendKind, Device, cpu_threads, default_device, with_threads};
 pub use checkpoint::{CHECKPOINT_FORMAT, ModelKind, NetworkKind};
 pub use config::{
-    Activation, FmConfig, ImConfig, LrSchedule, OptimizerConfig, OptimizerKind, RecurrentCell, TmConfig, TrainConfig,
+    Activation, AidedConfig, FmConfig, ImConfig, LrSchedule, OptimizerConfig, OptimizerKind, RecurrentCell, TmConfig,
+    TrainConfig,
 };
 pub use cv::{CvReport, FoldSplit, GroupSummary, cross_validate, fold_data, fold_seed, run_jobs};
 pub use error::{ModelError, Result};

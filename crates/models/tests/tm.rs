@@ -266,8 +266,13 @@ fn the_same_seed_gives_the_same_weights_whatever_the_thread_count() {
 }
 
 /// A linear forward model and a linear monolithic inverse model of the linear world: exact to
-/// f32 rounding (see `tests/models.rs`).
+/// f32 rounding (see `tests/models.rs`), trained once for every test that reads them.
 fn exact_fm_im() -> (ForwardModel, InverseModel) {
+    static MODELS: std::sync::OnceLock<(ForwardModel, InverseModel)> = std::sync::OnceLock::new();
+    MODELS.get_or_init(train_exact_fm_im).clone()
+}
+
+fn train_exact_fm_im() -> (ForwardModel, InverseModel) {
     let device = default_device();
     let data = common::transitions(20, 100, 1);
     let train = TrainConfig { epochs: 60, batch_size: 64, ..TrainConfig::default() };
@@ -325,4 +330,49 @@ fn aided_training_starts_as_plain_training_and_lowers_its_loss() {
     let (other_fm, _) = ForwardModel::train(&other, &fm_cfg, &one, &device, &quiet).unwrap();
     let err = TrajectoryModel::train_aided(&data, &config, &one, &other_fm, &im, &device, &quiet).unwrap_err();
     assert!(matches!(err, ModelError::LayoutMismatch { .. }), "{err}");
+}
+
+#[test]
+fn aided_options_beyond_the_thesis() {
+    let device = default_device();
+    let (fm, im) = exact_fm_im();
+    let data = set(&straight_lines(16, 6, 17), 8);
+    let anchored = TmConfig { aided: AidedConfig::anchored(), ..small(RecurrentCell::Gru) };
+    assert!(TmConfig::default().aided.is_as_written() && !anchored.aided.is_as_written());
+    assert_eq!(anchored.aided.name(), "anchored every 1 + 1 x L_TM^(I)");
+
+    // The first epoch is L_TM^(I) whatever the option; later ones descend its own loss.
+    let (plain, _) = TrajectoryModel::train(&data, &anchored, &quick_train(1, 4), &device, &quiet).unwrap();
+    let (first, _) =
+        TrajectoryModel::train_aided(&data, &anchored, &quick_train(1, 4), &fm, &im, &device, &quiet).unwrap();
+    assert_eq!(plain.flat_weights(), first.flat_weights());
+    let (tm, report) =
+        TrajectoryModel::train_aided(&data, &anchored, &quick_train(6, 4), &fm, &im, &device, &quiet).unwrap();
+    let own = tm.aided_loss_with(&data, &fm, &im, &anchored.aided).unwrap();
+    assert!(own < 2.0 * report.final_loss() + 1e-6 && report.final_loss() < report.epoch_losses[1], "{own} {report:?}");
+    // Its loss is L_TM^(II) of the anchored chain plus L_TM^(I), and not the as-written one.
+    let only_chain = AidedConfig { elementwise_weight: 0.0, ..AidedConfig::anchored() };
+    let l1 = tm.evaluate(&data).unwrap().loss();
+    let l2 = tm.aided_loss_with(&data, &fm, &im, &only_chain).unwrap();
+    assert!((own - (l2 + l1)).abs() < 1e-4 * own + 1e-7, "{own} vs {l2} + {l1}");
+
+    // The terms step by step average to the loss; on this exact world the truth scores ~0.
+    let plans = tm.predict_set(&data).unwrap();
+    let mean = |m: &Matrix| m.as_slice().iter().map(|&v| v as f64).sum::<f64>() / m.as_slice().len() as f64;
+    for (anchor, loss) in [(None, tm.aided_loss(&data, &fm, &im).unwrap()), (Some(1), l2)] {
+        let terms = tm.aided_terms(&data, &plans, &fm, &im, anchor).unwrap();
+        assert_eq!((terms.rows(), terms.cols()), (8, 2));
+        assert!((mean(&terms) - loss).abs() < 1e-4 * loss + 1e-7, "{anchor:?}: {} vs {loss}", mean(&terms));
+    }
+    let truth: Vec<Matrix> = (0..data.len()).map(|i| data.padded(i)).collect();
+    assert!(mean(&tm.aided_terms(&data, &truth, &fm, &im, Some(1)).unwrap()) < 1e-6);
+
+    // Bad options and plans are clear errors.
+    let bad = TmConfig { aided: AidedConfig { anchor_every: Some(0), ..AidedConfig::anchored() }, ..anchored.clone() };
+    let err = TrajectoryModel::train_aided(&data, &bad, &quick_train(1, 4), &fm, &im, &device, &quiet).unwrap_err();
+    assert!(err.to_string().contains("tm.aided.anchor_every"), "{err}");
+    let negative = AidedConfig { elementwise_weight: -1.0, ..AidedConfig::anchored() };
+    assert!(tm.aided_loss_with(&data, &fm, &im, &negative).unwrap_err().to_string().contains("elementwise_weight"));
+    let err = tm.aided_terms(&data, &truth[1..], &fm, &im, None).unwrap_err();
+    assert!(matches!(err, ModelError::Shape { .. }), "{err}");
 }

@@ -19,11 +19,24 @@
 //! chain drifts over 40 steps (cube rotations 0.7-0.9 rad, cube positions 6-7 cm by step 40, from
 //! 0.005 rad and 0.4 mm at step 1), and the cubes' rotation changes, small in the data, weigh
 //! most once standardised.
+//!
+//! Where that comes from (the same data, FM and IM; [`crate::TrajectoryModel::aided_terms`] on
+//! the 200 true test trajectories): the term of the second cube's rotation grows from 1.5e-3 at
+//! step 1 to 0.85 at step 10, 38 at step 20 and 88 at step 40. Rolling the FM out with the
+//! *recorded* actions instead of the IM's drifts as much (0.92 at step 10, 43 at step 20), so
+//! the drift is the FM's multi-step error, not the IM's actions fed back; one step from the true
+//! state, the FM with the IM's action and the FM with the recorded action score alike (2.2e-3
+//! and 2.0e-3 at step 2). Re-anchoring the chain on the plan ([`AidedConfig::anchor_every`])
+//! bounds the roll-out: the truth then scores 0.48 (every 10 steps), 0.25 (5), 0.066 (1).
+//!
+//! Beyond the thesis, [`AidedConfig`] re-anchors the chain and adds L_TM^(I); the scheme as
+//! written stays the default and is what "L_TM^(II)" means in reports.
 
+use crate::config::AidedConfig;
 use crate::net::Net;
 use crate::regressor::Regressor;
 use crate::tm::net::{TmBatch, TmNet};
-use crate::trainer::Objective;
+use crate::trainer::{Objective, mean_head_mse};
 use burn::module::Module;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use std::sync::Arc;
@@ -142,14 +155,20 @@ impl Aid {
     }
 
     /// Alg. 4.2: the rectified states `s~(1..L)`, `[batch, L, state_dim]`, of the planned states
-    /// `plan` (`[batch, L, state_dim]`, physical) from `starts`.
-    pub(crate) fn rectify(&self, plan: &Tensor<3>, starts: Tensor<2>) -> Tensor<3> {
+    /// `plan` (`[batch, L, state_dim]`, physical) from `starts`. With `anchor_every = Some(k)` the
+    /// chain restarts from the plan's own state `s^(t-1)` at the steps `t = 1 + j k`, `j >= 1`
+    /// ([`AidedConfig::anchor_every`]); `None` is Alg. 4.2 as written.
+    pub(crate) fn rectify(&self, plan: &Tensor<3>, starts: Tensor<2>, anchor_every: Option<usize>) -> Tensor<3> {
         let [b, l, d] = plan.dims();
+        let planned = |t: usize| plan.clone().narrow(1, t, 1).reshape([b, d]);
         let mut prev = starts;
         let mut out = Vec::with_capacity(l);
         for t in 0..l {
-            let planned = plan.clone().narrow(1, t, 1).reshape([b, d]);
-            let action = self.im.forward(prev.clone(), planned);
+            // `t` is the 0-based index of s^(t+1); its predecessor is s~(t), or s^(t) on an anchor.
+            if t > 0 && anchor_every.is_some_and(|k| t % k == 0) {
+                prev = planned(t - 1);
+            }
+            let action = self.im.forward(prev.clone(), planned(t));
             let next = self.fm.forward(prev, action);
             out.push(next.clone());
             prev = next;
@@ -157,20 +176,38 @@ impl Aid {
         Tensor::stack(out, 1)
     }
 
-    /// Eq. 4.12 for the plan `plan` (physical) of a batch with `starts` and `goals`.
-    pub(crate) fn loss(&self, plan: Tensor<3>, starts: Tensor<2>, goals: Tensor<2>) -> Tensor<1> {
+    /// The squared standardised differences of Eq. 4.12, `[batch, L, state_dim]`: steps
+    /// `1..L-1` compare the plan with its rectification, step `L` the last rectified state with
+    /// the goal (angles wrapped, divided by the TM's target standard deviations).
+    pub(crate) fn squared_terms(
+        &self,
+        plan: Tensor<3>,
+        starts: Tensor<2>,
+        goals: Tensor<2>,
+        anchor_every: Option<usize>,
+    ) -> Tensor<3> {
         let [b, l, d] = plan.dims();
-        let rectified = self.rectify(&plan, starts);
-        // Steps 1..L-1 compare the plan with its rectification; step L compares the last
-        // rectified state with the goal.
+        let rectified = self.rectify(&plan, starts, anchor_every);
         let reference = Tensor::cat(vec![plan.narrow(1, 0, l - 1), goals.reshape([b, 1, d])], 1);
         let diff = wrap_periodic(reference - rectified, &self.periodic) / self.target_std.clone();
+        diff.clone() * diff
+    }
+
+    /// Eq. 4.12 for the plan `plan` (physical) of a batch with `starts` and `goals`: the mean over
+    /// heads of each head's mean of [`Aid::squared_terms`].
+    pub(crate) fn loss(
+        &self,
+        plan: Tensor<3>,
+        starts: Tensor<2>,
+        goals: Tensor<2>,
+        anchor_every: Option<usize>,
+    ) -> Tensor<1> {
+        let sq = self.squared_terms(plan, starts, goals, anchor_every);
         let heads = self.head_sizes.len() as f32;
         let mut start = 0;
         let mut loss: Option<Tensor<1>> = None;
         for &g in &self.head_sizes {
-            let h = diff.clone().narrow(2, start, g);
-            let mse = (h.clone() * h).mean();
+            let mse = sq.clone().narrow(2, start, g).mean();
             loss = Some(match loss {
                 None => mse,
                 Some(acc) => acc + mse,
@@ -181,19 +218,27 @@ impl Aid {
     }
 }
 
-/// The TM trained on L_TM^(I) in the first epoch and on L_TM^(II) after it (Alg. 4.2).
+/// The TM trained on L_TM^(I) in the first epoch and on the aided loss of `scheme` after it
+/// (Alg. 4.2 with [`AidedConfig::as_written`]).
 #[derive(Module, Debug)]
 pub(crate) struct AidedTm {
     pub(crate) tm: TmNet,
     #[module(skip)]
     pub(crate) aid: Arc<Aid>,
+    #[module(skip)]
+    pub(crate) scheme: AidedConfig,
 }
 
 impl AidedTm {
-    /// L_TM^(II) of a batch.
+    /// The aided loss of a batch: L_TM^(II) of `scheme`'s chain, plus
+    /// [`AidedConfig::elementwise_weight`] times L_TM^(I) (one forward pass of the TM for both).
     pub(crate) fn aided_loss(&self, batch: TmBatch) -> Tensor<1> {
-        let plan = self.aid.physical(self.tm.forward(batch.inputs), &batch.starts);
-        self.aid.loss(plan, batch.starts, batch.goals)
+        let heads = self.tm.forward_heads(batch.inputs);
+        let y = if heads.len() == 1 { heads[0].clone() } else { Tensor::cat(heads.clone(), 2) };
+        let plan = self.aid.physical(y, &batch.starts);
+        let aided = self.aid.loss(plan, batch.starts, batch.goals, self.scheme.anchor_every);
+        let w = self.scheme.elementwise_weight;
+        if w == 0.0 { aided } else { aided + mean_head_mse(heads, batch.targets).mul_scalar(w as f32) }
     }
 }
 

@@ -32,7 +32,7 @@ pub(crate) use aided::FrozenRegressor;
 pub use data::{TrajectorySet, edge_pad};
 
 use crate::checkpoint::{self, Header, ModelKind, NetworkHeader, NetworkKind};
-use crate::config::{TmConfig, TrainConfig};
+use crate::config::{AidedConfig, TmConfig, TrainConfig};
 use crate::error::{ModelError, Result, invalid};
 use crate::fm::ForwardModel;
 use crate::im::{ImKind, InverseModel};
@@ -217,6 +217,10 @@ impl TrajectoryModel {
     /// flowing through both into the TM (see the notes of the loss). The report's
     /// `epoch_losses[0]` is L_TM^(I), the others L_TM^(II). With one epoch it trains exactly as
     /// [`TrajectoryModel::train`] (the same weights for the same seed).
+    ///
+    /// [`TmConfig::aided`] picks the loss after the first epoch: the default is the thesis's as
+    /// written; [`AidedConfig::anchored`] re-anchors the chain at every step and adds L_TM^(I)
+    /// (beyond the thesis; the report's `epoch_losses` are then that sum).
     pub fn train_aided(
         data: &TrajectorySet,
         config: &TmConfig,
@@ -247,7 +251,8 @@ impl TrajectoryModel {
             }
             Some((fm, im)) => {
                 let aid = Self::aid(&prepared.meta, data.layout(), config, fm, im, trainer.device())?;
-                let (model, report) = trainer.fit(AidedTm { tm: net, aid: Arc::new(aid) }, &prepared.samples)?;
+                let model = AidedTm { tm: net, aid: Arc::new(aid), scheme: config.aided.clone() };
+                let (model, report) = trainer.fit(model, &prepared.samples)?;
                 (model.tm.valid(), report)
             }
         };
@@ -404,13 +409,29 @@ impl TrajectoryModel {
         Ok(TmMetrics { padded, true_steps, loss_physical, episodes: data.len() })
     }
 
-    /// L_TM^(II) (Eq. 4.12) of the model's plans for `data`, through `fm` and the monolithic `im`:
-    /// the aided training's loss, on these episodes.
+    /// L_TM^(II) (Eq. 4.12) of the model's plans for `data`, through `fm` and the monolithic `im`,
+    /// as the thesis writes it (whatever [`TmConfig::aided`] trained the model): the as-written
+    /// aided training's loss, on these episodes.
     pub fn aided_loss(&self, data: &TrajectorySet, fm: &ForwardModel, im: &InverseModel) -> Result<f64> {
+        self.aided_loss_with(data, fm, im, &AidedConfig::as_written())
+    }
+
+    /// The aided training's loss of `scheme` on `data` (L_TM^(II) of its chain plus its weight
+    /// times L_TM^(I)): what [`TrajectoryModel::train_aided`] with `scheme` minimises after the
+    /// first epoch.
+    pub fn aided_loss_with(
+        &self,
+        data: &TrajectorySet,
+        fm: &ForwardModel,
+        im: &InverseModel,
+        scheme: &AidedConfig,
+    ) -> Result<f64> {
+        scheme.validate()?;
         data.check(&self.layout, self.steps())?;
         let aid = AidedTm {
             tm: self.net.clone(),
             aid: Arc::new(Self::aid(&self.meta, &self.layout, &self.config, fm, im, &self.device)?),
+            scheme: scheme.clone(),
         };
         let samples = samples(&self.meta, data, self.config.predict_delta);
         let mut total = 0.0;
@@ -420,6 +441,63 @@ impl TrajectoryModel {
             total += aid.aided_loss(batch).into_scalar::<f32>() as f64 * rows.len() as f64;
         }
         Ok(total / data.len() as f64)
+    }
+
+    /// The terms of L_TM^(II) step by step for any `plans` of `data`'s episodes (one
+    /// `L x state_dim` matrix each, physical units: the model's own from
+    /// [`TrajectoryModel::predict_set`], or the true padded trajectories to see what the truth
+    /// scores), through `fm` and `im` with the chain of `anchor_every`
+    /// ([`AidedConfig::anchor_every`]; `None` as written). Row `t - 1` of the `L x heads` result
+    /// is, per state group, the mean over episodes and the group's columns of the squared
+    /// difference of step `t` (plan against rectified state for `t < L`, last rectified state
+    /// against the goal for `t = L`), standardised with this model's target standard deviations.
+    /// The mean of all its entries is L_TM^(II) of the plans.
+    pub fn aided_terms(
+        &self,
+        data: &TrajectorySet,
+        plans: &[Matrix],
+        fm: &ForwardModel,
+        im: &InverseModel,
+        anchor_every: Option<usize>,
+    ) -> Result<Matrix> {
+        AidedConfig { anchor_every, ..AidedConfig::as_written() }.validate()?;
+        data.check(&self.layout, self.steps())?;
+        let (sd, l, n) = (self.layout.state_dim(), self.steps(), data.len());
+        if plans.len() != n {
+            return Err(ModelError::Shape { what: "plans (one per episode)".into(), expected: n, got: plans.len() });
+        }
+        for p in plans {
+            if p.rows() != l {
+                return Err(ModelError::Shape { what: "plan steps (L)".into(), expected: l, got: p.rows() });
+            }
+            crate::model::check_matrix("plan", p, sd)?;
+        }
+        let aid = Self::aid(&self.meta, &self.layout, &self.config, fm, im, &self.device)?;
+        let heads = &self.meta.head_sizes;
+        let mut sums = vec![0.0f64; l * heads.len()];
+        let order: Vec<usize> = (0..n).collect();
+        for rows in order.chunks(PREDICT_CHUNK) {
+            let b = rows.len();
+            let gather = |f: &dyn Fn(usize) -> Vec<f32>| rows.iter().flat_map(|&i| f(i)).collect::<Vec<f32>>();
+            let plan = gather(&|i| plans[i].as_slice().to_vec());
+            let starts = gather(&|i| data.start_values()[i * sd..(i + 1) * sd].to_vec());
+            let goals = gather(&|i| data.goal_values()[i * sd..(i + 1) * sd].to_vec());
+            let t2 = |v: Vec<f32>| Tensor::<2>::from_data(TensorData::new(v, [b, sd]), &self.device);
+            let plan = Tensor::<3>::from_data(TensorData::new(plan, [b, l, sd]), &self.device);
+            let sq = aid.squared_terms(plan, t2(starts), t2(goals), anchor_every);
+            let sq = sq.into_data().try_into_vec::<f32>().expect("f32 terms");
+            for (k, values) in sq.chunks_exact(sd).enumerate() {
+                let t = k % l;
+                let mut start = 0;
+                for (h, &g) in heads.iter().enumerate() {
+                    sums[t * heads.len() + h] +=
+                        values[start..start + g].iter().map(|&v| v as f64).sum::<f64>() / g as f64;
+                    start += g;
+                }
+            }
+        }
+        let means = sums.into_iter().map(|s| (s / n as f64) as f32).collect();
+        Ok(Matrix::new(l, heads.len(), means).expect("L x heads"))
     }
 
     fn header(&self) -> Header {

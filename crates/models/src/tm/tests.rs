@@ -13,7 +13,7 @@
 use super::aided::{Aid, AidedTm};
 use super::net::{TmNet, TmShape};
 use super::{Prepared, TrajectorySet};
-use crate::config::{Activation, FmConfig, ImConfig, RecurrentCell, TmConfig, TrainConfig};
+use crate::config::{Activation, AidedConfig, FmConfig, ImConfig, RecurrentCell, TmConfig, TrainConfig};
 use crate::im::{ImKind, ImSpec};
 use crate::model::Model;
 use crate::regressor::{DenseSpec, Regressor, RegressorMeta};
@@ -197,11 +197,15 @@ impl Fixture {
     }
 
     fn loss_ii(&self, plan: &[f32]) -> f64 {
-        values(self.aid.loss(self.plan(plan.to_vec()), self.starts(), self.goals()))[0] as f64
+        values(self.aid.loss(self.plan(plan.to_vec()), self.starts(), self.goals(), None))[0] as f64
     }
 
     fn rectified(&self, plan: &[f32]) -> Vec<f32> {
-        values(self.aid.rectify(&self.plan(plan.to_vec()), self.starts()))
+        self.rectified_with(plan, None)
+    }
+
+    fn rectified_with(&self, plan: &[f32], anchor_every: Option<usize>) -> Vec<f32> {
+        values(self.aid.rectify(&self.plan(plan.to_vec()), self.starts(), anchor_every))
     }
 }
 
@@ -274,7 +278,7 @@ fn aided_gradients_reach_the_tm_and_not_the_frozen_models() {
     let ad = trainer.device().clone();
     let tm: TmNet = TmShape::new(&config).init(8, &prepared.meta.head_sizes, trainer.rng(), &ad).unwrap();
     let aid = TrajectoryModel::aid(&prepared.meta, &layout(), &config, &f.fm, &f.im, &ad).unwrap();
-    let model = AidedTm { tm, aid: Arc::new(aid) };
+    let model = AidedTm { tm, aid: Arc::new(aid), scheme: AidedConfig::as_written() };
     let batch = prepared.samples.batch(&[0, 1, 2, 3], &ad);
     let grads = model.aided_loss(batch).backward();
     let gru = &model.tm.gru.as_ref().unwrap().layers[0];
@@ -285,4 +289,65 @@ fn aided_gradients_reach_the_tm_and_not_the_frozen_models() {
     assert!(model.aid.im.net.heads[0].layers[0].weight.grad(&grads).is_none());
     // Trained, only the TM moves: the frozen models' weights are the FM's and IM's.
     assert_eq!(crate::net::flat_weights(&model.aid.fm.net.valid()), f.fm.flat_weights());
+}
+
+#[test]
+fn anchoring_restarts_the_rectified_chain_on_the_plan() {
+    let f = fixture();
+    let mut rng = ChaCha8Rng::seed_from_u64(6);
+    let plan = perturbed(&f.truth(), &[2, 3], &mut rng);
+    let n = f.data.len();
+    // The reference: the rectified state of step t from `from(t)` (s(0) or the plan's s^(t-1)).
+    let step = |t: usize, from: &[f32]| -> Vec<f32> {
+        let planned: Vec<f32> = (0..n).flat_map(|i| plan[(i * L + t) * 4..(i * L + t + 1) * 4].to_vec()).collect();
+        let (from, planned) = (Matrix::new(n, 4, from.to_vec()).unwrap(), Matrix::new(n, 4, planned).unwrap());
+        let action = f.im.predict(&from, &planned).unwrap();
+        f.fm.predict(&from, &action).unwrap().into_vec()
+    };
+    let plan_row =
+        |t: usize| (0..n).flat_map(|i| plan[(i * L + t) * 4..(i * L + t + 1) * 4].to_vec()).collect::<Vec<f32>>();
+    let at = |v: &[f32], t: usize| {
+        (0..n).flat_map(|i| v[(i * L + t) * 4..(i * L + t + 1) * 4].to_vec()).collect::<Vec<f32>>()
+    };
+    let starts = f.data.start_values().to_vec();
+    for k in [1, 2] {
+        let anchored = f.rectified_with(&plan, Some(k));
+        let mut prev = starts.clone();
+        for t in 0..L {
+            if t > 0 && t % k == 0 {
+                prev = plan_row(t - 1);
+            }
+            let want = step(t, &prev);
+            assert!(max_diff(&at(&anchored, t), &want) < 1e-4, "k {k}, step {}", t + 1);
+            prev = want;
+        }
+    }
+    // Anchoring never within L is the chain as written; at every step it is not (the test can fail).
+    let chain = f.rectified(&plan);
+    assert_eq!(f.rectified_with(&plan, Some(L)), chain);
+    assert!(max_diff(&f.rectified_with(&plan, Some(1)), &chain) > 0.01);
+}
+
+#[test]
+fn the_elementwise_weight_adds_the_plain_loss() {
+    let f = fixture();
+    let config = TmConfig { cell: RecurrentCell::Gru, units: 8, head: vec![4], steps: L, ..TmConfig::default() };
+    let prepared = Prepared::new(&f.data, &config).unwrap();
+    let tm: TmNet =
+        TmShape::new(&config).init(8, &prepared.meta.head_sizes, &mut ChaCha8Rng::seed_from_u64(3), &f.device).unwrap();
+    let aid = Arc::new(TrajectoryModel::aid(&prepared.meta, &layout(), &config, &f.fm, &f.im, &f.device).unwrap());
+    let batch = || prepared.samples.batch(&[0, 1, 2, 3, 4], &f.device);
+    let scheme = |anchor_every, elementwise_weight| AidedTm {
+        tm: tm.clone(),
+        aid: aid.clone(),
+        scheme: AidedConfig { anchor_every, elementwise_weight },
+    };
+    let loss = |m: AidedTm| values(m.aided_loss(batch()))[0] as f64;
+    let plain = values(crate::trainer::Objective::loss(&tm, batch()))[0] as f64;
+    for anchor in [None, Some(1)] {
+        let (alone, with) = (loss(scheme(anchor, 0.0)), loss(scheme(anchor, 2.5)));
+        assert!(plain > 0.01 && alone > 0.01, "{plain} {alone}");
+        assert!((with - (alone + 2.5 * plain)).abs() < 1e-5 * with, "{anchor:?}: {with} vs {alone} + 2.5 x {plain}");
+    }
+    assert!((loss(scheme(None, 0.0)) - loss(scheme(Some(1), 0.0))).abs() > 1e-4);
 }
