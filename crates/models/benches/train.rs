@@ -439,7 +439,6 @@ fn phases<M: Module>(
 
 // --- Issue 11: one training on one thread and on two ------------------------------------------
 
-
 /// The process's (context switches of all its threads, user CPU s, system CPU s) from /proc
 /// (zeros elsewhere).
 fn proc_counters() -> [f64; 3] {
@@ -507,5 +506,30 @@ fn threads() {
                 b[0], b[1], b[2], b[3]
             );
         }
+    }
+    // The LSTM 2 x 200 stack's training step the same three ways.
+    let ad = default_device().autodiff();
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let (x, target) = sequences(&mut rng, 200, &ad);
+    let lstm = RecurrentConfig::new(INPUT, 200, 2).init_lstm(&mut rng, &ad).expect("a valid config");
+    let mut timer = StepTimer::new(lstm);
+    let mut step_ms = [f64::INFINITY; 3];
+    for _ in 0..3 {
+        for (k, ms) in step_ms.iter_mut().enumerate() {
+            let mut run = || {
+                timer.best_ms = f64::INFINITY;
+                timer.run(4, &x, &target, |m: &Lstm, x| m.forward(x, None).0);
+                timer.best_ms
+            };
+            let t = match k {
+                0 => run(),
+                1 => with_threads(1, run),
+                _ => with_threads(2, run),
+            };
+            *ms = ms.min(t);
+        }
+    }
+    for (m, ms) in modes.iter().zip(step_ms) {
+        println!("  {m:<24} LSTM 2 x 200 {ms:>8.1} ms per step");
     }
 }

@@ -6,10 +6,18 @@
 //! Keras's defaults, which the thesis's models used), never from Burn's global random generator:
 //! that keeps the initial weights a function of the seed alone.
 
+use crate::activation::{flex_from, flex_values};
 use crate::config::Activation;
+use crate::recurrent::gemm::{Kernel, Rhs, View, gemm};
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::flex::FlexTensor;
+use burn::backend::{Autodiff, Flex};
 use burn::module::{Module, Param, ParamId};
 use burn::nn::Linear;
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::{DType, Device, Tensor, TensorData};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
@@ -150,7 +158,8 @@ pub(crate) fn activate(act: Activation, x: Tensor<2>) -> Tensor<2> {
         Activation::Identity => x,
         Activation::Relu => burn::tensor::activation::relu(x),
         // Burn flex's own tanh runs forward and backward on one core, element by element. This
-        // one is a fused, vectorised, multi-threaded operation on a rational approximation within
+        // one is a fused, vectorised operation (split over threads from 256K values) on a
+        // rational approximation within
         // 3e-7 of tanh (2.6x on the reference MLP; `fused_tanh` is Burn's values bit for bit at
         // 1.7x). The figures it gives differ from Burn's tanh within training noise (see the
         // issue-11 note).
@@ -159,12 +168,102 @@ pub(crate) fn activate(act: Activation, x: Tensor<2>) -> Tensor<2> {
     }
 }
 
+/// Multiply-adds from which a dense layer's products split their rows over the rayon pool. At the
+/// reference MLP's 256 x 256 x 256 a split over two threads trained no faster than one thread
+/// (measured, issue-11 note): waking the other thread costs about as much as the half it takes
+/// over. Products four times that size and more are split (none of this crate's default models
+/// has one).
+const DENSE_PARALLEL_MACS: usize = 1 << 26;
+
+/// Whether an `m x k` by `k x n` product is split over the pool.
+fn split(m: usize, k: usize, n: usize) -> bool {
+    m.saturating_mul(k).saturating_mul(n) >= DENSE_PARALLEL_MACS
+}
+
+fn dims2(t: &FlexTensor) -> (usize, usize) {
+    let s = t.layout().shape();
+    (s[0], s[1])
+}
+
+/// The backward of [`matmul`]; its state is the forward's operands.
+#[derive(Debug)]
+struct MatmulBackward;
+
+impl Backward<Flex, 2> for MatmulBackward {
+    type State = (FlexTensor, FlexTensor);
+
+    fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+        let Ops { parents, node, state: (x, w) } = ops;
+        let grad = grads.consume::<Flex>(&node);
+        let ((m, k), n) = (dims2(&x), dims2(&w).1);
+        let g = flex_values(&grad);
+        let kernel = Kernel::best();
+        let [px, pw] = parents;
+        if let Some(p) = px {
+            // dx = g w^T (`m x k`).
+            let wv = flex_values(&w);
+            let mut dx = vec![0.0f32; m * k];
+            gemm(kernel, View::rows(&g, m, n), Rhs::View(View::transposed(&wv, n, k)), &mut dx, false, split(m, n, k));
+            grads.register::<Flex>(p.id, flex_from(dx, vec![m, k]));
+        }
+        if let Some(p) = pw {
+            // dw = x^T g (`k x n`).
+            let xv = flex_values(&x);
+            let mut dw = vec![0.0f32; k * n];
+            gemm(kernel, View::transposed(&xv, k, m), Rhs::View(View::rows(&g, m, n)), &mut dw, false, split(k, m, n));
+            grads.register::<Flex>(p.id, flex_from(dw, vec![k, n]));
+        }
+    }
+}
+
+/// `x.matmul(w)` of a batch `[m, k]` and a weight `[k, n]`: on flex (plain, or under autodiff
+/// without checkpointing) one custom operation on the crate's blocked AVX-512 kernel, forward and
+/// backward (flex's own products run an AVX2 kernel: this one trains the reference MLP about
+/// 1.3x faster, see the issue-11 note); elsewhere Burn's `matmul`.
+fn matmul(x: Tensor<2>, w: Tensor<2>) -> Tensor<2> {
+    if x.dtype() != DType::F32 || w.dtype() != DType::F32 {
+        return x.matmul(w);
+    }
+    let run = |x: &FlexTensor, w: &FlexTensor| {
+        let ((m, k), n) = (dims2(x), dims2(w).1);
+        let mut out = vec![0.0f32; m * n];
+        let (xv, wv) = (flex_values(x), flex_values(w));
+        let (view, rhs) = (View::rows(&xv, m, k), Rhs::View(View::rows(&wv, k, n)));
+        gemm(Kernel::best(), view, rhs, &mut out, false, split(m, k, n));
+        flex_from(out, vec![m, n])
+    };
+    if let (Ok(xp), Ok(wp)) = (x.clone().try_into_primitive::<Flex>(), w.clone().try_into_primitive::<Flex>()) {
+        return Tensor::from_primitive::<Flex>(run(&xp, &wp));
+    }
+    type Ad = Autodiff<Flex, NoCheckpointing>;
+    let (Ok(xa), Ok(wa)) = (x.clone().try_into_primitive::<Ad>(), w.clone().try_into_primitive::<Ad>()) else {
+        return x.matmul(w);
+    };
+    let ((xp, xn), (wp, wn)) = (xa.into_parts(), wa.into_parts());
+    let out = run(&xp, &wp);
+    let out = match MatmulBackward.prepare::<NoCheckpointing>([xn, wn]).compute_bound().stateful() {
+        OpsKind::Tracked(prep) => prep.finish((xp, wp), out),
+        OpsKind::UnTracked(prep) => prep.finish(out),
+    };
+    Tensor::from_primitive::<Ad>(out)
+}
+
+/// A dense layer `x w + b` through [`matmul`] (a bias fused into the product's operation measured
+/// no faster).
+fn dense(l: &Linear, x: Tensor<2>) -> Tensor<2> {
+    let y = matmul(x, l.weight.val());
+    match &l.bias {
+        Some(b) => y + b.val().unsqueeze::<2>(),
+        None => y,
+    }
+}
+
 impl Net {
     /// Each head's (normalised) output, `[batch, head size]`.
     pub(crate) fn forward_heads(&self, x: Tensor<2>) -> Vec<Tensor<2>> {
         let mut h = x.clone();
         for l in &self.trunk {
-            h = activate(self.activation, l.forward(h));
+            h = activate(self.activation, dense(l, h));
         }
         self.heads
             .iter()
@@ -172,13 +271,13 @@ impl Net {
                 let n = head.layers.len();
                 let mut y = h.clone();
                 for (k, l) in head.layers.iter().enumerate() {
-                    y = l.forward(y);
+                    y = dense(l, y);
                     if k + 1 < n {
                         y = activate(self.activation, y);
                     }
                 }
                 match &head.skip {
-                    Some(skip) => y + skip.forward(x.clone()),
+                    Some(skip) => y + dense(skip, x.clone()),
                     None => y,
                 }
             })

@@ -37,7 +37,7 @@
 //! PyTorch's order), never from Burn's global generator, and the parameters are numbered in module
 //! order (see [`Lstm::with_param_ids_from`]), so the same seed gives the same bytes.
 
-mod gemm;
+pub(crate) mod gemm;
 mod pool;
 
 use crate::activation::{flex_from, flex_values, sigmoid_approx, tanh_approx, with_simd};

@@ -58,16 +58,19 @@ fn st_tensors(path: &std::path::Path) -> u64 {
 
 /// Recorded at commit 738de87 (before the training core) on x86-64, and re-recorded when the
 /// tanh layers moved to `activation::fast_tanh` (issue 11): the tanh models' lines changed then,
-/// the sigmoid FM's and the ReLU IM's did not.
+/// the sigmoid FM's and the ReLU IM's did not. Re-recorded again when the dense layers' products
+/// moved to the crate's AVX-512 kernel (`net::matmul`, issue 11): the weights of every model
+/// changed in their last bits (sums over the batch blocked differently); some losses and
+/// metrics kept every bit.
 const PINNED: &str = "\
-fm_default: weights ff4ed8dac105215c losses d4de01496e842b89 metrics 80a886716e38f187 pred 37fbe1f56f231d22 ckpt 05359bae1dcba62e st db59f042798a0eca chain 2299d31feaa88e3f sim ee8ff964e513d4eb
-fm_thesis: weights 99a5af625a9be027 losses 010faabb122bd36d metrics 3777e81a6a633702 pred d1312e9708a03260 ckpt dac016a808e72af0 st 075a664f8cf6eca7 chain 84a0e903dc372205 sim 0950ccdacd44e919
-fm_sigmoid_l2: weights f54ce2528c65f064 losses b42ac714f5e69d05 metrics 117f2de998040c8f pred 81159bd3ed89e642 ckpt 97d131d2c1617635 st 134e4eea27c5b39b chain a92a513d5755f395 sim 83d0306a1a9eb497
-Monolithic: weights 915a135aadba80ac losses 66cf8ff924bb7475 metrics b2f5cfed3fab18b5 pred c5622ca2bd6a55a4 ckpt bc8ef068881466ad st 7ed2f9283cb9e544 chain c69ec810a4405039
-PreNetwork: weights dde516da179f66df losses c56f9ef1416fcbdd metrics b733e019c3a897e9 pred f8090b754d1f5c26 ckpt 95e435993c33850e st 27612201fbe57c17 chain ce1f1bbbd6ed29ac
-Base: weights 0b5dd9beb6c2901c losses 151941cf6d873b2b metrics 68c580db29ea63e1 pred e2eea0190f007c67 ckpt 3e287e4e8a198e5a st cf356a1dacecfa25 chain 1913e5faaf8d3460
-assembly: 9779e814e09f8c8d zero f9ae816c7b15cf12 sampled 71eb92bf76021a76
-cv: 3b718472c29e5aaa fold_seed 6d1db36ccba982d2";
+fm_default: weights 3e699e70ec18f138 losses 28f7ebc0769a3c29 metrics e226fdccf9afe71f pred eb0009aaa07fef6e ckpt 4259f33d7956cb9e st 89fc74d7992ed996 chain 23a19f45d7e4d29c sim 760b005e6556d706
+fm_thesis: weights 37c8cbddd4dc846f losses 010faabb122bd36d metrics 2c5daf4945c31db0 pred 115fc068a33aeeaa ckpt 41d1cdb77a60f0b0 st 3cd90e725eadae27 chain c98e15b1a03e2237 sim c5dce1e486ccadc0
+fm_sigmoid_l2: weights cb609dd1a749aae7 losses b42ac714f5e69d05 metrics 117f2de998040c8f pred 81159bd3ed89e642 ckpt d9b9cf7513216b86 st ab528f7593350310 chain a92a513d5755f395 sim 83d0306a1a9eb497
+Monolithic: weights 7d4ec1ee9cb5aa77 losses 66cf8ff924bb7475 metrics 389875e3486ceaf6 pred f37f5d9243926a7f ckpt 94430f76feabf0ee st 40a117798c1b00bb chain f110cf380644f794
+PreNetwork: weights 3ac481a960024c31 losses 0e64e33908b968bd metrics 934a993345644854 pred 13ab54697558bb7d ckpt 2849e8b3b2bff418 st 1a890d27c271b221 chain e8d5cbbe11fa0e80
+Base: weights 3234edf757dbd912 losses e6f8609a33b43dcb metrics 97ed49633c69f6de pred 2d7bde7808d9c837 ckpt 6bf759739acb6cd8 st 01b9b5d97bcbcd4b chain 3ee9a93ba5b8906b
+assembly: da0a4b7643723950 zero a93ff7d0576e565a sampled 7b3bf73a7e0e24dc
+cv: 6dbb1ffe031001c2 fold_seed 6d1db36ccba982d2";
 
 #[test]
 fn fixed_trainings_keep_every_bit() {
