@@ -100,9 +100,13 @@ pub struct PlanSettings {
 }
 
 impl Exp3Models {
-    /// The settings of a preset. `thesis`: the thesis's 60 FM epochs (Adam 1e-3) and 100 IM
-    /// epochs (AdamW 1e-3, 0.004); below it this crate's FM recipe (Adam 3e-3, cosine decay) and
-    /// the thesis's AdamW with batches of 256, as in experiment 2.
+    /// The settings of a preset. `thesis`: the thesis's 60 FM epochs (Adam 1e-3), 100 IM epochs
+    /// (AdamW 1e-3, 0.004) and 1,000 epochs of each trajectory model (Adam 1e-3, batch 256), the
+    /// aided study on the thesis's best variant (#2) at 1,000 epochs, every test episode
+    /// executed. Below it this crate's FM recipe (Adam 3e-3, cosine decay), the thesis's AdamW with
+    /// batches of 256, the trajectory models on batches of 64. `quick` (1,000 episodes): FM 40
+    /// epochs, IM 60, all eight variants and the aided study 40 epochs, 100 of the 200 test
+    /// episodes executed. `smoke` (10 episodes): variants #1 and #5 only, a few epochs.
     pub fn for_preset(preset: Preset) -> Self {
         let size = |smoke: usize, quick: usize, thesis: usize| preset.pick(smoke, quick, thesis);
         let (fm_train, im_train) = match preset {
@@ -115,7 +119,10 @@ impl Exp3Models {
             ),
         };
         let base = TmConfig::default();
-        let tm_train = TrainConfig { epochs: size(3, 150, 1000), ..TrainConfig::thesis_tm() };
+        // The thesis's Adam 1e-3; below its scale batches of 64 (the thesis's 256 leave 800
+        // episodes 4 steps an epoch).
+        let tm_train =
+            TrainConfig { epochs: size(3, 40, 1000), batch_size: size(64, 64, 256), ..TrainConfig::thesis_tm() };
         Exp3Models {
             fm: FmConfig::default(),
             fm_train,

@@ -501,7 +501,7 @@ pub(super) fn write(run: &RunDir, config: &Exp3Config, data: &Transitions, resul
         .paragraph("On the padded tail (steps T..L of a plan, where the training trajectories repeat s(T)) an optimal model's actions are ~0. Measured on every test episode's plan: the norm of the IM's action on each padded step (joint changes in rad and a_mgt together, and the joint changes alone), beside the IM's joint actions on the true steps and the recorded joint actions.")
         .rows(&padding_rows);
     md.section("L_TM^(I) against the FM/IM-aided L_TM^(II) (Alg. 4.2, Eq. 4.12)")
-        .paragraph(&format!("Variant #{} trained on the first {:?} of the training episodes, each on both losses ({} epochs, the same seed; L_TM^(II)'s first epoch is L_TM^(I)), through the FM and IM of the training split (trained on all of it: the thesis's premise is a TM that needs fewer demonstrations than the models of the world). L_TM^(II) follows Alg. 4.2 exactly: the rectified trajectory through the frozen FM and IM over all L steps, gradients flowing through them into the TM; its L_FM terms are on the same standardised scale as L_TM^(I). Executed success is closed loop on the same test episodes as above. Training cost per epoch is the training wall time over the epochs, with the jobs two at a time on the machine's two cores.", m.aided.variant, m.aided.fractions, m.aided.train.epochs))
+        .paragraph(&format!("Variant #{} trained on the first {:?} of the training episodes, each on both losses ({} epochs, the same seed; L_TM^(II)'s first epoch is L_TM^(I)), through the FM and IM of the training split (trained on all of it: the thesis's premise is a TM that needs fewer demonstrations than the models of the world). L_TM^(II) follows Alg. 4.2 exactly: the rectified trajectory through the frozen FM and IM over all L steps, gradients flowing through them into the TM; its L_FM terms are on the same standardised scale as L_TM^(I). Executed success is closed loop on the same test episodes as above. The standardised losses use each model's own training statistics (a smaller share has other standard deviations, some near the floor), so across shares compare the physical L_TM^(I) and the effector MAE. Training cost per epoch is the training wall time over the epochs, with the jobs two at a time on the machine's two cores.", m.aided.variant, m.aided.fractions, m.aided.train.epochs))
         .rows(&aided_rows);
     md.figure("aided training curves", "figures/aided_loss_curves.png");
     if let (Some(b), false) = (best, path_figures.is_empty()) {
@@ -514,6 +514,8 @@ pub(super) fn write(run: &RunDir, config: &Exp3Config, data: &Transitions, resul
             md.figure(stem, &format!("figures/{stem}.png"));
         }
     }
+    // The clips of the run (src/render.rs), when it has any.
+    crate::render::add_clips(&mut md, run)?;
     write_atomic(&run.join("report.md"), md.finish())
 }
 
@@ -534,6 +536,14 @@ fn aided_rows(r: &TmRun, results: &Results) -> Vec<Row> {
             None,
             None,
             "1",
+        ),
+        Row::new(
+            &format!("{key}.loss_physical_mean"),
+            &format!("{name}: test L_TM^(I), physical units, mean over heads"),
+            r.test.loss_physical,
+            None,
+            None,
+            "mixed",
         ),
         Row::new(&format!("{key}.aided_loss"), &format!("{name}: test L_TM^(II)"), r.test_aided_loss, None, None, "1"),
         Row::new(
