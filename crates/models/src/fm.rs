@@ -11,7 +11,7 @@ use crate::tm::FrozenRegressor;
 use crate::trainer::TrainReport;
 use burn::tensor::Device;
 use causarm_dataset::{Matrix, Transitions};
-use causarm_layout::Layout;
+use causarm_layout::{FeatureKind, Layout, wrap_angle};
 
 /// A trained forward model: predicts `s(t+1)` from `s(t)` and `a(t)`, in physical units.
 ///
@@ -20,7 +20,24 @@ use causarm_layout::Layout;
 /// `s(t+1) - s(t)` of its group (angles: the wrapped change) and the model adds `s(t)` back;
 /// otherwise it predicts the standardised `s(t+1)`. Predicted angles are wrapped to [-pi, pi].
 /// Accessors, checkpoints and exports are those of every [`Model`].
+///
+/// Training clips the change of each orientation column (state groups of kind
+/// [`FeatureKind::Angle`]: object and effector rotations; joints are not angles of that kind) to
+/// the 95th percentile of its magnitude over the training rows (winsorising: the heads' MSE then
+/// bounds the pull of those rows). A released cube tumbles: about 1% of experiment 2's transitions
+/// turn it by 0.4-2 rad in a step, which `s(t)` (no velocities) cannot predict. Unclipped, those
+/// rows dominated the object-rotation head's MSE and its standardisation (std 0.22 rad for `rx`
+/// and `rz` against a median change of 0.005 rad), and the head lost to predicting no change.
+/// Only the training targets change: prediction, the dense-chain export and the checkpoint are
+/// those of an unclipped model.
 pub type ForwardModel = Model<FmConfig>;
+
+/// The quantile of a rotation column's |change| above which training clips it (see
+/// [`ForwardModel`]; keep its docs in step). Measured on experiment 2's quick run (fold 0's FM,
+/// its object-rotation MAE against 0.0157 rad for no change): 0.0335 rad unclipped, 0.0199 at
+/// 0.99, 0.0154 at 0.98, 0.0136 at 0.97, 0.0123 at 0.95, 0.0113 at 0.90; the effector-rotation
+/// head (0.0091 rad unclipped) stayed at 0.0085-0.0092 rad down to 0.95 and lost at 0.90 (0.0112).
+pub(crate) const ROTATION_CLIP_QUANTILE: f64 = 0.95;
 
 impl ModelSpec for FmConfig {
     const KIND: ModelKind = ModelKind::ForwardModel;
@@ -41,7 +58,8 @@ impl Model<FmConfig> {
         let (sd, ad) = (layout.state_dim(), layout.action_dim());
         let x = hcat(data.states.as_slice(), sd, data.actions.as_slice(), ad);
         let spec = Self::regressor_spec(&layout, config);
-        let (reg, report) = Regressor::fit(spec, &x, data.next_states.as_slice(), train, device, progress)?;
+        let next = clip_rotation_changes(data);
+        let (reg, report) = Regressor::fit(spec, &x, &next, train, device, progress)?;
         Ok((Model { spec: config.clone(), layout, train: Some(train.clone()), reg }, report))
     }
 
@@ -104,5 +122,72 @@ impl Model<FmConfig> {
         self.check_data(data)?;
         let pred = self.predict(&data.states, &data.actions)?;
         Ok(self.score(&self.layout.state, &pred, &data.next_states))
+    }
+}
+
+/// `data.next_states` with each orientation column's change `wrap(s(t+1) - s(t))` clipped to the
+/// [`ROTATION_CLIP_QUANTILE`] quantile of its magnitude over `data` (row-major, `n x state_dim`).
+fn clip_rotation_changes(data: &Transitions) -> Vec<f32> {
+    let (n, sd) = (data.len(), data.layout.state_dim());
+    let (states, mut next) = (data.states.as_slice(), data.next_states.as_slice().to_vec());
+    let change =
+        |next: &[f32], r: usize, c: usize| wrap_angle(f64::from(next[r * sd + c]) - f64::from(states[r * sd + c]));
+    for (c, kind) in data.layout.state_kinds().into_iter().enumerate() {
+        if kind != FeatureKind::Angle || n == 0 {
+            continue;
+        }
+        let mut sizes: Vec<f64> = (0..n).map(|r| change(&next, r, c).abs()).collect();
+        let k = ((n - 1) as f64 * ROTATION_CLIP_QUANTILE) as usize;
+        let limit = *sizes.select_nth_unstable_by(k, f64::total_cmp).1;
+        for r in 0..n {
+            let d = change(&next, r, c);
+            if d.abs() > limit {
+                next[r * sd + c] = wrap_angle(f64::from(states[r * sd + c]) + limit.copysign(d)) as f32;
+            }
+        }
+    }
+    next
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_orientation_changes_beyond_the_quantile_are_clipped_and_wrapped() {
+        let layout = Layout::experiment_2();
+        let (sd, ad, n) = (layout.state_dim(), layout.action_dim(), 100);
+        let rot = layout.state_range(causarm_layout::groups::OBJECT_ROTATION).unwrap();
+        let joint = layout.state_range(causarm_layout::groups::JOINTS).unwrap().start;
+        let (c, a) = (rot.start, rot.start + 1);
+        let mut states = vec![0.0f32; n * sd];
+        let mut next = vec![0.0f32; n * sd];
+        for r in 0..n {
+            // Column c: changes 0.01 r (the largest five, 0.95..0.99, are beyond the quantile),
+            // starting near +pi so that the changes cross it; column a: no change at all.
+            states[r * sd + c] = 3.1;
+            next[r * sd + c] = wrap_angle(3.1 + 0.01 * r as f64) as f32;
+            states[r * sd + joint] = 0.0;
+            next[r * sd + joint] = 0.1 * r as f32;
+        }
+        let m = |v: Vec<f32>, cols: usize| Matrix::new(n, cols, v).unwrap();
+        let data = Transitions {
+            layout: layout.clone(),
+            states: m(states.clone(), sd),
+            actions: m(vec![0.0; n * ad], ad),
+            next_states: m(next.clone(), sd),
+            episode: vec![0; n],
+            step: (0..n as u32).collect(),
+        };
+        let clipped = clip_rotation_changes(&data);
+        let limit = 0.01 * ((n - 1) as f64 * ROTATION_CLIP_QUANTILE).floor();
+        for r in 0..n {
+            let d = wrap_angle(f64::from(clipped[r * sd + c]) - 3.1);
+            let want = (0.01 * r as f64).min(limit);
+            assert!((d - want).abs() < 1e-5, "row {r}: change {d}, want {want}");
+            assert!(clipped[r * sd + c].abs() <= std::f32::consts::PI, "row {r} not wrapped");
+            assert_eq!(clipped[r * sd + a], next[r * sd + a]);
+            assert_eq!(clipped[r * sd + joint], next[r * sd + joint], "a joint was clipped");
+        }
     }
 }
