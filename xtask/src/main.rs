@@ -6,6 +6,7 @@
 //! -p causarm --features render -- experiment-N ...` (or `-- render RUN ...`), or `cargo bench -p
 //! causarm-<crate>`.
 
+mod egl;
 mod mujoco;
 
 use anyhow::{Context, Result, bail};
@@ -92,6 +93,7 @@ fn run() -> Result<()> {
         }
         Task::Test { args } => {
             let lib = mujoco::ensure_installed(&root)?;
+            egl::ensure_installed()?;
             // rustdoc links and runs doctests from a temporary folder, where the rpath of
             // .cargo/config.toml cannot reach target/mujoco/lib: give them the loader path.
             let path = match std::env::var_os("LD_LIBRARY_PATH") {
@@ -105,7 +107,7 @@ fn run() -> Result<()> {
             };
             // With the `render` feature, which is off by default: the sim crate's rendering tests
             // (pixels checked where the arm and the table project) and the clip of each smoke
-            // experiment run. They need an EGL driver; without one they fail naming the packages.
+            // experiment run. They need an EGL driver: `egl::ensure_installed` installs it (as root) or names it.
             let head = ["test", "--workspace", "--features", "causarm/render"];
             cargo_with_env(&root, head.into_iter().map(String::from).chain(args), &[("LD_LIBRARY_PATH", path)])
         }
