@@ -400,6 +400,16 @@ impl AidedConfig {
     /// learned FM's multi-step drift removed: each term checks one planned transition through the
     /// IM and the FM), added to L_TM^(I) with weight 1 (the ground truth keeps the plan on the
     /// data; the FM/IM term asks that its steps be feasible).
+    ///
+    /// Why: with learned models the as-written chain drifts, so the truth does not minimise it (see
+    /// the notes of the loss). Measured on experiment-3 data (1,000 pick-and-place episodes, 796
+    /// train / 200 test, LSTM 1 x 100, 40 epochs, FM and IM of the default sizes, 30 epochs): the
+    /// true test trajectories score L_TM^(II) 6.55 as written and 0.066 anchored at every step.
+    /// Test MAE joints / effector position: L_TM^(I) 0.068 rad / 0.017 m; as written 0.70 / 0.12;
+    /// the anchored chain alone 0.23 / 0.060; this 0.069 / 0.017 (an epoch costs as much as one as
+    /// written, 3-4x one of L_TM^(I)): no better than L_TM^(I), also on 80 episodes (0.139 / 0.038
+    /// against 0.137 / 0.039, 260 epochs). Plans trained on L_TM^(I) already score lower on the
+    /// anchored term than the truth (0.032 against 0.066), so the FM/IM term has little to teach.
     pub fn anchored() -> Self {
         AidedConfig { anchor_every: Some(1), elementwise_weight: 1.0 }
     }
