@@ -29,14 +29,28 @@ fn load_average() -> String {
     text.split_whitespace().take(3).collect::<Vec<_>>().join(" ")
 }
 
-/// Times `f`, printing its wall time beside the goal and the load average after it (on a machine
-/// shared with other jobs, a high load explains a slow figure).
+/// CPU seconds this process has used (Linux `/proc/self/stat`, USER_HZ = 100).
+fn cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    // Fields after the parenthesised command name; utime and stime are the 12th and 13th of them.
+    let rest = stat.rsplit_once(')').map_or("", |(_, r)| r);
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let field = |k: usize| f.get(k).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
+    (field(11) + field(12)) / 100.0
+}
+
+/// Times `f`, printing its wall time beside the goal, its CPU time and the load average after it
+/// (on a machine shared with other jobs, a high load explains a slow figure, and CPU time / threads
+/// is about what the wall time would be on idle cores).
 fn timed<T>(name: &str, goal_s: f64, f: impl FnOnce() -> Result<T>) -> Result<T> {
-    let t = Instant::now();
+    let (t, cpu) = (Instant::now(), cpu_seconds());
     let out = f()?;
-    let wall = t.elapsed().as_secs_f64();
+    let (wall, cpu) = (t.elapsed().as_secs_f64(), cpu_seconds() - cpu);
     let verdict = if wall < goal_s { "meets" } else { "misses" };
-    println!("{name:<58} {wall:8.3} s | goal < {goal_s:>4} s: {verdict} | load average after {}", load_average());
+    println!(
+        "{name:<58} {wall:8.3} s (cpu {cpu:7.2} s) | goal < {goal_s:>4} s: {verdict} | load average after {}",
+        load_average()
+    );
     Ok(out)
 }
 
