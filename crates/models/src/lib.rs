@@ -65,8 +65,10 @@
 //! * **Initialisation and determinism.** Weights are Glorot-uniform with zero biases (Keras's
 //!   defaults, as the thesis's models had), drawn from a ChaCha8 generator seeded by
 //!   [`TrainConfig::seed`], which also shuffles the batches; Burn's global generator is never
-//!   used. Burn's flex backend splits matrix products over threads without reordering sums, so
-//!   the weights do not depend on the thread count (a test trains with one and two threads).
+//!   used. The dense layers' products run on the crate's own blocked kernel (AVX-512 where the
+//!   CPU has it, a portable path elsewhere; forward and backward as one custom operation), which
+//!   splits a product over threads only from 64M multiply-adds and never reorders a sum, so the
+//!   weights do not depend on the thread count (a test trains with one and two threads).
 //! * **Parallelism.** At these sizes a training runs as fast on one thread as on two (the
 //!   products are too small to split well), so [`run_jobs`] runs whole trainings side by side
 //!   instead, each in its own one-thread rayon pool: two FM trainings at once give 1.88x the
