@@ -11,7 +11,7 @@ use crate::tm::FrozenRegressor;
 use crate::trainer::TrainReport;
 use burn::tensor::Device;
 use causarm_dataset::{Matrix, Transitions};
-use causarm_layout::{FeatureKind, Layout, wrap_angle};
+use causarm_layout::{FeatureKind, Layout, groups, wrap_angle};
 
 /// A trained forward model: predicts `s(t+1)` from `s(t)` and `a(t)`, in physical units.
 ///
@@ -21,8 +21,8 @@ use causarm_layout::{FeatureKind, Layout, wrap_angle};
 /// otherwise it predicts the standardised `s(t+1)`. Predicted angles are wrapped to [-pi, pi].
 /// Accessors, checkpoints and exports are those of every [`Model`].
 ///
-/// Training clips the change of each orientation column (state groups of kind
-/// [`FeatureKind::Angle`]: object and effector rotations; joints are not angles of that kind) to
+/// Training clips the change of each cube-orientation column (the object rotation groups; not the
+/// effector's rotation, which the joints determine, nor the joints) to
 /// the 95th percentile of its magnitude over the training rows (winsorising: the heads' MSE then
 /// bounds the pull of those rows). A released cube tumbles: about 1% of experiment 2's transitions
 /// turn it by 0.4-2 rad in a step, which `s(t)` (no velocities) cannot predict. Unclipped, those
@@ -38,6 +38,12 @@ pub type ForwardModel = Model<FmConfig>;
 /// 0.99, 0.0154 at 0.98, 0.0136 at 0.97, 0.0123 at 0.95, 0.0113 at 0.90; the effector-rotation
 /// head (0.0091 rad unclipped) stayed at 0.0085-0.0092 rad down to 0.95 and lost at 0.90 (0.0112).
 pub(crate) const ROTATION_CLIP_QUANTILE: f64 = 0.95;
+
+/// The rotation groups of free bodies (the cubes), whose changes training clips. The effector's
+/// rotation is a function of the joints and their change, so nothing about it is unpredictable
+/// and it is never clipped: clipping it cost experiment 3's effector-rotation head 0.0028 ->
+/// 0.0039 rad (test MAE, 1,000 pick-and-place episodes, 796 / 200 by episode).
+const OBJECT_ROTATIONS: [&str; 3] = [groups::OBJECT_ROTATION, groups::OBJECT1_ROTATION, groups::OBJECT2_ROTATION];
 
 impl ModelSpec for FmConfig {
     const KIND: ModelKind = ModelKind::ForwardModel;
@@ -132,8 +138,12 @@ fn clip_rotation_changes(data: &Transitions) -> Vec<f32> {
     let (states, mut next) = (data.states.as_slice(), data.next_states.as_slice().to_vec());
     let change =
         |next: &[f32], r: usize, c: usize| wrap_angle(f64::from(next[r * sd + c]) - f64::from(states[r * sd + c]));
-    for (c, kind) in data.layout.state_kinds().into_iter().enumerate() {
-        if kind != FeatureKind::Angle || n == 0 {
+    let clipped = data.layout.state.iter().flat_map(|g| {
+        let free_body = g.kind == FeatureKind::Angle && OBJECT_ROTATIONS.contains(&g.name.as_str());
+        std::iter::repeat_n(free_body, g.len())
+    });
+    for (c, clip) in clipped.enumerate() {
+        if !clip || n == 0 {
             continue;
         }
         let mut sizes: Vec<f64> = (0..n).map(|r| change(&next, r, c).abs()).collect();
@@ -154,11 +164,12 @@ mod tests {
     use super::*;
 
     #[test]
-    fn only_orientation_changes_beyond_the_quantile_are_clipped_and_wrapped() {
+    fn only_cube_rotation_changes_beyond_the_quantile_are_clipped_and_wrapped() {
         let layout = Layout::experiment_2();
         let (sd, ad, n) = (layout.state_dim(), layout.action_dim(), 100);
         let rot = layout.state_range(causarm_layout::groups::OBJECT_ROTATION).unwrap();
         let joint = layout.state_range(causarm_layout::groups::JOINTS).unwrap().start;
+        let effector = layout.state_range(causarm_layout::groups::EFFECTOR_ROTATION).unwrap().start;
         let (c, a) = (rot.start, rot.start + 1);
         let mut states = vec![0.0f32; n * sd];
         let mut next = vec![0.0f32; n * sd];
@@ -169,6 +180,7 @@ mod tests {
             next[r * sd + c] = wrap_angle(3.1 + 0.01 * r as f64) as f32;
             states[r * sd + joint] = 0.0;
             next[r * sd + joint] = 0.1 * r as f32;
+            next[r * sd + effector] = 0.01 * r as f32;
         }
         let m = |v: Vec<f32>, cols: usize| Matrix::new(n, cols, v).unwrap();
         let data = Transitions {
@@ -188,6 +200,7 @@ mod tests {
             assert!(clipped[r * sd + c].abs() <= std::f32::consts::PI, "row {r} not wrapped");
             assert_eq!(clipped[r * sd + a], next[r * sd + a]);
             assert_eq!(clipped[r * sd + joint], next[r * sd + joint], "a joint was clipped");
+            assert_eq!(clipped[r * sd + effector], next[r * sd + effector], "the effector's rotation was clipped");
         }
     }
 }
