@@ -147,7 +147,10 @@ impl Exp3Models {
             plan: PlanSettings {
                 episodes: size(2, 100, 2400),
                 replan_every: 10,
-                mapping: CommandMapping::Track { newton_steps: 2 },
+                // The executor's default: on test episodes 800..1000 of seed 0 the recorded states
+                // with exact actions place 196/200 closed loop with 2 Newton steps or 6, but open
+                // loop 154 with 2 and 184 with 6 (`oracle_rates` example of causarm-plan).
+                mapping: ExecConfig::default().mapping,
                 figure_episodes: size(1, 3, 3),
             },
         }

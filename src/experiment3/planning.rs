@@ -202,7 +202,9 @@ fn plan_jobs(tm: &TmResults) -> Vec<(PlannerKind, RunMode)> {
             jobs.push((PlannerKind::Tm(a.name.clone()), RunMode::Closed));
         }
     }
-    jobs.push((PlannerKind::RecordedOracle, RunMode::Closed));
+    for mode in [RunMode::Open, RunMode::Closed] {
+        jobs.push((PlannerKind::RecordedOracle, mode));
+    }
     for mode in [RunMode::Open, RunMode::Closed] {
         jobs.push((PlannerKind::Recorded, mode));
         jobs.push((PlannerKind::StraightLine, mode));

@@ -1,8 +1,10 @@
 //! Success rates of the scripted routine's own plans executed with the exact (oracle) actions,
 //! open and closed loop, under each command mapping: the executor's ceiling before any model.
 //!
-//! `cargo run --release -p causarm-plan --example oracle_rates -- [episodes] [run_seed]`
-//! (default 50 episodes, seed 0).
+//! `cargo run --release -p causarm-plan --example oracle_rates -- [episodes] [run_seed] [first] [stride] [f32]`
+//! (default 50 episodes, seed 0, episode indices `first, first + stride, ...` from 0 by 1;
+//! experiment 3's quick preset executes 100 of test episodes `800..1000` of seed 0; a nonzero
+//! `f32` rounds the recorded states to `f32` first, as the datasets store them).
 
 use causarm_datagen::{PickAndPlace, Routine, run_episode};
 use causarm_plan::*;
@@ -12,6 +14,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<u64> = std::env::args().skip(1).map(|a| a.parse()).collect::<Result<_, _>>()?;
     let episodes = args.first().copied().unwrap_or(50);
     let run_seed = args.get(1).copied().unwrap_or(0);
+    let first = args.get(2).copied().unwrap_or(0);
+    let stride = args.get(3).copied().unwrap_or(1).max(1);
+    // Nonzero: the recorded states rounded to f32, as the experiments' datasets store them.
+    let as_f32 = args.get(4).copied().unwrap_or(0) != 0;
     let routine = PickAndPlace::default();
     routine.validate()?;
     let layout = routine.layout();
@@ -39,18 +45,31 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut wins = vec![0usize; variants.len()];
     let mut errors = vec![Vec::new(); variants.len()];
     let mut seconds = vec![0.0; variants.len()];
+    let mut misses = vec![Vec::new(); variants.len()];
     let started = std::time::Instant::now();
-    for index in 0..episodes {
+    let mut planners = Vec::new();
+    for index in (0..episodes).map(|k| first + k * stride) {
         let Ok(rec) = run_episode(&routine, &mut scene, index, run_seed) else { continue };
         recorded += 1;
         routine_ok += rec.stats.place_successes as usize;
-        let planner = RecordedPlanner::new(layout.clone(), rec.episode.states.clone())?;
-        for (v, (_, mode, mapping)) in variants.iter().enumerate() {
-            let config = ExecConfig { mode: *mode, mapping: *mapping, ..ExecConfig::default() };
-            let exec = Executor::new(layout.clone(), config)?;
+        let mut states = rec.episode.states.clone();
+        if as_f32 {
+            states.iter_mut().for_each(|v| *v = f64::from(*v as f32));
+        }
+        planners.push((index, RecordedPlanner::new(layout.clone(), states)?));
+    }
+    // Each variant over every episode in turn on one scene and one executor, as experiment 3
+    // runs them.
+    for (v, (_, mode, mapping)) in variants.iter().enumerate() {
+        let config = ExecConfig { mode: *mode, mapping: *mapping, ..ExecConfig::default() };
+        let exec = Executor::new(layout.clone(), config)?;
+        for (index, planner) in &planners {
             let t = std::time::Instant::now();
-            let out = exec.execute(&mut scene, Start::episode(run_seed, index), planner.goal(), &planner, &oracle)?;
+            let out = exec.execute(&mut scene, Start::episode(run_seed, *index), planner.goal(), planner, &oracle)?;
             wins[v] += usize::from(out.success);
+            if !out.success {
+                misses[v].push(*index);
+            }
             errors[v].push(out.judgement.cube_error_m);
             seconds[v] += t.elapsed().as_secs_f64();
         }
@@ -69,6 +88,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             wins[v],
             1e3 * seconds[v] / recorded.max(1) as f64
         );
+        println!("{:<26} missed episodes {:?}", "", misses[v]);
     }
     Ok(())
 }

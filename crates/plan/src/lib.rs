@@ -39,8 +39,11 @@
 //!   `Track`, a tracking controller that finds on a snapshot the command achieving `a` (a
 //!   Jacobian by finite differences, then Newton steps with Broyden updates), with 6 Newton
 //!   steps on 95 and 92 open loop and 97 and 99 closed loop, at ~0.1 s per episode (with 2
-//!   steps: 71 and 73 open loop, 97 and 97 closed). `Track { newton_steps: 6 }` is the
-//!   default. Its misses are steps where the servos saturate and the arm's velocity, which a
+//!   steps: 71 and 73 open loop, 97 and 97 closed). On experiment 3's quick test split
+//!   (episodes 800 to 999 of seed 0, `oracle_rates -- 200 0 800`): 6 steps 184/200 open loop and
+//!   196 closed, 2 steps 154 open and 196 closed, `Scaled { gain: 2 }` 192 closed; states rounded
+//!   to `f32` as the datasets store them change none of these by more than one episode.
+//!   `Track { newton_steps: 6 }` is the default. Its misses are steps where the servos saturate and the arm's velocity, which a
 //!   joint-position plan does not fix, builds up.
 //! * **Magnet.** `a_mgt > 0.5` switches the magnet on, `< -0.5` off ([`ExecConfig::magnet_threshold`]).
 //! * **Success** ([`Task::judge`]): the moved cube (the one the goal displaces most) ends within
