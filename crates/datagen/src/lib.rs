@@ -39,7 +39,8 @@ mod runner;
 mod validate;
 
 pub use babbling::{
-    IIWA14_MIN_RAD, MotorBabbling, PANDA_MAX_RAD, PANDA_MIN_RAD, TABLE_5_1_MAX_RAD, TABLE_5_1_MIN_RAD, TargetDistribution,
+    IIWA14_MIN_RAD, MotorBabbling, PANDA_MAX_RAD, PANDA_MIN_RAD, TABLE_5_1_MAX_RAD, TABLE_5_1_MIN_RAD,
+    TargetDistribution,
 };
 pub use magnet_play::MagnetPlay;
 pub use pick_place::PickAndPlace;

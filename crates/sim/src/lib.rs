@@ -71,7 +71,7 @@ pub use chain::ArmChain;
 pub use config::{CUBE_MASS_KG, MAX_SUBSTEPS, Robot, SceneConfig, TABLE_X_M, TABLE_Y_M};
 pub use error::SimError;
 pub use ik::{IkOptions, IkSolution, IkTarget};
-pub use servo::{MAX_JOINT_SPEED_RAD_S, MAX_SERVO_TORQUE_NM, ServoConfig};
 pub use scene::{
     Command, CubeState, EQ_DATA_LEN, JointTarget, MagnetSwitch, Observation, Scene, SceneState, StepOutcome,
 };
+pub use servo::{MAX_JOINT_SPEED_RAD_S, MAX_SERVO_TORQUE_NM, ServoConfig};

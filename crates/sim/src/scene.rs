@@ -1,8 +1,8 @@
 //! The scene: a robot, a table and cubes in MuJoCo, with an explicit reset, step and observe.
 
 use crate::chain::ArmChain;
-use crate::servo::Servos;
 use crate::rotation::{euler_xyz_from_mat, euler_xyz_from_quat, mat_from_quat, mat_t_mul_vec, quat_conj, quat_mul};
+use crate::servo::Servos;
 use crate::{Robot, SceneConfig, SimError};
 use causarm_layout::Layout;
 use mujoco_rs::mujoco_c::mjtWarning;
