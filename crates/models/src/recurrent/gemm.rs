@@ -500,67 +500,22 @@ mod tests {
         time("per step bwd (packed, 32 rows)", 32, 800, 200, 200, &mut || {
             gemm(Kernel::best(), View::rows(&a, 32, 800), Rhs::Packed(&wb), &mut c, false, false)
         });
-        {
-            let parallel = false;
-            time("input projection", 2560, 200, 800, 10, &mut || {
-                gemm(
-                    Kernel::best(),
-                    View::rows(&a, 2560, 200),
-                    Rhs::View(View::transposed(&b, 200, 800)),
-                    &mut c,
-                    false,
-                    parallel,
-                )
-            });
-            time("dW (a^T b)", 200, 2560, 800, 10, &mut || {
-                gemm(
-                    Kernel::best(),
-                    View::transposed(&a, 200, 2560),
-                    Rhs::View(View::rows(&b, 2560, 800)),
-                    &mut c,
-                    false,
-                    parallel,
-                )
-            });
-            time("dW other way (a^T b)", 800, 2560, 200, 10, &mut || {
-                gemm(
-                    Kernel::best(),
-                    View::transposed(&a, 800, 2560),
-                    Rhs::View(View::rows(&b, 2560, 200)),
-                    &mut c,
-                    false,
-                    parallel,
-                )
-            });
-            time("dW_ih layer 0 (a^T b)", 52, 2560, 800, 10, &mut || {
-                gemm(
-                    Kernel::best(),
-                    View::transposed(&a, 52, 2560),
-                    Rhs::View(View::rows(&b, 2560, 800)),
-                    &mut c,
-                    false,
-                    parallel,
-                )
-            });
-            time("dW_ih layer 0 other way", 800, 2560, 52, 10, &mut || {
-                gemm(
-                    Kernel::best(),
-                    View::transposed(&a, 800, 2560),
-                    Rhs::View(View::rows(&b, 2560, 52)),
-                    &mut c,
-                    false,
-                    parallel,
-                )
-            });
-            time("dX", 2560, 800, 200, 10, &mut || {
-                gemm(
-                    Kernel::best(),
-                    View::rows(&a, 2560, 800),
-                    Rhs::View(View::rows(&b, 800, 200)),
-                    &mut c,
-                    false,
-                    parallel,
-                )
+        // The whole-sequence products of a 2 x 200 LSTM step at batch 64, sequence 40: name, m, k, n,
+        // and whether the left / right operand is read transposed.
+        let products = [
+            ("input projection", 2560, 200, 800, false, true),
+            ("dW (a^T b)", 200, 2560, 800, true, false),
+            ("dW other way (a^T b)", 800, 2560, 200, true, false),
+            ("dW_ih layer 0 (a^T b)", 52, 2560, 800, true, false),
+            ("dW_ih layer 0 other way", 800, 2560, 52, true, false),
+            ("dX", 2560, 800, 200, false, false),
+        ];
+        fn view(x: &[f32], r: usize, c: usize, transposed: bool) -> View<'_> {
+            if transposed { View::transposed(x, r, c) } else { View::rows(x, r, c) }
+        }
+        for (name, m, k, n, lhs_t, rhs_t) in products {
+            time(name, m, k, n, 10, &mut || {
+                gemm(Kernel::best(), view(&a, m, k, lhs_t), Rhs::View(view(&b, k, n, rhs_t)), &mut c, false, false)
             });
         }
     }
