@@ -13,6 +13,7 @@ use crate::experiment3::Exp3Models;
 use anyhow::{Context, Result, bail, ensure};
 use causarm_datagen::{MagnetPlay, MotorBabbling, PickAndPlace, Routine, RunConfig};
 use causarm_models::{FmConfig, ImConfig, TrainConfig};
+use causarm_sim::SceneConfig;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
@@ -107,7 +108,13 @@ impl ExperimentConfig {
                 preset,
                 seed,
                 datagen: run(size(preset, 10, 40, 4000), 20),
-                routine: MagnetPlay { steps_per_episode: size(preset, 100, 500, 500), ..Default::default() },
+                // The thesis never used joint 7 ("theta_6 = 0.0 throughout the experiment"): its
+                // servo holds the start angle, so no command, and no intervention, can turn it.
+                routine: MagnetPlay {
+                    steps_per_episode: size(preset, 100, 500, 500),
+                    scene: SceneConfig { locked_joints: vec![6], ..SceneConfig::iiwa(1) },
+                    ..Default::default()
+                },
                 models: Exp2Models::for_preset(preset),
             }),
             3 => ExperimentConfig::Three(Config {

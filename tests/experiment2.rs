@@ -161,24 +161,35 @@ fn a_recorded_state_restored_reproduces_the_recorded_next_state_bit_for_bit() {
             assert_eq!(changed[0][c] == base[c], !colour.contains(&c), "column {c}");
         }
     }
-    // a_6 locked: in data where every a_6 is the same value (as a policy that never moves joint 6
-    // records), each a_6 intervention drawn from the data shifts its target by exactly 0, and the
-    // interventional map's a_6 row is exactly zero; the other joints' rows are not.
-    let mut locked = data.clone();
-    let a6 = data.layout.action_columns().iter().position(|c| *c == "a_6").unwrap();
-    let na = data.layout.action_dim();
-    let mut actions = locked.actions.as_slice().to_vec();
-    actions.iter_mut().skip(a6).step_by(na).for_each(|a| *a = 0.25);
-    locked.actions = causarm_dataset::Matrix::new(data.len(), na, actions).unwrap();
+    // a_6 locked: experiment 2's scene locks joint 6 (the thesis never used it), so shifting its
+    // target by any amount re-simulates to the very same s(t+1) and the interventional map's a_6
+    // row is exactly zero, while every other joint moves something. The same interventions on the
+    // unlocked scene do turn joint 6: the zero comes from the lock, not from the interventions.
+    assert_eq!(config.routine.scene.locked_joints, vec![6]);
     let train: Vec<usize> = (0..data.len()).collect();
-    let (labels, lists) = draw_interventions(&locked, &train, &steps, 7).unwrap();
+    let (labels, mut lists) = draw_interventions(&data, &train, &steps, 7).unwrap();
     assert_eq!(labels[6], "a_6");
-    assert!(lists.iter().all(|l| l[6] == Intervention::Joint { joint: 6, delta_rad: 0.0 }));
+    for list in &mut lists {
+        list[6] = Intervention::Joint { joint: 6, delta_rad: 0.5 };
+    }
+    let no = data.layout.state_dim();
     let resimulated = resimulate_all(&config.routine, &steps, &lists).unwrap();
     let map = interventional_map(&data.layout, &resimulated);
-    let no = data.layout.state_dim();
     assert!(map[6 * no..7 * no].iter().all(|v| *v == 0.0), "a_6 row: {:?}", &map[6 * no..7 * no]);
     assert!((0..6).all(|j| map[j * no..(j + 1) * no].iter().any(|v| *v > 0.0)), "a joint moved nothing");
+    let mut free = config.routine.clone();
+    free.scene.locked_joints.clear();
+    let unlocked: Vec<_> = steps
+        .iter()
+        .map(|s| {
+            let mut state = s.state.clone();
+            state.config.locked_joints.clear();
+            causarm::intervention::CapturedStep { state, ..s.clone() }
+        })
+        .collect();
+    let map = interventional_map(&data.layout, &resimulate_all(&free, &unlocked, &lists).unwrap());
+    let theta6 = data.layout.state_columns().iter().position(|c| *c == "theta_6").unwrap();
+    assert!(map[6 * no + theta6] > 0.01, "joint 6 unlocked did not turn: {}", map[6 * no + theta6]);
 
     // A step past an episode's end is refused by name.
     let last = *data.step.iter().max().unwrap() as usize;

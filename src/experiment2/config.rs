@@ -64,7 +64,7 @@ impl Exp2Models {
             ),
         };
         Exp2Models {
-            fm: FmConfig::default(),
+            fm: FmConfig::experiment_2(),
             fm_train,
             im: ImConfig::default(),
             im_train,

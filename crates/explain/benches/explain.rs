@@ -125,9 +125,9 @@ fn main() {
     );
     let fm = forward_model(&[50], 1);
     let wide = forward_model(&[256, 256], 2);
-    // The shape experiment 2 trains (FmConfig::default(): trunk 128-128, heads of 64; ~80k
+    // The shape experiment 2 trains (FmConfig::experiment_2(): trunk 64-64, heads of 32; ~22k
     // parameters): `cargo bench -p causarm --bench explain_fm` times the trained one.
-    let exp2 = forward_model_with_heads(&[128, 128], 64, 4);
+    let exp2 = forward_model_with_heads(&[64, 64], 32, 4);
     let rows = data(ROWS, 3);
 
     for bg in [1_000, 10_000] {

@@ -19,7 +19,8 @@
 //! The work is bounded below by its multiply-adds: for a trunk of widths `w_1 .. w_k` and heads
 //! of `h` units, each (row, background row) pair costs about
 //! `outputs * (h * w_k + w_k * w_{k-1} + ... + w_1 * inputs)` of them (experiment 2's FM, trunk
-//! 128-128, heads of 64, 31 inputs, 23 outputs: 0.66 M), all in `f64`.
+//! 64-64, heads of 32, 31 inputs, 23 outputs: 0.19 M; at trunk 128-128 and heads of 64, 0.66 M),
+//! all in `f64`.
 
 use crate::attributions::Attributions;
 use crate::error::{ExplainError, Result};

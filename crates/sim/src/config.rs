@@ -122,6 +122,13 @@ pub struct SceneConfig {
     /// [`ServoConfig`]); `None` (the default) keeps the MJCF's position servos.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub servo: Option<ServoConfig>,
+    /// Indices into `joints` of joints locked at their start angle, as rigid as a weld: after
+    /// every physics substep the joint is put back at that angle, at rest relative to its parent
+    /// link, so its angle and its achieved action never change and no command moves it (the
+    /// thesis's experiment 2 never used joint 7: "theta_6 = 0.0 throughout"). Empty (the
+    /// default): every joint follows its command.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub locked_joints: Vec<usize>,
 }
 
 impl SceneConfig {
@@ -146,6 +153,7 @@ impl SceneConfig {
             magnet_reach_m: 0.05,
             workspace_radius_m: 3.0,
             servo: None,
+            locked_joints: Vec::new(),
         }
     }
 
@@ -213,6 +221,14 @@ impl SceneConfig {
         }
         if let Some(servo) = &self.servo {
             servo.validate()?;
+        }
+        let joints = self.robot.joint_count();
+        if let Some(j) = self.locked_joints.iter().find(|&&j| j >= joints) {
+            return bad("locked_joints", format!("joint {j} does not exist ({} has joints 0..{joints})", self.robot));
+        }
+        if let Some((k, j)) = self.locked_joints.iter().enumerate().find(|(k, j)| self.locked_joints[..*k].contains(j))
+        {
+            return bad("locked_joints", format!("joint {j} is listed twice (entry {k})"));
         }
         // A placement that cannot succeed is a config error, found now rather than at a reset.
         place_cubes(self, &mut ChaCha8Rng::seed_from_u64(0))?;

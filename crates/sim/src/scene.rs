@@ -293,8 +293,9 @@ impl Scene {
     }
 
     /// Sets the servo targets and the magnet, runs the configured number of physics substeps,
-    /// and returns s(t+1) with the action achieved. An unstable simulation is an error; the
-    /// scene must then be reset.
+    /// and returns s(t+1) with the action achieved. A joint of the config's `locked_joints` stays
+    /// at its start angle, whatever the command (see [`SceneConfig::locked_joints`]). An unstable
+    /// simulation is an error; the scene must then be reset.
     pub fn step(&mut self, command: &Command<'_>) -> Result<StepOutcome, SimError> {
         let n = self.ids.qpos.len();
         let values = match command.joints {
@@ -307,10 +308,17 @@ impl Scene {
             return Err(SimError::NonFiniteCommand { index, value });
         }
         let before = self.joints();
-        let target: Vec<f64> = match command.joints {
+        let mut target: Vec<f64> = match command.joints {
             JointTarget::Absolute(v) => self.clip(v),
             JointTarget::Delta(d) => self.clip(&before.iter().zip(d).map(|(q, d)| q + d).collect::<Vec<_>>()),
         };
+        let locked: Vec<(usize, f64)> = if self.config.locked_joints.is_empty() {
+            Vec::new()
+        } else {
+            let start = self.clip(&self.config.start_joints());
+            self.config.locked_joints.iter().map(|&j| (j, start[j])).collect()
+        };
+        locked.iter().for_each(|&(j, q)| target[j] = q);
         self.set_targets(&target);
 
         let magnet_switch = if self.ids.magnet_body.is_some() { command.magnet } else { MagnetSwitch::Keep };
@@ -330,6 +338,7 @@ impl Scene {
                 servos.set_controls(&mut self.data, &target);
             }
             self.data.step();
+            self.hold(&locked);
         }
         // mj_step leaves positions-dependent quantities one substep behind qpos; refresh them so
         // the observation is of the state the arm is actually in.
@@ -421,6 +430,15 @@ impl Scene {
     /// Clips a `joints` vector to the joint limits.
     pub fn clip(&self, joints: &[f64]) -> Vec<f64> {
         joints.iter().zip(&self.ids.range).map(|(q, r)| q.clamp(r[0], r[1])).collect()
+    }
+
+    /// Puts each locked joint back at its angle, at rest relative to its parent link: a rigid
+    /// joint, so that its angle and its achieved action stay exactly what they were.
+    fn hold(&mut self, locked: &[(usize, f64)]) {
+        for &(j, q) in locked {
+            self.data.qpos_mut()[self.ids.qpos[j]] = q;
+            self.data.qvel_mut()[self.ids.dof[j]] = 0.0;
+        }
     }
 
     /// Gives each position servo its target; a velocity servo's control (a speed) starts at 0 and

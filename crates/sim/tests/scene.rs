@@ -193,6 +193,12 @@ fn bad_input_is_a_typed_error_that_names_the_problem() {
     let e = Scene::new(SceneConfig { cubes: 3, ..SceneConfig::iiwa(0) }).unwrap_err();
     assert!(msg(e).contains("cubes"));
 
+    let e = Scene::new(SceneConfig { locked_joints: vec![7], ..SceneConfig::iiwa(0) }).unwrap_err();
+    let m = msg(e);
+    assert!(m.contains("locked_joints") && m.contains("joint 7 does not exist"), "{m}");
+    let e = Scene::new(SceneConfig { locked_joints: vec![6, 6], ..SceneConfig::iiwa(0) }).unwrap_err();
+    assert!(msg(e).contains("listed twice"));
+
     let tiny = SceneConfig { cube_area_x_m: [0.3, 0.32], cube_area_y_m: [0.5, 0.52], ..SceneConfig::iiwa(2) };
     let e = Scene::new(tiny).unwrap_err();
     assert!(matches!(e, SimError::CubesDoNotFit { cubes: 2, .. }), "{e}");
@@ -244,4 +250,32 @@ fn the_table_top_spans_the_area_the_config_checks_cubes_against() {
     let off = SceneConfig { cube_area_x_m: [0.5, 1.2], ..SceneConfig::iiwa(1) };
     let e = off.validate().unwrap_err();
     assert!(e.to_string().contains("cube_area_x_m") && e.to_string().contains("off the table"), "{e}");
+}
+
+#[test]
+fn a_locked_joint_holds_its_start_angle_and_a_command_to_it_changes_nothing() {
+    let config = SceneConfig { locked_joints: vec![6], ..SceneConfig::iiwa(1) };
+    let (mut locked, mut free) = (Scene::new(config.clone()).unwrap(), Scene::new(SceneConfig::iiwa(1)).unwrap());
+    let start = config.start_joints();
+    let (mut a, mut b) = (start.clone(), start.clone());
+    a[1] += 0.2;
+    b[1] += 0.2;
+    b[6] += 0.8; // the same command, but joint 6 asked to turn
+    let run = |scene: &mut Scene, q: &[f64]| {
+        scene.reset(4).unwrap();
+        (0..15).map(|_| step_abs(scene, q).observation).collect::<Vec<_>>()
+    };
+    // On the locked scene the command to joint 6 is ignored: the two runs agree bit for bit.
+    let (ra, rb) = (run(&mut locked, &a), run(&mut locked, &b));
+    for (x, y) in ra.iter().zip(&rb) {
+        assert_eq!(format!("{x:?}"), format!("{y:?}"));
+    }
+    assert!(ra.iter().all(|o| o.joints[6] == start[6]), "joint 6 left its start angle");
+    assert!((ra.last().unwrap().joints[1] - a[1]).abs() < 0.05, "joint 1 did not follow its command");
+    // On the free scene the same command turns joint 6.
+    let (fa, fb) = (run(&mut free, &a), run(&mut free, &b));
+    assert!((fb.last().unwrap().joints[6] - fa.last().unwrap().joints[6]).abs() > 0.3);
+    // A snapshot of the locked scene does not restore into the free one.
+    let e = free.restore(&locked.snapshot()).unwrap_err();
+    assert!(e.to_string().contains("locked_joints"), "{e}");
 }

@@ -251,6 +251,7 @@ fn check_config(snapshot: &SceneConfig, scene: &SceneConfig) -> Result<(), SimEr
         magnet_reach_m,
         workspace_radius_m,
         servo,
+        locked_joints,
     } = snapshot;
     // Debug prints an f64 so that it reads back to the same bits: equal text is equal values.
     let pairs = [
@@ -267,6 +268,7 @@ fn check_config(snapshot: &SceneConfig, scene: &SceneConfig) -> Result<(), SimEr
         ("config.magnet_reach_m", format!("{magnet_reach_m:?}"), format!("{:?}", scene.magnet_reach_m)),
         ("config.workspace_radius_m", format!("{workspace_radius_m:?}"), format!("{:?}", scene.workspace_radius_m)),
         ("config.servo", format!("{servo:?}"), format!("{:?}", scene.servo)),
+        ("config.locked_joints", format!("{locked_joints:?}"), format!("{:?}", scene.locked_joints)),
     ];
     for (field, snap, this) in pairs {
         if snap != this {
