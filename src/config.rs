@@ -107,11 +107,13 @@ impl ExperimentConfig {
                 experiment: 2,
                 preset,
                 seed,
-                datagen: run(size(preset, 10, 40, 4000), 20),
+                // Smoke: 30 whole episodes, so that the FM meets enough held cubes to beat
+                // predicting no change on every head (at 10 x 100 steps it lost on both rotations).
+                datagen: run(size(preset, 30, 40, 4000), 20),
                 // The thesis never used joint 7 ("theta_6 = 0.0 throughout the experiment"): its
                 // servo holds the start angle, so no command, and no intervention, can turn it.
                 routine: MagnetPlay {
-                    steps_per_episode: size(preset, 100, 500, 500),
+                    steps_per_episode: 500,
                     scene: SceneConfig { locked_joints: vec![6], ..SceneConfig::iiwa(1) },
                     ..Default::default()
                 },

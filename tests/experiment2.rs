@@ -57,16 +57,10 @@ fn smoke_experiment_2_end_to_end() {
         };
         let (fm, base) =
             (v(&format!("fm.{}.mae{suffix}", group.name)), v(&format!("baseline.no_change.{}.mae", group.name)));
-        // Colour never changes: no-change is exact there, and the FM must be as close as makes no odds.
-        // The cube's rotation: a released cube tumbles, unpredictably from s(t), and the FM trains
-        // on its rotation changes clipped to their 95th percentile (ForwardModel's docs). At the
-        // quick preset it then beats no-change on all five folds (measured: 0.0241 against
-        // 0.0270 rad, from 0.0512 unclipped); on the smoke preset's 800 training transitions per
-        // fold it does not quite (measured: 0.0101 against 0.0089 rad, from 0.0122 unclipped, and
-        // neither more epochs nor a smaller network changed that), so it must stay within 20%.
-        if group.name == causarm_layout::groups::OBJECT_ROTATION {
-            assert!(fm < 1.2 * base, "{}: FM {fm} against no-change {base}", group.name);
-        } else if base == 0.0 {
+        // Colour never changes: no-change is exact there, and the FM must be as close as makes no
+        // odds. Every other head, the cube's rotation included (a released cube tumbles, which
+        // s(t) cannot predict; see ForwardModel's docs), must beat predicting no change.
+        if base == 0.0 {
             assert!(fm < 1e-3, "{}: FM {fm} on a constant head", group.name);
         } else {
             assert!(fm < base, "{}: FM {fm} does not beat no-change {base}", group.name);

@@ -59,7 +59,7 @@ impl Exp2Models {
         let (fm_train, im_train) = match preset {
             Thesis => (TrainConfig { epochs: 100, ..TrainConfig::thesis_fm() }, TrainConfig::thesis_im_monolithic()),
             _ => (
-                TrainConfig { epochs: size(40, 60, 0), ..TrainConfig::default() },
+                TrainConfig { epochs: size(20, 60, 0), ..TrainConfig::default() },
                 TrainConfig { epochs: size(2, 100, 0), batch_size: 256, ..TrainConfig::thesis_im_monolithic() },
             ),
         };
