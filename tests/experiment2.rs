@@ -69,6 +69,11 @@ fn smoke_experiment_2_end_to_end() {
     assert!(m["metrics"]["im.magnet.mae"]["thesis"].as_f64().is_some());
     assert!(m["checks"]["check.restore_exact.sim"]["holds"].as_bool().unwrap(), "a restored state drifted");
     assert_eq!(m["checks"]["check.colour_control_moves_nothing.sim"]["holds"], true);
+    // a_mgt where the magnet switches: the smoke data have switches, and undoing one moves the cube.
+    for method in ["deep", "kernel", "sim"] {
+        let share = m["checks"][format!("check.amgt_oz_strong_on_switch.{method}")]["value"].as_f64().unwrap();
+        assert!(share > 0.0 && share.is_finite(), "{method}: {share}");
+    }
     assert!(v("shap.deep.efficiency_gap") < 1e-6);
     // The reduction drops at least the thesis's unrelated features, and its models are smaller.
     assert!(v("reduced.fm.params") < v("fm.params") && v("reduced.im.params") < v("im.params"));

@@ -3,7 +3,7 @@
 //! maps scored against the simulator's interventional map.
 
 use super::Exp2Config;
-use super::stages::{ExplainResults, InterventionResults, ReductionResults, Results};
+use super::stages::{ExplainResults, InterventionResults, ReductionResults, Results, SwitchResults};
 use crate::pipeline::{RunDir, write_atomic};
 use crate::report::{
     Check, Markdown, Row, fm_im_rows, mae_suffix, metrics_json_with_checks, no_change_rows, over_folds,
@@ -162,6 +162,34 @@ fn findings(map: &HeatMap, method: &str, label: &str) -> Result<Vec<Check>> {
             c("a2_ob_none", "a_2 none on o_B", v, &none, v < NONE_SHARE)
         },
     ])
+}
+
+/// a_mgt on o_z where the magnet switches, by each method (`maps`: its map, key and label, in
+/// the order DeepSHAP, KernelSHAP, simulator), as a share of that method's map of all explained
+/// rows: the thesis's conditional finding read by the same threshold rule.
+fn switch_checks(s: &SwitchResults, maps: [(&HeatMap, &str, &str); 3], outputs: &[String]) -> Result<Vec<Check>> {
+    let oz = index(outputs, "obj_z_next")?;
+    let rule = format!(">= {STRONG_SHARE} of the map's max");
+    let rows = [s.rows.len(), s.rows.len().min(s.kernel_rows), s.rows.len()];
+    Ok(maps
+        .iter()
+        .zip([&s.deep, &s.kernel, &s.sim])
+        .zip(rows)
+        .map(|(((map, method, label), row), n)| {
+            let max = map.max();
+            let value = if row.is_empty() || max <= 0.0 { 0.0 } else { row[oz] / max };
+            Check {
+                key: format!("check.amgt_oz_strong_on_switch.{method}"),
+                label: format!(
+                    "a_mgt strong on o_z where the magnet switches ({label}; {n} rows, {:.1}% of the held-out split)",
+                    100.0 * s.switch_share
+                ),
+                value,
+                rule: rule.clone(),
+                holds: value >= STRONG_SHARE,
+            }
+        })
+        .collect())
 }
 
 /// A SHAP action crop scored against the interventional map: rank and linear correlation of the
@@ -467,6 +495,11 @@ pub(super) fn write(run: &RunDir, config: &Exp2Config, data: &Transitions, resul
     let mut checks = findings(&deep, "deep", "DeepSHAP")?;
     checks.extend(findings(&kernel, "kernel", "KernelSHAP")?);
     checks.extend(findings(&sim, "sim", "simulator")?);
+    checks.extend(switch_checks(
+        &results.switches,
+        [(&deep, "deep", "DeepSHAP"), (&kernel, "kernel", "KernelSHAP"), (&sim, "sim", "simulator")],
+        &e.outputs,
+    )?);
     let control = iv.map[n_actions * no..]
         .iter()
         .zip(&e.outputs)
@@ -545,6 +578,7 @@ pub(super) fn write(run: &RunDir, config: &Exp2Config, data: &Transitions, resul
         .paragraph("One grid per action over every output: `figures/shap_dependence_<action>.png`. The attribution tensors are `models/shap_deep.npy` and `models/shap_kernel.npy` (`[row, input, output]`, labels in `.labels.json`).");
     md.section("The thesis's findings, measured")
         .paragraph(&format!("Each number is a cell (or the largest of some cells) of the action rows of a map, as a share of that map's largest cell. The rule, the same for every map: below {NONE_SHARE} is no relation, {STRONG_SHARE} or more a strong one. Maps mix units (m, rad, colour), as the thesis's did."))
+        .paragraph(&format!("The thesis reads a_mgt -> o_z off the rows where the magnet switches (\"prevalently null ... when it does, it significantly contributes to o_z\"); a_mgt is 0 on all other rows, so over every explained row its mean is small. The rows *where the magnet switches* are fold 0's held-out transitions with a_mgt = +-1 ({} of them, {:.1}% of the split; up to {} evenly spaced explained), by DeepSHAP and KernelSHAP against the same backgrounds, and in the simulator with the switch undone (the magnet kept as it was) in the restored state; each is a share of that method's map above.", results.switches.rows.len(), 100.0 * results.switches.switch_share, m.explain.rows))
         .checks(&checks);
     let mut notes = disagreements(&deep, &sim);
     if notes.is_empty() {

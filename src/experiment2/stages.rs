@@ -4,7 +4,9 @@
 //! rerun ([`crate::pipeline`]); training jobs are saved under `models/jobs/`.
 
 use super::Exp2Config;
-use crate::intervention::{CapturedStep, capture_steps, draw_interventions, interventional_map, resimulate_all};
+use crate::intervention::{
+    CapturedStep, Intervention, capture_steps, draw_interventions, interventional_map, resimulate_all,
+};
 use crate::pipeline::{
     ExperimentContext, FmResults, ImResults, ImVariant, StageContext, Task, cached_json, counter, fm_stage,
     fold_fm_path, im_cv, im_fold_jobs, load_model, write_atomic,
@@ -18,6 +20,7 @@ use causarm_layout::groups::{JOINTS, MAGNET};
 use causarm_models::{
     CvReport, ForwardModel, ImKind, InverseModel, TrainConfig, cpu_threads, fold_data, fold_seed, run_jobs,
 };
+use causarm_sim::MagnetSwitch;
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
@@ -74,12 +77,35 @@ pub(super) struct InterventionResults {
     pub(super) wall_s: f64,
 }
 
+/// The magnet's switches, explained and undone. The thesis reads a_mgt's effect on o_z off the
+/// rows where the magnet switches ("prevalently null ... however, when it does, it significantly
+/// contributes to o_z"); the mean over all explained rows, in which a_mgt is almost always 0,
+/// cannot show that, so these rows are explained on their own.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(super) struct SwitchResults {
+    /// Fold 0's held-out transitions whose magnet action is a switch (a_mgt = +-1): all of them,
+    /// or `explain.rows` of them evenly spaced, `(episode, step)`.
+    pub(super) rows: Vec<(u64, u32)>,
+    /// The share of fold 0's held-out transitions that switch the magnet.
+    pub(super) switch_share: f64,
+    /// a_mgt's row of DeepSHAP's mean |phi| over these rows (against the same background as the
+    /// explained rows), `[output]`.
+    pub(super) deep: Vec<f64>,
+    /// The same by KernelSHAP, over the first `kernel_rows` of them.
+    pub(super) kernel: Vec<f64>,
+    pub(super) kernel_rows: usize,
+    /// The simulator's: mean |change of s(t+1)| when the switch is undone (the magnet kept as it
+    /// was) in the restored state, `[output]`.
+    pub(super) sim: Vec<f64>,
+}
+
 /// What the stages found, for the report.
 pub(super) struct Results {
     pub(super) fm: FmResults,
     pub(super) im: ImResults,
     pub(super) explain: ExplainResults,
     pub(super) interventions: InterventionResults,
+    pub(super) switches: SwitchResults,
     pub(super) reduction: ReductionResults,
 }
 
@@ -110,8 +136,9 @@ pub(super) fn run_stages(cx: &Context) -> Result<Results> {
     let im = cached_json(&models.join("im_cv.json"), || im_stage(cx))?;
     let explain = cached_json(&models.join("explain.json"), || explain_stage(cx))?;
     let interventions = cached_json(&models.join("interventions.json"), || intervention_stage(cx, &explain))?;
+    let switches = cached_json(&models.join("switches.json"), || switch_stage(cx))?;
     let reduction = cached_json(&models.join("reduction.json"), || reduction_stage(cx, &explain, &interventions))?;
-    Ok(Results { fm, im, explain, interventions, reduction })
+    Ok(Results { fm, im, explain, interventions, switches, reduction })
 }
 
 /// The monolithic IM's name in its jobs' files (`reduced_` before it for the reduced layout's).
@@ -294,6 +321,45 @@ fn intervention_stage(cx: &Context, explain: &ExplainResults) -> Result<Interven
         capture_wall_s,
         wall_s,
     })
+}
+
+fn switch_stage(cx: &Context) -> Result<SwitchResults> {
+    let e = &cx.config.models.explain;
+    let fold = explain_fold(cx)?;
+    let layout = &cx.data.layout;
+    let (_, magnet) = layout.require_action(MAGNET)?;
+    let a_mgt = layout.state_dim() + magnet.start; // the FM's inputs are [s(t), a(t)]
+    let switching: Vec<usize> =
+        fold.test.iter().copied().filter(|&i| cx.data.actions.row(i)[magnet.start].abs() > 0.5).collect();
+    let switch_share = switching.len() as f64 / fold.test.len().max(1) as f64;
+    let rows = evenly_spaced(&switching, e.rows);
+    let episode_step = |i: &usize| (cx.data.episode[*i], cx.data.step[*i]);
+    if rows.is_empty() {
+        let (rows, deep, kernel, sim) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        return Ok(SwitchResults { rows, switch_share, deep, kernel, kernel_rows: 0, sim });
+    }
+    let bar = (cx.progress)(&Task::new("magnet switches", 3, "methods"));
+    let export = fold0_fm(cx)?.export_dense_chain();
+    let x = inputs(cx.data, &rows)?;
+    let bg = background(cx.data, &fold.train, e.background_rows, e.seed)?;
+    let a_mgt_row = |phi: &Attributions| {
+        let map = phi.mean_abs();
+        (0..map.outputs()).map(|o| map.get(a_mgt, o)).collect::<Vec<f64>>()
+    };
+    let deep = a_mgt_row(&deep_shap(&export, &x, &bg)?);
+    bar(1);
+    let xk = x.select_rows(&(0..e.kernel_rows.min(rows.len())).collect::<Vec<_>>())?;
+    let bgk = bg.sample_rows(e.kernel_background_rows, e.seed);
+    let options = KernelOptions { n_samples: e.kernel_samples, seed: e.seed };
+    let kernel = a_mgt_row(&kernel_shap(&export, &xk, &bgk, &options)?);
+    bar(2);
+    let wanted: Vec<(u64, usize)> = rows.iter().map(|&i| (cx.data.episode[i], cx.data.step[i] as usize)).collect();
+    let captured = capture_steps(&cx.config.routine, cx.config.seed, &wanted)?;
+    let undo = vec![vec![Intervention::Magnet(MagnetSwitch::Keep)]; captured.len()];
+    let sim = interventional_map(layout, &resimulate_all(&cx.config.routine, &captured, &undo)?);
+    bar(3);
+    let kernel_rows = xk.rows();
+    Ok(SwitchResults { rows: rows.iter().map(episode_step).collect(), switch_share, deep, kernel, kernel_rows, sim })
 }
 
 fn reduction_stage(
