@@ -109,7 +109,7 @@ impl ExperimentConfig {
                 seed,
                 // Smoke: 30 whole episodes, so that the FM meets enough held cubes to beat
                 // predicting no change on every head (at 10 x 100 steps it lost on both rotations).
-                datagen: run(size(preset, 30, 40, 4000), 20),
+                datagen: run(size(preset, 30, 200, 4000), 20),
                 // The thesis never used joint 7 ("theta_6 = 0.0 throughout the experiment"): its
                 // servo holds the start angle, so no command, and no intervention, can turn it.
                 routine: MagnetPlay {

@@ -45,8 +45,10 @@ pub struct ExplainConfig {
 
 impl Exp2Models {
     /// The settings of a preset. `thesis`: the thesis's 100 FM epochs (Adam 1e-3) and 1,000 IM
-    /// epochs (AdamW 1e-3, 0.004), 10,000 background rows; `quick` fits in 15 minutes on 2 cores
-    /// with this crate's FM recipe; `smoke` runs in seconds.
+    /// epochs (AdamW 1e-3, 0.004), 10,000 background rows; `quick` (200 episodes, a twentieth of
+    /// the thesis's data) fits in 15 minutes on 2 cores with this crate's FM recipe and explains
+    /// as the thesis did (200 rows against 10,000 background rows; KernelSHAP on all 200 against
+    /// 100); `smoke` runs in seconds.
     pub fn for_preset(preset: Preset) -> Self {
         use Preset::*;
         let size = |smoke: usize, quick: usize, thesis: usize| match preset {
@@ -60,7 +62,7 @@ impl Exp2Models {
             Thesis => (TrainConfig { epochs: 100, ..TrainConfig::thesis_fm() }, TrainConfig::thesis_im_monolithic()),
             _ => (
                 TrainConfig { epochs: size(20, 60, 0), ..TrainConfig::default() },
-                TrainConfig { epochs: size(2, 100, 0), batch_size: 256, ..TrainConfig::thesis_im_monolithic() },
+                TrainConfig { epochs: size(2, 200, 0), batch_size: 256, ..TrainConfig::thesis_im_monolithic() },
             ),
         };
         Exp2Models {
@@ -71,8 +73,8 @@ impl Exp2Models {
             folds: 5,
             explain: ExplainConfig {
                 rows: size(40, 200, 200),
-                background_rows: size(100, 2000, 10_000),
-                kernel_rows: size(2, 50, 200),
+                background_rows: size(100, 10_000, 10_000),
+                kernel_rows: size(2, 200, 200),
                 kernel_background_rows: size(10, 100, 100),
                 kernel_samples: if preset == Smoke { Some(64) } else { None },
                 seed: 0,

@@ -81,7 +81,7 @@ pub fn project_episode(episode: &Episode, from: &Layout, to: &Layout) -> Result<
 const THESIS_UNRELATED: [&str; 5] = ["obj_r", "obj_g", "obj_b", "theta_6", "a_6"];
 
 /// The columns to drop, each with why, by the threshold rule ([`super::report::NONE_SHARE`] of a
-/// map's largest cell):
+/// map's scale in the output's unit, [`super::report::unit_scales`]):
 /// * `both`: an action whose every cell is below it in DeepSHAP's action crop and in the
 ///   interventional map, or a state feature that no action moves in either map and that, as an
 ///   input, informs no other output (its row of DeepSHAP's full map, but for its own next value);
@@ -104,11 +104,13 @@ pub(super) fn unrelated_columns(
         "explain.json and interventions.json do not follow the data's layout; delete them to redo those stages"
     );
     let (full, crop, sim) = (&explain.deep[..], &explain.deep[no * no..], &interventions.map[..na * no]);
-    let max = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
-    let (full_max, crop_max, sim_max) = (max(full), max(crop), max(sim));
+    // The threshold rule of the report: shares of each map's scale in the output's unit.
+    let units = super::report::output_units(layout);
+    let scales = |map: &[f64], inputs: usize| super::report::unit_scales(map, 0..inputs, &units);
+    let (full_scale, crop_scale, sim_scale) = (scales(full, no + na), scales(crop, na), scales(sim, na));
     let none = |v: f64, of: f64| v < super::report::NONE_SHARE * of || of <= 0.0;
-    let sim_none = |a: usize, o: usize| none(sim[a * no + o], sim_max);
-    let shap_none = |a: usize, o: usize| none(crop[a * no + o], crop_max);
+    let sim_none = |a: usize, o: usize| none(sim[a * no + o], sim_scale[o]);
+    let shap_none = |a: usize, o: usize| none(crop[a * no + o], crop_scale[o]);
     let verdict = |name: &str, by_sim: bool, by_shap: bool| match (by_sim, by_shap) {
         (true, true) => Some("both".to_string()),
         (true, false) if THESIS_UNRELATED.contains(&name) => Some("simulator".to_string()),
@@ -127,7 +129,7 @@ pub(super) fn unrelated_columns(
         }
     }
     for (s, name) in states.iter().enumerate() {
-        let informs_nothing = (0..no).filter(|&o| o != s).all(|o| none(full[s * no + o], full_max));
+        let informs_nothing = (0..no).filter(|&o| o != s).all(|o| none(full[s * no + o], full_scale[o]));
         let by_shap = informs_nothing && (0..na).all(|a| shap_none(a, s));
         if let Some(why) = verdict(name, (0..na).all(|a| sim_none(a, s)), by_shap) {
             drop.push((name.to_string(), why));

@@ -22,8 +22,12 @@ use std::path::Path;
 const THESIS: &str = "experiment_2";
 
 /// The threshold rule of every relation verdict, relative to the scale of the map it is read
-/// from (the largest cell of the action rows): a cell below `NONE_SHARE` of it is no relation, a
-/// cell at or above `STRONG_SHARE` of it a strong one.
+/// from in the cell's output unit ([`unit_scales`]: the largest cell of the action rows among the
+/// outputs of that unit, m, rad or 1): a cell below `NONE_SHARE` of it is no relation, a cell at
+/// or above `STRONG_SHARE` of it a strong one. Per unit, because a map mixes units: the magnet's
+/// switch moves `mgt` by 1 where a joint action moves its joint by some 0.05 rad, so one scale
+/// for all would make the verdicts on metres and radians hang on how many switches the sample
+/// happens to hold.
 pub(super) const NONE_SHARE: f64 = 0.01;
 /// See [`NONE_SHARE`].
 pub(super) const STRONG_SHARE: f64 = 0.10;
@@ -101,37 +105,68 @@ fn crop_map(values: Vec<f64>, e: &ExplainResults) -> Result<HeatMap> {
     Ok(HeatMap::new(values, names(actions, &e.outputs))?)
 }
 
-/// A relation map read by the threshold rule: shares of its largest cell.
+/// The unit of each state column (`m`, `rad`, `1`), in the layout's order: the units of the FM's
+/// outputs.
+pub(super) fn output_units(layout: &causarm_layout::Layout) -> Vec<String> {
+    layout.state_groups().flat_map(|(g, r)| std::iter::repeat_n(g.unit.clone(), r.len())).collect()
+}
+
+/// The scale of each output column of a `[input][output]` map (`units.len()` outputs) for the
+/// inputs `rows`: the largest cell of those rows among the outputs of the same unit.
+pub(super) fn unit_scales(map: &[f64], rows: std::ops::Range<usize>, units: &[String]) -> Vec<f64> {
+    let no = units.len();
+    let mut by_unit: std::collections::BTreeMap<&str, f64> = Default::default();
+    for i in rows {
+        for (o, unit) in units.iter().enumerate() {
+            let m = by_unit.entry(unit.as_str()).or_insert(0.0);
+            *m = m.max(map[i * no + o]);
+        }
+    }
+    units.iter().map(|u| by_unit.get(u.as_str()).copied().unwrap_or(0.0)).collect()
+}
+
+/// A cell's share of its scale (0 where the scale is 0).
+pub(super) fn share_of(value: f64, scale: f64) -> f64 {
+    if scale > 0.0 { value / scale } else { 0.0 }
+}
+
+/// A relation map of the actions read by the threshold rule: shares of its scale per unit.
 struct Relations<'a> {
     map: &'a HeatMap,
-    max: f64,
+    scale: Vec<f64>,
 }
 
 impl<'a> Relations<'a> {
-    fn new(map: &'a HeatMap) -> Self {
-        Relations { map, max: map.max() }
+    fn new(map: &'a HeatMap, units: &[String]) -> Self {
+        Relations { map, scale: unit_scales(map.as_slice(), 0..map.inputs(), units) }
+    }
+    fn share_at(&self, i: usize, o: usize) -> f64 {
+        share_of(self.map.get(i, o), self.scale[o])
     }
     fn share(&self, input: &str, output: &str) -> Result<f64> {
         let (i, o) = (index(self.map.names().inputs(), input)?, index(self.map.names().outputs(), output)?);
-        Ok(if self.max > 0.0 { self.map.get(i, o) / self.max } else { 0.0 })
+        Ok(self.share_at(i, o))
     }
     /// The largest share of a row (input against every output) or of some outputs.
     fn row_share(&self, input: &str, outputs: &[&str]) -> Result<f64> {
         outputs.iter().map(|o| self.share(input, o)).try_fold(0.0, |m, s| Ok(f64::max(m, s?)))
     }
     fn present(&self) -> Vec<bool> {
-        self.map.as_slice().iter().map(|&v| self.max > 0.0 && v >= NONE_SHARE * self.max).collect()
+        let no = self.map.outputs();
+        (0..self.map.inputs() * no)
+            .map(|k| self.scale[k % no] > 0.0 && self.share_at(k / no, k % no) >= NONE_SHARE)
+            .collect()
     }
 }
 
 /// The thesis's findings checked on one map (`method`: `deep`, `kernel` or `sim`).
-fn findings(map: &HeatMap, method: &str, label: &str) -> Result<Vec<Check>> {
-    let r = Relations::new(map);
+fn findings(map: &HeatMap, units: &[String], method: &str, label: &str) -> Result<Vec<Check>> {
+    let r = Relations::new(map, units);
     let outputs: Vec<&str> = map.names().outputs().iter().map(String::as_str).collect();
     let actions: Vec<&str> = map.names().inputs().iter().map(String::as_str).collect();
     let colour = ["obj_r_next", "obj_g_next", "obj_b_next"];
-    let none = format!("< {NONE_SHARE} of the map's max");
-    let strong = format!(">= {STRONG_SHARE} of the map's max");
+    let none = format!("< {NONE_SHARE} of the map's scale");
+    let strong = format!(">= {STRONG_SHARE} of the map's scale");
     let mut a6_or_theta6 = r.row_share("a_6", &outputs)?;
     for a in &actions {
         a6_or_theta6 = a6_or_theta6.max(r.share(a, "theta_6_next")?);
@@ -166,18 +201,23 @@ fn findings(map: &HeatMap, method: &str, label: &str) -> Result<Vec<Check>> {
 
 /// a_mgt on o_z where the magnet switches, by each method (`maps`: its map, key and label, in
 /// the order DeepSHAP, KernelSHAP, simulator), as a share of that method's map of all explained
-/// rows: the thesis's conditional finding read by the same threshold rule.
-fn switch_checks(s: &SwitchResults, maps: [(&HeatMap, &str, &str); 3], outputs: &[String]) -> Result<Vec<Check>> {
+/// rows (its scale for metres): the thesis's conditional finding read by the same threshold rule.
+fn switch_checks(
+    s: &SwitchResults,
+    maps: [(&HeatMap, &str, &str); 3],
+    outputs: &[String],
+    units: &[String],
+) -> Result<Vec<Check>> {
     let oz = index(outputs, "obj_z_next")?;
-    let rule = format!(">= {STRONG_SHARE} of the map's max");
+    let rule = format!(">= {STRONG_SHARE} of the map's scale");
     let rows = [s.rows.len(), s.rows.len().min(s.kernel_rows), s.rows.len()];
     Ok(maps
         .iter()
         .zip([&s.deep, &s.kernel, &s.sim])
         .zip(rows)
         .map(|(((map, method, label), row), n)| {
-            let max = map.max();
-            let value = if row.is_empty() || max <= 0.0 { 0.0 } else { row[oz] / max };
+            let scale = Relations::new(map, units).scale[oz];
+            let value = if row.is_empty() { 0.0 } else { share_of(row[oz], scale) };
             Check {
                 key: format!("check.amgt_oz_strong_on_switch.{method}"),
                 label: format!(
@@ -194,9 +234,9 @@ fn switch_checks(s: &SwitchResults, maps: [(&HeatMap, &str, &str); 3], outputs: 
 
 /// A SHAP action crop scored against the interventional map: rank and linear correlation of the
 /// cells, and precision / recall / F1 of the relations present (the threshold rule on each map).
-fn scores(shap: &HeatMap, sim: &HeatMap, method: &str, label: &str) -> Result<Vec<Row>> {
+fn scores(shap: &HeatMap, sim: &HeatMap, units: &[String], method: &str, label: &str) -> Result<Vec<Row>> {
     let a = heat_map_agreement(shap, sim)?;
-    let (p, s) = (Relations::new(shap).present(), Relations::new(sim).present());
+    let (p, s) = (Relations::new(shap, units).present(), Relations::new(sim, units).present());
     let tp = p.iter().zip(&s).filter(|(a, b)| **a && **b).count() as f64;
     let (np, ns) = (p.iter().filter(|v| **v).count() as f64, s.iter().filter(|v| **v).count() as f64);
     let precision = if np > 0.0 { tp / np } else { 0.0 };
@@ -216,19 +256,18 @@ fn scores(shap: &HeatMap, sim: &HeatMap, method: &str, label: &str) -> Result<Ve
 }
 
 /// Where SHAP and the simulator disagree on a relation, largest first.
-fn disagreements(shap: &HeatMap, sim: &HeatMap) -> Vec<String> {
-    let (rs, ri) = (Relations::new(shap), Relations::new(sim));
+fn disagreements(shap: &HeatMap, sim: &HeatMap, units: &[String]) -> Vec<String> {
+    let (rs, ri) = (Relations::new(shap, units), Relations::new(sim, units));
     let (p, s) = (rs.present(), ri.present());
     let no = shap.outputs();
     let mut cells: Vec<(f64, String)> = Vec::new();
     for (k, (a, b)) in p.iter().zip(&s).enumerate() {
         if a != b {
             let (i, o) = (k / no, k % no);
-            let (si, ss) =
-                (shap.get(i, o) / rs.max.max(f64::MIN_POSITIVE), sim.get(i, o) / ri.max.max(f64::MIN_POSITIVE));
+            let (si, ss) = (rs.share_at(i, o), ri.share_at(i, o));
             let what = if *a { "SHAP only" } else { "simulator only" };
             let name = format!("{} -> {}", shap.names().inputs()[i], shap.names().outputs()[o]);
-            cells.push((si.max(ss), format!("{name}: {what} (SHAP {si:.3}, simulator {ss:.3} of their maxima)")));
+            cells.push((si.max(ss), format!("{name}: {what} (SHAP {si:.3}, simulator {ss:.3} of their scales)")));
         }
     }
     cells.sort_by(|a, b| b.0.total_cmp(&a.0));
@@ -375,42 +414,42 @@ fn verdict(share: f64) -> &'static str {
 
 /// `relations.json`: every edge input -> output with its DeepSHAP, KernelSHAP and (for the
 /// actions) interventional strength, share of its map's scale and verdict; and the rule.
-fn relations_json(e: &ExplainResults, iv: &InterventionResults) -> Result<String> {
+fn relations_json(e: &ExplainResults, iv: &InterventionResults, units: &[String]) -> Result<String> {
     let (ni, no) = (e.inputs.len(), e.outputs.len());
     let first_action = action_inputs(&e.inputs, &e.outputs).start;
-    let max = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
-    let share = |v: f64, of: f64| if of > 0.0 { v / of } else { 0.0 };
-    // Scales: the action rows' largest cell for an action (as the checks read it), the whole
-    // map's for a state feature.
-    let scale = |map: &[f64], action: bool| if action { max(&map[first_action * no..]) } else { max(map) };
     let n_sim = ni - first_action;
-    let sim_max = max(&iv.map[..n_sim * no]);
+    // Scales per output unit: the action rows' largest cell for an action (as the checks read
+    // it), the whole map's for a state feature.
+    let scales = |map: &[f64]| (unit_scales(map, first_action..ni, units), unit_scales(map, 0..ni, units));
+    let (deep_scales, kernel_scales) = (scales(&e.deep), scales(&e.kernel));
+    let sim_scale = unit_scales(&iv.map, 0..n_sim, units);
     let mut edges = Vec::new();
     for i in 0..ni {
         let action = i >= first_action;
         for o in 0..no {
-            let method = |map: &[f64]| {
+            let method = |map: &[f64], (of_actions, of_all): &(Vec<f64>, Vec<f64>)| {
                 let v = map[i * no + o];
-                let sh = share(v, scale(map, action));
+                let sh = share_of(v, if action { of_actions[o] } else { of_all[o] });
                 serde_json::json!({ "mean_abs": v, "share": sh, "verdict": verdict(sh) })
             };
             let sim = if action {
                 let v = iv.map[(i - first_action) * no + o];
-                let sh = share(v, sim_max);
+                let sh = share_of(v, sim_scale[o]);
                 serde_json::json!({ "mean_abs_change": v, "share": sh, "verdict": verdict(sh) })
             } else {
                 serde_json::Value::Null
             };
             edges.push(serde_json::json!({
                 "input": e.inputs[i], "output": e.outputs[o], "input_is_action": action,
-                "deep": method(&e.deep), "kernel": method(&e.kernel), "sim": sim,
+                "deep": method(&e.deep, &deep_scales), "kernel": method(&e.kernel, &kernel_scales), "sim": sim,
             }));
         }
     }
     let doc = serde_json::json!({
         "rule": format!(
-            "share = cell / scale, the scale being the largest cell of the map's action rows for an action input and of \
-             the whole map for a state input; share < {NONE_SHARE}: none, share >= {STRONG_SHARE}: strong, else weak"
+            "share = cell / scale, the scale being the largest cell among the outputs of the cell's unit (m, rad, 1) \
+             of the map's action rows for an action input and of the whole map for a state input; share < \
+             {NONE_SHARE}: none, share >= {STRONG_SHARE}: strong, else weak"
         ),
         "none_share": NONE_SHARE,
         "strong_share": STRONG_SHARE,
@@ -425,14 +464,13 @@ fn relations_json(e: &ExplainResults, iv: &InterventionResults) -> Result<String
 /// The action -> state relations as a bipartite graph: an edge where DeepSHAP or the simulator
 /// finds a relation (share >= [`NONE_SHARE`]), its width the larger of the two shares, its
 /// colour whether both, only DeepSHAP or only the simulator find it.
-fn relation_graph(figures: &Path, deep: &HeatMap, sim: &HeatMap) -> Result<()> {
-    let (rd, rs) = (Relations::new(deep), Relations::new(sim));
+fn relation_graph(figures: &Path, deep: &HeatMap, sim: &HeatMap, units: &[String]) -> Result<()> {
+    let (rd, rs) = (Relations::new(deep, units), Relations::new(sim, units));
     let no = deep.outputs();
     let mut edges = Vec::new();
     for i in 0..deep.inputs() {
         for o in 0..no {
-            let d = if rd.max > 0.0 { deep.get(i, o) / rd.max } else { 0.0 };
-            let s = if rs.max > 0.0 { sim.get(i, o) / rs.max } else { 0.0 };
+            let (d, s) = (rd.share_at(i, o), rs.share_at(i, o));
             let kind = match (d >= NONE_SHARE, s >= NONE_SHARE) {
                 (true, true) => 0,
                 (true, false) => 1,
@@ -453,7 +491,7 @@ fn relation_graph(figures: &Path, deep: &HeatMap, sim: &HeatMap) -> Result<()> {
         ],
     };
     let style = GraphStyle {
-        title: format!("a(t) -> s(t+1): relations >= {NONE_SHARE} of a map's max"),
+        title: format!("a(t) -> s(t+1): relations >= {NONE_SHARE} of a map's scale"),
         left_label: "action a(t)".into(),
         right_label: "state s(t+1)   (width: the larger share)".into(),
         ..GraphStyle::default()
@@ -488,17 +526,19 @@ pub(super) fn write(run: &RunDir, config: &Exp2Config, data: &Transitions, resul
     )?;
 
     heat(&figures, "interventions_actions", &sim, "simulator: actions a(t) on s(t+1)", "mean |change|")?;
-    relation_graph(&figures, &deep, &sim)?;
-    write_atomic(&run.join("relations.json"), relations_json(e, iv)?)?;
+    let units = output_units(&data.layout);
+    relation_graph(&figures, &deep, &sim, &units)?;
+    write_atomic(&run.join("relations.json"), relations_json(e, iv, &units)?)?;
     let (reduction, reduction_table) = reduction_rows(results, data)?;
 
-    let mut checks = findings(&deep, "deep", "DeepSHAP")?;
-    checks.extend(findings(&kernel, "kernel", "KernelSHAP")?);
-    checks.extend(findings(&sim, "sim", "simulator")?);
+    let mut checks = findings(&deep, &units, "deep", "DeepSHAP")?;
+    checks.extend(findings(&kernel, &units, "kernel", "KernelSHAP")?);
+    checks.extend(findings(&sim, &units, "sim", "simulator")?);
     checks.extend(switch_checks(
         &results.switches,
         [(&deep, "deep", "DeepSHAP"), (&kernel, "kernel", "KernelSHAP"), (&sim, "sim", "simulator")],
         &e.outputs,
+        &units,
     )?);
     let control = iv.map[n_actions * no..]
         .iter()
@@ -522,8 +562,8 @@ pub(super) fn write(run: &RunDir, config: &Exp2Config, data: &Transitions, resul
         holds: iv.exact_restores == iv.steps,
     });
 
-    let mut sim_rows = scores(&deep, &sim, "deep", "DeepSHAP")?;
-    sim_rows.extend(scores(&kernel, &sim_k, "kernel", &format!("KernelSHAP ({} rows)", e.kernel_rows))?);
+    let mut sim_rows = scores(&deep, &sim, &units, "deep", "DeepSHAP")?;
+    sim_rows.extend(scores(&kernel, &sim_k, &units, "kernel", &format!("KernelSHAP ({} rows)", e.kernel_rows))?);
     sim_rows.push(Row::new(
         "interventions.wall_s",
         &format!("re-simulating {} states x {} interventions", iv.steps, iv.labels.len()),
@@ -577,10 +617,10 @@ pub(super) fn write(run: &RunDir, config: &Exp2Config, data: &Transitions, resul
         .figure("dependence plots", "figures/shap_dependence_thesis.png")
         .paragraph("One grid per action over every output: `figures/shap_dependence_<action>.png`. The attribution tensors are `models/shap_deep.npy` and `models/shap_kernel.npy` (`[row, input, output]`, labels in `.labels.json`).");
     md.section("The thesis's findings, measured")
-        .paragraph(&format!("Each number is a cell (or the largest of some cells) of the action rows of a map, as a share of that map's largest cell. The rule, the same for every map: below {NONE_SHARE} is no relation, {STRONG_SHARE} or more a strong one. Maps mix units (m, rad, colour), as the thesis's did."))
+        .paragraph(&format!("Each number is a cell (or the largest of some cells) of the action rows of a map, as a share of that map's scale in the cell's unit: its largest cell among the outputs of the same unit (m, rad, or 1 for colour and magnet). The rule, the same for every map: below {NONE_SHARE} is no relation, {STRONG_SHARE} or more a strong one. Per unit because a map mixes units, as the thesis's did: a magnet switch moves mgt by 1 where a joint action moves its joint by some 0.05 rad, so a single scale would make every verdict on metres and radians hang on how many switches the sample holds."))
         .paragraph(&format!("The thesis reads a_mgt -> o_z off the rows where the magnet switches (\"prevalently null ... when it does, it significantly contributes to o_z\"); a_mgt is 0 on all other rows, so over every explained row its mean is small. The rows *where the magnet switches* are fold 0's held-out transitions with a_mgt = +-1 ({} of them, {:.1}% of the split; up to {} evenly spaced explained), by DeepSHAP and KernelSHAP against the same backgrounds, and in the simulator with the switch undone (the magnet kept as it was) in the restored state; each is a share of that method's map above.", results.switches.rows.len(), 100.0 * results.switches.switch_share, m.explain.rows))
         .checks(&checks);
-    let mut notes = disagreements(&deep, &sim);
+    let mut notes = disagreements(&deep, &sim, &units);
     if notes.is_empty() {
         notes.push("DeepSHAP and the simulator agree on every relation by the threshold rule.".into());
     }
@@ -589,7 +629,7 @@ pub(super) fn write(run: &RunDir, config: &Exp2Config, data: &Transitions, resul
         .rows(&sim_rows)
         .figure("interventional map", "figures/interventions.png")
         .figure("interventional map, actions only (own colour scale)", "figures/interventions_actions.png")
-        .paragraph("Relations on which DeepSHAP and the simulator disagree (largest first); a SHAP-only relation is a correlation through the data (the policy's actions depend on the state), a simulator-only one a relation the model did not learn or the data rarely show:")
+        .paragraph("Relations on which DeepSHAP and the simulator disagree (largest first); a SHAP-only relation is a correlation through the data (the policy's actions depend on the state), a simulator-only one a relation the model did not learn or the data rarely show, or one it rightly lacks: the simulator intervenes on a joint's servo target, and through the arm's dynamics that changes how far the other joints get in the step, while the FM is given every joint's achieved change a(t) and has no such path (a_i -> theta_j, i != j):")
         .notes(&notes)
         .paragraph("`relations.json` holds every edge input -> output with its DeepSHAP, KernelSHAP and interventional strength, share and verdict (the rule is stated in the file); the graph draws the action -> state edges that DeepSHAP or the simulator finds.")
         .figure("relation graph", "figures/relations.png");
@@ -601,4 +641,27 @@ pub(super) fn write(run: &RunDir, config: &Exp2Config, data: &Transitions, resul
     // The clips of the run (src/render.rs), when it has any.
     crate::render::add_clips(&mut md, run)?;
     write_atomic(&run.join("report.md"), md.finish())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_output_is_scaled_by_the_largest_cell_of_its_unit_among_the_rows_asked() {
+        let units: Vec<String> = ["m", "m", "rad", "1"].map(String::from).to_vec();
+        // Two inputs x four outputs; the second input's magnet cell (unit 1) is by far the largest.
+        let map = [0.02, 0.01, 0.04, 0.0, 0.005, 0.03, 0.01, 1.0];
+        assert_eq!(unit_scales(&map, 0..2, &units), vec![0.03, 0.03, 0.04, 1.0]);
+        // Only the first input: its own cells set the scales, a zero scale stays zero.
+        assert_eq!(unit_scales(&map, 0..1, &units), vec![0.02, 0.02, 0.04, 0.0]);
+        // A metre cell's share ignores the magnet: 0.01 m of 0.03 m.
+        assert!((share_of(map[1], 0.03) - 1.0 / 3.0).abs() < 1e-12);
+        assert_eq!(share_of(0.5, 0.0), 0.0);
+        let layout = causarm_layout::Layout::experiment_2();
+        let units = output_units(&layout);
+        assert_eq!(units.len(), layout.state_dim());
+        let theta0 = layout.state_columns().iter().position(|c| *c == "theta_0").unwrap();
+        assert_eq!(units[theta0], "rad");
+    }
 }
