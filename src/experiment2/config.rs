@@ -3,7 +3,7 @@
 use crate::Preset;
 use crate::config::{ModelsConfig, validate_fm_im};
 use anyhow::{Result, ensure};
-use causarm_models::{FmConfig, ImConfig, TrainConfig};
+use causarm_models::{FmConfig, ImConfig, OptimizerConfig, TrainConfig};
 use serde::{Deserialize, Serialize};
 
 /// Experiment 2's model settings (part of the run's `config.toml`).
@@ -16,7 +16,8 @@ pub struct Exp2Models {
     pub fm_train: TrainConfig,
     /// Monolithic inverse model architecture (outputs the joint actions and a_mgt).
     pub im: ImConfig,
-    /// Monolithic inverse model training (AdamW, as the thesis).
+    /// Monolithic inverse model training (AdamW, as the thesis; below the thesis preset with a
+    /// cosine decay from 3e-3).
     pub im_train: TrainConfig,
     /// Cross-validation folds (of a 5-fold split by episode).
     pub folds: usize,
@@ -46,9 +47,9 @@ pub struct ExplainConfig {
 impl Exp2Models {
     /// The settings of a preset. `thesis`: the thesis's 100 FM epochs (Adam 1e-3) and 1,000 IM
     /// epochs (AdamW 1e-3, 0.004), 10,000 background rows; `quick` (200 episodes, a twentieth of
-    /// the thesis's data) fits in 15 minutes on 2 cores with this crate's FM recipe and explains
-    /// as the thesis did (200 rows against 10,000 background rows; KernelSHAP on all 200 against
-    /// 100); `smoke` runs in seconds.
+    /// the thesis's data) fits in 15 minutes on 2 cores with this crate's recipe (Adam or AdamW
+    /// from 3e-3, cosine decay) and explains as the thesis did (200 rows against 10,000 background
+    /// rows; KernelSHAP on all 200 against 100); `smoke` runs in seconds.
     pub fn for_preset(preset: Preset) -> Self {
         use Preset::*;
         let size = |smoke: usize, quick: usize, thesis: usize| match preset {
@@ -56,13 +57,19 @@ impl Exp2Models {
             Quick => quick,
             Thesis => thesis,
         };
-        // Below the thesis preset: this crate's FM recipe (Adam 3e-3, cosine decay), and the
-        // thesis's AdamW for the IM with batches of 256, which suit the shorter runs.
+        // Below the thesis preset: this crate's FM recipe (Adam 3e-3, cosine decay), and for the
+        // IM the thesis's AdamW (weight decay 0.004) on the same recipe, 3e-3 decayed to 1 % over
+        // batches of 256: at quick size it took the IM's joints from 8.6e-3 rad (AdamW 1e-3,
+        // constant) to 7.6e-3, and its magnet action from 4.3e-4 to 9.5e-6, in the same time.
         let (fm_train, im_train) = match preset {
             Thesis => (TrainConfig { epochs: 100, ..TrainConfig::thesis_fm() }, TrainConfig::thesis_im_monolithic()),
             _ => (
                 TrainConfig { epochs: size(20, 60, 0), ..TrainConfig::default() },
-                TrainConfig { epochs: size(2, 200, 0), batch_size: 256, ..TrainConfig::thesis_im_monolithic() },
+                TrainConfig {
+                    epochs: size(2, 200, 0),
+                    optimizer: OptimizerConfig::adamw(3e-3, 0.004),
+                    ..TrainConfig::default()
+                },
             ),
         };
         Exp2Models {

@@ -14,6 +14,7 @@ use causarm_explain::{
     Attributions, DependenceStyle, FeatureNames, GraphStyle, HeatMap, HeatMapStyle, Matrix, RelationEdge,
     RelationGraph, heat_map_agreement, write_dependence_grid, write_heat_map, write_relation_graph,
 };
+use causarm_layout::Layout;
 use causarm_layout::groups::{JOINTS, MAGNET};
 use causarm_models::CvReport;
 use std::path::Path;
@@ -356,6 +357,10 @@ fn reduction_rows(results: &Results, data: &Transitions) -> Result<(Vec<Row>, St
     let mut line = |label: &str, full: String, reduced: String, unit: &str| {
         table.push_str(&format!("| {label} | {full} | {reduced} | {unit} |\n"));
     };
+    // A head that lost columns averages over fewer of them: say so beside its figure.
+    let of_columns = |kept: usize, all: usize| {
+        if kept < all { format!(" ({kept} of {all} columns)") } else { String::new() }
+    };
     for (group, _) in data.layout.state_groups() {
         let full = cell(over_folds(full_fm, &group.name)?);
         let reduced = match r.layout.group(&group.name) {
@@ -363,21 +368,18 @@ fn reduction_rows(results: &Results, data: &Transitions) -> Result<(Vec<Row>, St
                 let (m, sd) = over_folds(&r.fm, &g.name)?;
                 let key = format!("reduced.fm.{}.mae{}", g.name, mae_suffix(&g.unit));
                 rows.push(Row::new(&key, &format!("reduced FM {} MAE", g.name), m, Some(sd), None, &g.unit));
-                let cols = if g.len() < group.len() {
-                    format!(" ({} of {} columns)", g.len(), group.len())
-                } else {
-                    String::new()
-                };
-                format!("{}{cols}", cell((m, sd)))
+                format!("{}{}", cell((m, sd)), of_columns(g.len(), group.len()))
             }
             None => "dropped".into(),
         };
         line(&format!("FM {} MAE", group.name), full, reduced, &group.unit);
     }
+    let action_len = |layout: &Layout, name: &str| layout.action.iter().find(|g| g.name == name).map_or(0, |g| g.len());
     for (head, key, unit) in [(JOINTS, "joints.mae_rad", "rad"), (MAGNET, "magnet.mae", "1")] {
         let (m, sd) = over_folds(&r.im, head)?;
         rows.push(Row::new(&format!("reduced.im.{key}"), &format!("reduced IM {head} MAE"), m, Some(sd), None, unit));
-        line(&format!("IM {head} MAE"), cell(over_folds(full_im, head)?), cell((m, sd)), unit);
+        let cols = of_columns(action_len(&r.layout, head), action_len(&data.layout, head));
+        line(&format!("IM {head} MAE"), cell(over_folds(full_im, head)?), format!("{}{cols}", cell((m, sd))), unit);
     }
     let counts = [
         ("fm.params", "FM parameters", r.full_fm_params, r.fm_params),
