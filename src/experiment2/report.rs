@@ -608,7 +608,11 @@ pub(super) fn write(run: &RunDir, config: &Exp2Config, data: &Transitions, resul
     rows.extend(baselines);
     md.section("Forward and inverse models (Table 5.3; MAE, mean ± sd over folds)")
         .paragraph(
-            "Rotation errors are on wrapped differences. The baselines predict s(t+1) = s(t) over all transitions.",
+            "Rotation errors are on wrapped differences. The baselines predict s(t+1) = s(t) over all transitions. \
+             Experiment 1's inverse-model floor does not apply here: there the monolithic IM sees the effector's 3-D \
+             position at t+1 and must recover seven joint actions, which leaves four directions free; here it sees the \
+             effector's position and rotation (six numbers) and six joints move (theta_6 is locked), so to first order \
+             s(t+1) leaves no direction of the action free.",
         )
         .rows(&rows);
     md.section("Knowledge extraction (Figs. 5.2, 5.4, 5.5)")
