@@ -106,10 +106,12 @@ impl Exp3Models {
     /// aided study on the thesis's best variant (#2) at 1,000 epochs, every test episode
     /// executed. Below it this crate's recipe for FM and IM (Adam, or the thesis's AdamW for the
     /// IM, from 3e-3 with a cosine decay, batches of 256), the trajectory models on batches of 64.
-    /// `quick` (1,000 episodes): FM 40 epochs, IM 300 (at quick size 51 s for the five folds, and
-    /// the executed IM actions then place 88 % of the cubes open loop where 60 epochs of AdamW 1e-3
-    /// placed 31 %), all eight variants and the aided study 40 epochs, 100 of the 200 test
-    /// episodes executed. `smoke` (10 episodes): variants #1 and #5 only, a few epochs.
+    /// `quick` (1,000 episodes): FM 40 epochs, IM 1,000 (about the thesis's number of updates, 100
+    /// epochs of 12 times the data; 189 s for the five folds at quick size, where the IM meets
+    /// Table 5.4 on both heads and its executed actions place 90 % of the cubes open loop: 60
+    /// epochs of constant AdamW 1e-3 placed 31 %, 300 of this recipe 88 %), all eight variants and
+    /// the aided study 40 epochs, 100 of the 200 test episodes executed. `smoke` (10 episodes):
+    /// variants #1 and #5 only, a few epochs.
     pub fn for_preset(preset: Preset) -> Self {
         let size = |smoke: usize, quick: usize, thesis: usize| preset.pick(smoke, quick, thesis);
         let (fm_train, im_train) = match preset {
@@ -119,7 +121,7 @@ impl Exp3Models {
             _ => (
                 TrainConfig { epochs: size(20, 40, 0), ..TrainConfig::default() },
                 TrainConfig {
-                    epochs: size(2, 300, 0),
+                    epochs: size(2, 1000, 0),
                     optimizer: OptimizerConfig::adamw(3e-3, 0.004),
                     ..TrainConfig::default()
                 },
