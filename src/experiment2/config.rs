@@ -3,7 +3,7 @@
 use crate::Preset;
 use crate::config::{ModelsConfig, validate_fm_im};
 use anyhow::{Result, ensure};
-use causarm_models::{FmConfig, ImConfig, OptimizerConfig, TrainConfig};
+use causarm_models::{FmConfig, ImConfig, TrainConfig};
 use serde::{Deserialize, Serialize};
 
 /// Experiment 2's model settings (part of the run's `config.toml`).
@@ -51,25 +51,17 @@ impl Exp2Models {
     /// from 3e-3, cosine decay) and explains as the thesis did (200 rows against 10,000 background
     /// rows; KernelSHAP on all 200 against 100); `smoke` runs in seconds.
     pub fn for_preset(preset: Preset) -> Self {
-        use Preset::*;
-        let size = |smoke: usize, quick: usize, thesis: usize| match preset {
-            Smoke => smoke,
-            Quick => quick,
-            Thesis => thesis,
-        };
-        // Below the thesis preset: this crate's FM recipe (Adam 3e-3, cosine decay), and for the
-        // IM the thesis's AdamW (weight decay 0.004) on the same recipe, 3e-3 decayed to 1 % over
-        // batches of 256: at quick size it took the IM's joints from 8.6e-3 rad (AdamW 1e-3,
-        // constant) to 7.6e-3, and its magnet action from 4.3e-4 to 9.5e-6, in the same time.
+        let size = |smoke: usize, quick: usize, thesis: usize| preset.pick(smoke, quick, thesis);
+        // Below the thesis preset: this crate's recipes (Adam, and AdamW for the IM, from 3e-3 with
+        // a cosine decay): at quick size the IM's joints reach 7.6e-3 rad where the thesis's
+        // constant AdamW 1e-3 gave 8.6e-3, and its magnet action 9.5e-6 where it gave 4.3e-4.
         let (fm_train, im_train) = match preset {
-            Thesis => (TrainConfig { epochs: 100, ..TrainConfig::thesis_fm() }, TrainConfig::thesis_im_monolithic()),
+            Preset::Thesis => {
+                (TrainConfig { epochs: 100, ..TrainConfig::thesis_fm() }, TrainConfig::thesis_im_monolithic())
+            }
             _ => (
                 TrainConfig { epochs: size(20, 60, 0), ..TrainConfig::default() },
-                TrainConfig {
-                    epochs: size(2, 200, 0),
-                    optimizer: OptimizerConfig::adamw(3e-3, 0.004),
-                    ..TrainConfig::default()
-                },
+                TrainConfig { epochs: size(2, 200, 0), ..TrainConfig::inverse_model() },
             ),
         };
         Exp2Models {
@@ -83,7 +75,7 @@ impl Exp2Models {
                 background_rows: size(100, 10_000, 10_000),
                 kernel_rows: size(2, 200, 200),
                 kernel_background_rows: size(10, 100, 100),
-                kernel_samples: if preset == Smoke { Some(64) } else { None },
+                kernel_samples: if preset == Preset::Smoke { Some(64) } else { None },
                 seed: 0,
             },
         }

@@ -108,7 +108,7 @@ pub(super) fn unrelated_columns(
     let units = super::report::output_units(layout);
     let scales = |map: &[f64], inputs: usize| super::report::unit_scales(map, 0..inputs, &units);
     let (full_scale, crop_scale, sim_scale) = (scales(full, no + na), scales(crop, na), scales(sim, na));
-    let none = |v: f64, of: f64| v < super::report::NONE_SHARE * of || of <= 0.0;
+    let none = |v: f64, of: f64| super::report::share_of(v, of) < super::report::NONE_SHARE;
     let sim_none = |a: usize, o: usize| none(sim[a * no + o], sim_scale[o]);
     let shap_none = |a: usize, o: usize| none(crop[a * no + o], crop_scale[o]);
     let verdict = |name: &str, by_sim: bool, by_shap: bool| match (by_sim, by_shap) {

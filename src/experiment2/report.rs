@@ -14,8 +14,8 @@ use causarm_explain::{
     Attributions, DependenceStyle, FeatureNames, GraphStyle, HeatMap, HeatMapStyle, Matrix, RelationEdge,
     RelationGraph, heat_map_agreement, write_dependence_grid, write_heat_map, write_relation_graph,
 };
-use causarm_layout::Layout;
 use causarm_layout::groups::{JOINTS, MAGNET};
+use causarm_layout::{Group, Layout};
 use causarm_models::CvReport;
 use std::path::Path;
 
@@ -108,7 +108,7 @@ fn crop_map(values: Vec<f64>, e: &ExplainResults) -> Result<HeatMap> {
 
 /// The unit of each state column (`m`, `rad`, `1`), in the layout's order: the units of the FM's
 /// outputs.
-pub(super) fn output_units(layout: &causarm_layout::Layout) -> Vec<String> {
+pub(super) fn output_units(layout: &Layout) -> Vec<String> {
     layout.state_groups().flat_map(|(g, r)| std::iter::repeat_n(g.unit.clone(), r.len())).collect()
 }
 
@@ -154,9 +154,7 @@ impl<'a> Relations<'a> {
     }
     fn present(&self) -> Vec<bool> {
         let no = self.map.outputs();
-        (0..self.map.inputs() * no)
-            .map(|k| self.scale[k % no] > 0.0 && self.share_at(k / no, k % no) >= NONE_SHARE)
-            .collect()
+        (0..self.map.inputs() * no).map(|k| self.share_at(k / no, k % no) >= NONE_SHARE).collect()
     }
 }
 
@@ -374,7 +372,7 @@ fn reduction_rows(results: &Results, data: &Transitions) -> Result<(Vec<Row>, St
         };
         line(&format!("FM {} MAE", group.name), full, reduced, &group.unit);
     }
-    let action_len = |layout: &Layout, name: &str| layout.action.iter().find(|g| g.name == name).map_or(0, |g| g.len());
+    let action_len = |layout: &Layout, name: &str| layout.action_group(name).map_or(0, Group::len);
     for (head, key, unit) in [(JOINTS, "joints.mae_rad", "rad"), (MAGNET, "magnet.mae", "1")] {
         let (m, sd) = over_folds(&r.im, head)?;
         rows.push(Row::new(&format!("reduced.im.{key}"), &format!("reduced IM {head} MAE"), m, Some(sd), None, unit));

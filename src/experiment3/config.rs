@@ -4,7 +4,7 @@ use crate::Preset;
 use crate::config::{ModelsConfig, validate_fm_im};
 use anyhow::Result;
 use anyhow::{Context, ensure};
-use causarm_models::{FmConfig, ImConfig, OptimizerConfig, TmConfig, TrainConfig};
+use causarm_models::{FmConfig, ImConfig, TmConfig, TrainConfig};
 use causarm_plan::{CommandMapping, ExecConfig};
 use serde::{Deserialize, Serialize};
 
@@ -120,11 +120,7 @@ impl Exp3Models {
             }
             _ => (
                 TrainConfig { epochs: size(20, 40, 0), ..TrainConfig::default() },
-                TrainConfig {
-                    epochs: size(2, 1000, 0),
-                    optimizer: OptimizerConfig::adamw(3e-3, 0.004),
-                    ..TrainConfig::default()
-                },
+                TrainConfig { epochs: size(2, 1000, 0), ..TrainConfig::inverse_model() },
             ),
         };
         let base = TmConfig::default();

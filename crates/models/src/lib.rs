@@ -62,9 +62,7 @@
 //!   by episode held out) it reaches 1.67 and 1.78 mm on the effector and 2.3e-6 rad on the
 //!   joints, against the thesis's 2 mm and 1.2e-3 rad. Wider nets (256-256) gain little there;
 //!   more epochs do (300: 1.53 mm). Inverse models: 128 -> 128, tanh or ReLU, the same bypass;
-//!   the same schedule serves them too (AdamW from 3e-3 with a cosine decay: on experiment 2's
-//!   quick data 7.6e-3 rad on the joint actions where the thesis's constant 1e-3 gave 8.6e-3 in
-//!   the same 200 epochs).
+//!   the same schedule serves them too, with the thesis's AdamW ([`TrainConfig::inverse_model`]).
 //! * **Initialisation and determinism.** Weights are Glorot-uniform with zero biases (Keras's
 //!   defaults, as the thesis's models had), drawn from a ChaCha8 generator seeded by
 //!   [`TrainConfig::seed`], which also shuffles the batches; Burn's global generator is never

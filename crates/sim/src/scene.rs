@@ -169,6 +169,8 @@ pub struct Scene {
     chain: ArmChain,
     /// The velocity-capped servos, when the config asks for them.
     servos: Option<Servos>,
+    /// The config's `locked_joints`, each with the (clipped) start angle it is held at.
+    locked: Vec<(usize, f64)>,
     colours: Vec<[f64; 3]>,
     magnet_on: bool,
     held: Option<usize>,
@@ -234,10 +236,13 @@ impl Scene {
             ids,
             chain,
             servos,
+            locked: Vec::new(),
             magnet_on: false,
             held: None,
             warnings_at_reset: 0,
         };
+        let start = scene.clip(&scene.config.start_joints());
+        scene.locked = scene.config.locked_joints.iter().map(|&j| (j, start[j])).collect();
         scene.reset(0)?;
         Ok(scene)
     }
@@ -312,13 +317,7 @@ impl Scene {
             JointTarget::Absolute(v) => self.clip(v),
             JointTarget::Delta(d) => self.clip(&before.iter().zip(d).map(|(q, d)| q + d).collect::<Vec<_>>()),
         };
-        let locked: Vec<(usize, f64)> = if self.config.locked_joints.is_empty() {
-            Vec::new()
-        } else {
-            let start = self.clip(&self.config.start_joints());
-            self.config.locked_joints.iter().map(|&j| (j, start[j])).collect()
-        };
-        locked.iter().for_each(|&(j, q)| target[j] = q);
+        self.locked.iter().for_each(|&(j, q)| target[j] = q);
         self.set_targets(&target);
 
         let magnet_switch = if self.ids.magnet_body.is_some() { command.magnet } else { MagnetSwitch::Keep };
@@ -338,7 +337,7 @@ impl Scene {
                 servos.set_controls(&mut self.data, &target);
             }
             self.data.step();
-            self.hold(&locked);
+            self.hold();
         }
         // mj_step leaves positions-dependent quantities one substep behind qpos; refresh them so
         // the observation is of the state the arm is actually in.
@@ -434,8 +433,8 @@ impl Scene {
 
     /// Puts each locked joint back at its angle, at rest relative to its parent link: a rigid
     /// joint, so that its angle and its achieved action stay exactly what they were.
-    fn hold(&mut self, locked: &[(usize, f64)]) {
-        for &(j, q) in locked {
+    fn hold(&mut self) {
+        for &(j, q) in &self.locked {
             self.data.qpos_mut()[self.ids.qpos[j]] = q;
             self.data.qvel_mut()[self.ids.dof[j]] = 0.0;
         }
