@@ -18,7 +18,8 @@ use causarm_explain::{Attributions, FeatureNames, KernelOptions, Matrix, heat_ma
 use causarm_layout::Layout;
 use causarm_layout::groups::{JOINTS, MAGNET};
 use causarm_models::{
-    CvReport, ForwardModel, ImKind, InverseModel, TrainConfig, cpu_threads, fold_data, fold_seed, run_jobs,
+    CvReport, DenseChainExport, ForwardModel, ImKind, InverseModel, TrainConfig, cpu_threads, fold_data, fold_seed,
+    run_jobs,
 };
 use causarm_sim::MagnetSwitch;
 use serde::{Deserialize, Serialize};
@@ -196,15 +197,37 @@ fn fold0_fm(cx: &Context) -> Result<ForwardModel> {
     }
 }
 
+/// What both SHAP methods explain with: fold 0's FM as a dense chain, DeepSHAP's background of
+/// training rows, KernelSHAP's smaller one drawn from it, and KernelSHAP's options.
+struct Explainer {
+    export: DenseChainExport,
+    bg: Matrix,
+    bgk: Matrix,
+    options: KernelOptions,
+}
+
+impl Explainer {
+    fn new(cx: &Context, fold: &Fold) -> Result<Self> {
+        let e = &cx.config.models.explain;
+        let export = fold0_fm(cx)?.export_dense_chain();
+        let bg = background(cx.data, &fold.train, e.background_rows, e.seed)?;
+        let bgk = bg.sample_rows(e.kernel_background_rows, e.seed);
+        Ok(Explainer { export, bg, bgk, options: KernelOptions { n_samples: e.kernel_samples, seed: e.seed } })
+    }
+}
+
+/// The `(episode, step)` of each transition of `rows`, as the simulator's replay wants them.
+fn replay_targets(data: &Transitions, rows: &[usize]) -> Vec<(u64, usize)> {
+    rows.iter().map(|&i| (data.episode[i], data.step[i] as usize)).collect()
+}
+
 fn explain_stage(cx: &Context) -> Result<ExplainResults> {
     let e = &cx.config.models.explain;
     let fold = explain_fold(cx)?;
-    let fm = fold0_fm(cx)?;
-    let export = fm.export_dense_chain();
     let rows = evenly_spaced(&fold.test, e.rows);
     ensure!(rows.len() >= 2, "fold 0's held-out split has {} transitions; at least 2 are needed", rows.len());
     let x = inputs(cx.data, &rows)?;
-    let bg = background(cx.data, &fold.train, e.background_rows, e.seed)?;
+    let Explainer { export, bg, bgk, options } = Explainer::new(cx, fold)?;
     let bar = (cx.progress)(&Task::new("SHAP", 2, "methods"));
 
     let t = Instant::now();
@@ -213,9 +236,7 @@ fn explain_stage(cx: &Context) -> Result<ExplainResults> {
     bar(1);
     let k = e.kernel_rows.min(rows.len());
     let xk = x.select_rows(&(0..k).collect::<Vec<_>>())?;
-    let bgk = bg.sample_rows(e.kernel_background_rows, e.seed);
     let t = Instant::now();
-    let options = KernelOptions { n_samples: e.kernel_samples, seed: e.seed };
     let kernel = kernel_shap(&export, &xk, &bgk, &options)?;
     let kernel_wall_s = t.elapsed().as_secs_f64();
     bar(2);
@@ -287,7 +308,7 @@ pub fn npy_f64(shape: &[usize], values: &[f64]) -> Vec<u8> {
 fn intervention_stage(cx: &Context, explain: &ExplainResults) -> Result<InterventionResults> {
     let fold = explain_fold(cx)?;
     let rows = evenly_spaced(&fold.test, cx.config.models.explain.rows);
-    let wanted: Vec<(u64, usize)> = rows.iter().map(|&i| (cx.data.episode[i], cx.data.step[i] as usize)).collect();
+    let wanted = replay_targets(cx.data, &rows);
     ensure!(
         wanted.iter().map(|&(e, s)| (e, s as u32)).eq(explain.rows.iter().copied()),
         "the explained rows in explain.json are not this run's; delete it to redo knowledge extraction"
@@ -339,9 +360,8 @@ fn switch_stage(cx: &Context) -> Result<SwitchResults> {
         return Ok(SwitchResults { rows, switch_share, deep, kernel, kernel_rows: 0, sim });
     }
     let bar = (cx.progress)(&Task::new("magnet switches", 3, "methods"));
-    let export = fold0_fm(cx)?.export_dense_chain();
+    let Explainer { export, bg, bgk, options } = Explainer::new(cx, fold)?;
     let x = inputs(cx.data, &rows)?;
-    let bg = background(cx.data, &fold.train, e.background_rows, e.seed)?;
     let a_mgt_row = |phi: &Attributions| {
         let map = phi.mean_abs();
         (0..map.outputs()).map(|o| map.get(a_mgt, o)).collect::<Vec<f64>>()
@@ -349,12 +369,9 @@ fn switch_stage(cx: &Context) -> Result<SwitchResults> {
     let deep = a_mgt_row(&deep_shap(&export, &x, &bg)?);
     bar(1);
     let xk = x.select_rows(&(0..e.kernel_rows.min(rows.len())).collect::<Vec<_>>())?;
-    let bgk = bg.sample_rows(e.kernel_background_rows, e.seed);
-    let options = KernelOptions { n_samples: e.kernel_samples, seed: e.seed };
     let kernel = a_mgt_row(&kernel_shap(&export, &xk, &bgk, &options)?);
     bar(2);
-    let wanted: Vec<(u64, usize)> = rows.iter().map(|&i| (cx.data.episode[i], cx.data.step[i] as usize)).collect();
-    let captured = capture_steps(&cx.config.routine, cx.config.seed, &wanted)?;
+    let captured = capture_steps(&cx.config.routine, cx.config.seed, &replay_targets(cx.data, &rows))?;
     let undo = vec![vec![Intervention::Magnet(MagnetSwitch::Keep)]; captured.len()];
     let sim = interventional_map(layout, &resimulate_all(&cx.config.routine, &captured, &undo)?);
     bar(3);
