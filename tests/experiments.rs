@@ -72,6 +72,13 @@ fn smoke_experiment_1_writes_report_metrics_and_figure_and_its_fm_beats_no_chang
     let keys =
         |m: &serde_json::Map<String, serde_json::Value>| m.keys().cloned().collect::<std::collections::BTreeSet<_>>();
     assert_eq!(keys(ours), keys(pinned), "metric keys changed");
+    if !kernels_of_the_pin() {
+        eprintln!(
+            "smoke_experiment_1_writes_report_metrics_and_figure_and_its_fm_beats_no_change: SKIPPED the bit-for-bit comparison with the pinned figures (recorded \
+             on x86-64; this is {}, whose Burn kernels may round otherwise)",
+            std::env::consts::ARCH
+        );
+    }
     for (key, want) in pinned.iter().filter(|_| kernels_of_the_pin()) {
         for field in ["value", "std"] {
             let (a, b) = (ours[key][field].as_f64(), want[field].as_f64());
@@ -147,16 +154,9 @@ fn a_config_file_runs_in_a_directory_named_after_it_and_bad_ones_are_refused() {
     std::fs::remove_dir_all(&root).unwrap();
 }
 
-/// Whether this CPU runs the matrix kernels the pinned figures were recorded with (x86-64 with
-/// AVX-512; Burn's `gemm` picks its SIMD code at run time): on another the sums may run in another
-/// order, and the pin does not apply.
+/// Whether this CPU rounds as the one the pinned figures were recorded on (x86-64 with AVX-512):
+/// any x86-64, since the models' dense kernel rounds alike with and without AVX-512 (fused
+/// multiply-adds in one order); on another architecture Burn's kernels may round otherwise.
 fn kernels_of_the_pin() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx512f")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
+    cfg!(target_arch = "x86_64")
 }

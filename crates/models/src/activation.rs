@@ -70,19 +70,29 @@ pub fn sigmoid_approx(x: f32) -> f32 {
     0.5f32.mul_add(tanh_approx(0.5 * x), 0.5)
 }
 
-/// Runs `body` compiled for AVX2 + FMA where the CPU has them (chosen at run time), else for the
-/// baseline target. `body` must be `#[inline(always)]` for the target features to reach it.
+/// Runs `body` compiled for AVX2 + FMA where the CPU has them (chosen at run time), for FMA alone
+/// where it has only that, else for the baseline target. `body` must be `#[inline(always)]` for
+/// the target features to reach it. The features change speed, never a value: Rust contracts no
+/// `a * b + c` into a fused operation by itself, and [`f32::mul_add`] is fused on every target.
 #[inline(always)]
 pub(crate) fn with_simd<R>(body: impl FnOnce() -> R) -> R {
     #[cfg(target_arch = "x86_64")]
     {
         #[target_feature(enable = "avx2,fma")]
-        unsafe fn avx2<R>(body: impl FnOnce() -> R) -> R {
+        fn avx2<R>(body: impl FnOnce() -> R) -> R {
             body()
         }
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-            // SAFETY: the CPU has the features the function is compiled for (checked above).
-            return unsafe { avx2(body) };
+        #[target_feature(enable = "fma")]
+        fn fma<R>(body: impl FnOnce() -> R) -> R {
+            body()
+        }
+        if std::arch::is_x86_feature_detected!("fma") {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has the features the function is compiled for (checked above).
+                return unsafe { avx2(body) };
+            }
+            // SAFETY: the CPU has FMA, the one feature the function is compiled for.
+            return unsafe { fma(body) };
         }
     }
     body()

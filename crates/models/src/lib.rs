@@ -69,7 +69,10 @@
 //!   used. The dense layers' products run on the crate's own blocked kernel (AVX-512 where the
 //!   CPU has it, a portable path elsewhere; forward and backward as one custom operation), which
 //!   splits a product over threads only from 64M multiply-adds and never reorders a sum, so the
-//!   weights do not depend on the thread count (a test trains with one and two threads).
+//!   weights do not depend on the thread count (a test trains with one and two threads). Its two
+//!   paths round alike (fused multiply-adds in one order), and each head's MSE is summed in one
+//!   order on every CPU, so weights and losses do not depend on the CPU either (the pinned
+//!   fingerprints hold on x86-64 with or without AVX-512).
 //! * **Parallelism.** At these sizes a training runs as fast on one thread as on two (the
 //!   products are too small to split well), so [`run_jobs`] runs whole trainings side by side
 //!   instead, each in its own one-thread rayon pool: two FM trainings at once give 1.88x the
@@ -124,6 +127,7 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 #![deny(missing_docs)]
+#![deny(clippy::undocumented_unsafe_blocks)]
 
 mod backend;
 // Issue 11: fused tanh and recurrent layers (own files).

@@ -6,10 +6,11 @@
 //!
 //! A failure means some floating-point operation, its order, or a random draw changed. That may be
 //! intended (a new initialisation, another loss): then say so in the commit and re-pin from the
-//! printed values. The hashes also depend on Burn's flex backend and its `gemm` kernels, which
-//! pick SIMD code by CPU at run time; they were recorded on x86-64 with AVX-512, and a CPU whose
-//! kernels sum in another order would need its own pin (the other tests, which compare runs with
-//! each other rather than with a pin, would still pass there).
+//! printed values. The hashes also depend on the crate's dense kernel and on Burn's flex backend.
+//! The kernel's AVX-512 and portable paths round alike, bit for bit (fused multiply-adds in the
+//! same order), so the pin, recorded on x86-64 with AVX-512, holds on any x86-64; elsewhere the
+//! comparison is skipped, and the test says so (the other tests, which compare runs with each
+//! other rather than with a pin, still run there).
 
 mod common;
 
@@ -184,20 +185,13 @@ fn fixed_trainings_keep_every_bit() {
     out.push(format!("cv: {:016x} fold_seed {:016x}", f64s(&cv), fold_seed(7, 3)));
     std::fs::remove_dir_all(&dir).unwrap();
     let text = out.join("\n");
-    if kernels_of_the_pin() {
+    if cfg!(target_arch = "x86_64") {
         assert!(text == PINNED, "the fingerprints changed; now:\n{text}\npinned:\n{PINNED}");
-    }
-}
-
-/// Whether this CPU runs the matrix kernels the pin was recorded with (x86-64 with AVX-512): on
-/// another, the sums may run in another order and the pin does not apply.
-fn kernels_of_the_pin() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx512f")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
+    } else {
+        eprintln!(
+            "fixed_trainings_keep_every_bit: SKIPPED the comparison with the pin (recorded on x86-64; \
+             this is {}, whose Burn kernels may round otherwise); the fingerprints here:\n{text}",
+            std::env::consts::ARCH
+        );
     }
 }

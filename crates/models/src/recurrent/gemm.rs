@@ -11,7 +11,9 @@
 //! summed in the same order whatever the split, so results do not depend on the thread count.
 //!
 //! Each call names its [`Kernel`]: the AVX-512 one ([`Kernel::best`] where the CPU has it) or a
-//! portable kernel over the same packed panels (AVX2 + FMA vectorised where present).
+//! portable kernel over the same packed panels (AVX2 + FMA vectorised where present). The two
+//! round alike, bit for bit: both sum each output in the same order by fused multiply-adds, so
+//! results do not depend on which one the CPU runs either.
 
 use crate::activation::with_simd;
 use rayon::prelude::*;
@@ -34,7 +36,8 @@ const PARALLEL_MACS: usize = 1 << 22;
 pub(crate) enum Kernel {
     /// AVX-512F (only where the CPU has it: see [`Kernel::best`]).
     Avx512,
-    /// Plain Rust, vectorised by the compiler (AVX2 + FMA where present).
+    /// Plain Rust, vectorised by the compiler (AVX2 + FMA where present), rounding as
+    /// [`Kernel::Avx512`] does.
     Portable,
 }
 
@@ -254,10 +257,12 @@ fn micro(
     assert!(row0 + r <= a.rows && k0 + kc <= a.cols && out.len() >= (r - 1) * ldc + cols);
     if avx {
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: AVX-512 is present (`avx` is checked in `gemm`). The asserts above bound every access: `a`'s
-        // rows `row0 .. row0 + r` and columns `k0 .. k0 + kc` lie in the view, whose entries lie in
-        // its slice (checked by `View::new`); the panel holds `kc x NR` values; the output holds
-        // `r` rows of `cols` values at stride `ldc`.
+        // SAFETY: AVX-512F is present (`avx` is checked against the CPU in `gemm`). The asserts
+        // above give the kernel's contract: `a`'s rows `row0 .. row0 + r` and columns
+        // `k0 .. k0 + kc` lie in the view, whose entries lie in its slice (checked by
+        // `View::new`), so `ap` and every `ap + q rs + i cs` are in bounds; the panel holds
+        // `kc x NR` values; `out` holds `(r - 1) ldc + cols` values; `1 <= cols <= NR` and the
+        // match below picks `HALF` exactly when `cols <= 16`.
         unsafe {
             let ap = a.data.as_ptr().add(row0 * a.rs + k0 * a.cs);
             let (bp, cp) = (panel.as_ptr(), out.as_mut_ptr());
@@ -278,7 +283,11 @@ fn micro(
     portable(r, a, row0, k0, kc, panel, out, ldc, cols, acc);
 }
 
-/// The portable kernel: the same block in plain Rust (vectorised by the compiler).
+/// The portable kernel: the same block in plain Rust (vectorised by the compiler), rounded as the
+/// AVX-512 kernel rounds, bit for bit: each output's sum starts at zero and takes the products
+/// `a[q, i] b[i, j]` in the order `i = 0, 1, ..` by one fused multiply-add each
+/// ([`f32::mul_add`]: hardware FMA where [`with_simd`] enables it, a correctly rounded software
+/// one elsewhere); only then, when `acc`, is the old output added, one more rounding.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn portable(
@@ -299,7 +308,7 @@ fn portable(
         for (q, s) in sums.iter_mut().enumerate().take(r) {
             let av = a.at(row0 + q, k0 + i);
             for (s, &b) in s.iter_mut().zip(bi) {
-                *s += av * b;
+                *s = av.mul_add(b, *s);
             }
         }
     }
@@ -323,8 +332,10 @@ mod avx512 {
     /// (`HALF`: `cols <= 16`, only the first 16 columns are computed).
     ///
     /// # Safety
-    /// AVX-512F must be present; `a` must hold the `R x k` strided entries, `b` `k` rows of 32
-    /// values, and `c` `R` rows of `cols` values at stride `ldc`.
+    /// AVX-512F must be present; `1 <= cols <= 32` and `HALF == (cols <= 16)`; `a` must point to
+    /// the `R x k` strided entries `a[q * rs + i * cs]` of one allocation, `b` to `k` rows of 32
+    /// values, and `c` to `R` rows of `cols` values at stride `ldc` (`(R - 1) * ldc + cols`
+    /// writable entries; nothing past them is touched, nor any pointer formed past them).
     #[target_feature(enable = "avx512f")]
     #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn kernel<const R: usize, const HALF: bool>(
@@ -340,18 +351,22 @@ mod avx512 {
     ) {
         let mut c0 = [_mm512_setzero_ps(); R];
         let mut c1 = [_mm512_setzero_ps(); R];
-        // SAFETY (whole body): the caller's contract bounds every pointer below.
-        unsafe {
-            if HALF {
-                for i in 0..k {
+        if HALF {
+            for i in 0..k {
+                // SAFETY: `i < k`: row `i` of the panel, `b[i * 32 .. i * 32 + 32]`, and the
+                // entries `a[q * rs + i * cs]` (`q < R`) are inside what the caller vouches for.
+                unsafe {
                     let b0 = _mm512_loadu_ps(b.add(i * 32));
                     let ai = a.add(i * cs);
                     for (q, c) in c0.iter_mut().enumerate() {
                         *c = _mm512_fmadd_ps(_mm512_set1_ps(*ai.add(q * rs)), b0, *c);
                     }
                 }
-            } else {
-                for i in 0..k {
+            }
+        } else {
+            for i in 0..k {
+                // SAFETY: as in the half-width loop above (both halves of panel row `i`).
+                unsafe {
                     let b0 = _mm512_loadu_ps(b.add(i * 32));
                     let b1 = _mm512_loadu_ps(b.add(i * 32 + 16));
                     let ai = a.add(i * cs);
@@ -362,23 +377,41 @@ mod avx512 {
                     }
                 }
             }
-            let m0: __mmask16 = if cols >= 16 { 0xffff } else { ((1u32 << cols) - 1) as u16 };
-            let m1: __mmask16 = if cols >= 32 {
-                0xffff
-            } else if cols > 16 {
-                ((1u32 << (cols - 16)) - 1) as u16
-            } else {
-                0
-            };
-            for q in 0..R {
-                let p = c.add(q * ldc);
-                let (mut v0, mut v1) = (c0[q], c1[q]);
-                if acc {
-                    v0 = _mm512_add_ps(v0, _mm512_maskz_loadu_ps(m0, p));
-                    v1 = _mm512_add_ps(v1, _mm512_maskz_loadu_ps(m1, p.add(16)));
+        }
+        let m0: __mmask16 = if cols >= 16 { 0xffff } else { ((1u32 << cols) - 1) as u16 };
+        let m1: __mmask16 = if cols >= 32 {
+            0xffff
+        } else if cols > 16 {
+            ((1u32 << (cols - 16)) - 1) as u16
+        } else {
+            0
+        };
+        for q in 0..R {
+            // SAFETY: row `q < R` of the output starts `q * ldc` entries into it, inside `c`'s
+            // `(R - 1) * ldc + cols` entries; the masked load and store touch only its first
+            // `min(cols, 16)` entries (lanes off in `m0` are neither read nor written).
+            let p = unsafe { c.add(q * ldc) };
+            let mut v0 = c0[q];
+            if acc {
+                // SAFETY: as for the store below.
+                v0 = _mm512_add_ps(v0, unsafe { _mm512_maskz_loadu_ps(m0, p) });
+            }
+            // SAFETY: the lanes on in `m0`, `p[..min(cols, 16)]`, lie in row `q` (see above).
+            unsafe { _mm512_mask_storeu_ps(p, m0, v0) };
+            if !HALF {
+                // Only here, where `cols > 16`, is the second half's pointer formed: for a
+                // narrower panel `p + 16` may lie past the end of `c`, and `ptr::add` past the
+                // end of an allocation is undefined behaviour even if nothing is read there.
+                // SAFETY: `16 < cols`, so `p + 16` lies inside row `q`; the lanes on in `m1`,
+                // `p[16..cols]`, are the rest of the row.
+                unsafe {
+                    let p1 = p.add(16);
+                    let mut v1 = c1[q];
+                    if acc {
+                        v1 = _mm512_add_ps(v1, _mm512_maskz_loadu_ps(m1, p1));
+                    }
+                    _mm512_mask_storeu_ps(p1, m1, v1);
                 }
-                _mm512_mask_storeu_ps(p, m0, v0);
-                _mm512_mask_storeu_ps(p.add(16), m1, v1);
             }
         }
     }
@@ -451,93 +484,118 @@ mod tests {
     }
 
     #[test]
+    #[cfg_attr(miri, ignore = "hours under Miri; the exactly sized outputs test covers every path")]
     fn products_match_a_naive_loop() {
         check(Kernel::best());
         check(Kernel::Portable);
     }
 
-    /// GFLOP/s of the products of a 2 x 200 LSTM step at batch 64, sequence 40 (`cargo test
-    /// --release -p causarm-models --lib gemm -- --ignored --nocapture`).
-    #[test]
-    #[ignore]
-    fn throughput() {
-        let data = |n: usize| (0..n).map(|i| ((i * 7 % 13) as f32 - 6.0) / 7.0).collect::<Vec<f32>>();
-        let time = |name: &str, m: usize, k: usize, n: usize, reps: usize, f: &mut dyn FnMut()| {
-            // On-CPU time of this thread (the machine is shared), best of 5 batches.
-            let cpu = || {
-                let s = std::fs::read_to_string("/proc/thread-self/schedstat").unwrap_or_default();
-                s.split_whitespace().next().and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0) * 1e-9
-            };
-            f();
-            let mut s = f64::INFINITY;
-            for _ in 0..5 {
-                let t = cpu();
-                for _ in 0..reps {
-                    f();
+    /// The AVX-512 kernel's arithmetic, one output at a time: over each `KC`-deep block of the
+    /// inner dimension a sum from zero by fused multiply-adds in the order `i = 0, 1, ..`, then
+    /// stored (the first block, not accumulating) or added to the output.
+    fn fma_reference(a: &[f32], m: usize, k: usize, b: &[f32], n: usize, c: &mut [f32], accumulate: bool) {
+        for r in 0..m {
+            for j in 0..n {
+                for k0 in (0..k).step_by(KC) {
+                    let s = (k0..k.min(k0 + KC)).fold(0.0f32, |s, i| a[r * k + i].mul_add(b[i * n + j], s));
+                    let o = &mut c[r * n + j];
+                    *o = if accumulate || k0 > 0 { *o + s } else { s };
                 }
-                s = s.min((cpu() - t) / reps as f64);
             }
-            println!(
-                "{name:<40} {m} x {k} x {n}: {:.3} ms, {:.1} GFLOP/s",
-                s * 1e3,
-                2.0 * (m * k * n) as f64 / s / 1e9
-            );
-        };
-        let (a, b) = (data(2560 * 800), data(2560 * 800));
-        let w = Packed::new(View::rows(&b[..200 * 800], 200, 800));
-        let wb = Packed::new(View::rows(&b[..800 * 200], 800, 200));
-        let mut c = vec![0.0f32; 2560 * 800];
-        time("per step fwd (packed, 32 rows)", 32, 200, 800, 200, &mut || {
-            gemm(Kernel::best(), View::rows(&a, 32, 200), Rhs::Packed(&w), &mut c, true, false)
-        });
-        time("per step fwd (packed, 64 rows)", 64, 200, 800, 200, &mut || {
-            gemm(Kernel::best(), View::rows(&a, 64, 200), Rhs::Packed(&w), &mut c, true, false)
-        });
-        let w2 = Packed::new(View::rows(&b[..200 * 256], 200, 256));
-        time("per step fwd (packed, 32 rows, n 256)", 32, 200, 256, 500, &mut || {
-            gemm(Kernel::best(), View::rows(&a, 32, 200), Rhs::Packed(&w2), &mut c, true, false)
-        });
-        time("per step bwd (packed, 32 rows)", 32, 800, 200, 200, &mut || {
-            gemm(Kernel::best(), View::rows(&a, 32, 800), Rhs::Packed(&wb), &mut c, false, false)
-        });
-        // The whole-sequence products of a 2 x 200 LSTM step at batch 64, sequence 40: name, m, k, n,
-        // and whether the left / right operand is read transposed.
-        let products = [
-            ("input projection", 2560, 200, 800, false, true),
-            ("dW (a^T b)", 200, 2560, 800, true, false),
-            ("dW other way (a^T b)", 800, 2560, 200, true, false),
-            ("dW_ih layer 0 (a^T b)", 52, 2560, 800, true, false),
-            ("dW_ih layer 0 other way", 800, 2560, 52, true, false),
-            ("dX", 2560, 800, 200, false, false),
-        ];
-        fn view(x: &[f32], r: usize, c: usize, transposed: bool) -> View<'_> {
-            if transposed { View::transposed(x, r, c) } else { View::rows(x, r, c) }
-        }
-        for (name, m, k, n, lhs_t, rhs_t) in products {
-            time(name, m, k, n, 10, &mut || {
-                gemm(Kernel::best(), view(&a, m, k, lhs_t), Rhs::View(view(&b, k, n, rhs_t)), &mut c, false, false)
-            });
         }
     }
 
+    /// Values with long mantissas, so that a product rounded apart from its sum shows.
+    fn values(n: usize, salt: u32) -> Vec<f32> {
+        (0..n as u32)
+            .map(|i| {
+                let h = (i ^ salt).wrapping_mul(0x9e37_79b9).rotate_left(13).wrapping_mul(0x85eb_ca6b);
+                (h >> 8) as f32 / (1u32 << 23) as f32 - 1.0
+            })
+            .collect()
+    }
+
+    fn bits(v: &[f32]) -> Vec<u32> {
+        v.iter().map(|x| x.to_bits()).collect()
+    }
+
+    /// Every panel width from 1 to 33 columns (one full panel and one of one column), every row
+    /// count of a kernel call and one more, one and several `KC` blocks, with the output exactly
+    /// the product's size: no slack after it, so a write (or, under Miri, a pointer formed) past
+    /// its end is caught by Miri, a sanitizer or valgrind. Both kernels must give the fused
+    /// reference's bits.
     #[test]
-    fn the_portable_kernel_matches_the_avx512_one() {
-        let (m, k, n) = (37, 300, 75);
-        let a: Vec<f32> = (0..m * k).map(|i| ((i * 7 % 13) as f32 - 6.0) / 7.0).collect();
-        let b: Vec<f32> = (0..k * n).map(|i| ((i * 5 % 11) as f32 - 5.0) / 5.0).collect();
-        let want = naive(&a, m, k, &b, n);
-        let mut got = vec![0.0f32; m * n];
-        // Straight through the portable kernel, block by block, as `gemm` calls it.
-        let packed = Packed::new(View::rows(&b, k, n));
-        for p in 0..n.div_ceil(NR) {
-            let cols = NR.min(n - p * NR);
-            let panel = &packed.data[p * k * NR..(p + 1) * k * NR];
-            for r0 in (0..m).step_by(MR) {
-                let r = MR.min(m - r0);
-                portable(r, View::rows(&a, m, k), r0, 0, k, panel, &mut got[r0 * n + p * NR..], n, cols, false);
+    fn every_panel_width_fits_an_exactly_sized_output_and_rounds_as_the_reference() {
+        // Under Miri (minutes per thousand products) one depth and the row counts of one and of
+        // two kernel calls.
+        let ks: &[usize] = if cfg!(miri) { &[3] } else { &[1, 3, 70, KC + 45] };
+        let rows: Vec<usize> = if cfg!(miri) { vec![1, MR + 1] } else { (1..=MR + 1).collect() };
+        for kernel in [Kernel::best(), Kernel::Portable] {
+            for &k in ks {
+                for &m in &rows {
+                    for n in 1..=NR + 1 {
+                        let (a, b) = (values(m * k, 1), values(k * n, 2));
+                        let packed = Packed::new(View::rows(&b, k, n));
+                        for accumulate in [false, true] {
+                            let mut want = values(m * n, 3);
+                            fma_reference(&a, m, k, &b, n, &mut want, accumulate);
+                            for rhs in [Rhs::Packed(&packed), Rhs::View(View::rows(&b, k, n))] {
+                                // Exactly `m n` entries, in an allocation of its own.
+                                let mut got = values(m * n, 3).into_boxed_slice();
+                                gemm(kernel, View::rows(&a, m, k), rhs, &mut got, accumulate, false);
+                                assert!(
+                                    bits(&got) == bits(&want),
+                                    "{kernel:?} {m}x{k}x{n} accumulate {accumulate}: not the fused reference's bits"
+                                );
+                            }
+                        }
+                    }
+                }
             }
         }
-        let d = want.iter().zip(&got).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
-        assert!(d < 1e-3, "portable: {d}");
+    }
+
+    /// The portable kernel gives the AVX-512 kernel's bits, block by block as `gemm` calls them
+    /// (and both the fused reference's). Where the CPU has no AVX-512 only the portable kernel is
+    /// compared with the reference, and the test says so.
+    #[test]
+    fn the_portable_kernel_matches_the_avx512_one() {
+        let (m, k, n) = if cfg!(miri) { (9, 5, 37) } else { (37, 300, 75) };
+        let (a, b) = (values(m * k, 4), values(k * n, 5));
+        let packed = Packed::new(View::rows(&b, k, n));
+        let run = |avx: bool, acc: bool| {
+            let mut got = values(m * n, 6);
+            for p in 0..n.div_ceil(NR) {
+                let cols = NR.min(n - p * NR);
+                let panel = &packed.data[p * k * NR..(p + 1) * k * NR];
+                for r0 in (0..m).step_by(MR) {
+                    let r = MR.min(m - r0);
+                    let out = &mut got[r0 * n + p * NR..];
+                    with_simd(|| micro(avx, r, View::rows(&a, m, k), r0, 0, k, panel, out, n, cols, acc));
+                }
+            }
+            got
+        };
+        for acc in [false, true] {
+            let portable = run(false, acc);
+            // One block of depth `k` (`micro` is called here with the whole inner dimension).
+            let mut want = values(m * n, 6);
+            for r in 0..m {
+                for j in 0..n {
+                    let s = (0..k).fold(0.0f32, |s, i| a[r * k + i].mul_add(b[i * n + j], s));
+                    want[r * n + j] = if acc { want[r * n + j] + s } else { s };
+                }
+            }
+            assert!(bits(&portable) == bits(&want), "portable kernel, acc {acc}: not the fused reference's bits");
+            if avx512_present() {
+                assert!(bits(&run(true, acc)) == bits(&portable), "acc {acc}: the kernels' bits differ");
+            }
+        }
+        if !avx512_present() {
+            eprintln!(
+                "the_portable_kernel_matches_the_avx512_one: SKIPPED the AVX-512 kernel (this CPU has no \
+                 AVX-512F); the portable kernel was compared with the fused reference only"
+            );
+        }
     }
 }
