@@ -151,11 +151,11 @@ pub enum Activation {
 
 impl Activation {
     /// `f(z)`. Tanh and sigmoid use this crate's vectorisable exponential (absolute error about
-    /// 2e-16 against libm), identical to what the batch kernels compute.
+    /// 2e-16 against libm), identical to what the batch kernels compute. A NaN gives NaN.
     pub fn apply(self, z: f64) -> f64 {
         match self {
             Activation::Identity => z,
-            Activation::Relu => z.max(0.0),
+            Activation::Relu => simd::relu(z),
             Activation::Tanh => simd::tanh(z),
             Activation::Sigmoid => simd::sigmoid(z),
         }

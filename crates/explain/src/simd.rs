@@ -61,15 +61,19 @@ pub(crate) fn recip(a: f64) -> f64 {
     y
 }
 
-/// `tanh(x)`, absolute error about 2e-16 (it is computed as `1 - 2 / (exp(2|x|) + 1)`).
+/// `tanh(x)`, absolute error about 2e-16 (it is computed as `1 - 2 / (exp(2|x|) + 1)`); NaN for
+/// NaN.
 #[inline(always)]
 pub(crate) fn tanh(x: f64) -> f64 {
-    // tanh(20) is 1 to the last bit; the clamp keeps exp(2|x|) + 1 in recip's range.
-    let e = exp(2.0 * x.abs().min(20.0));
+    // tanh(20) is 1 to the last bit; the clamp keeps exp(2|x|) + 1 in recip's range. Not
+    // `min(20.0)`, which takes 20 for NaN (and so gave +-1): a NaN fails the comparison and
+    // passes through `exp` and `recip` as NaN.
+    let a = x.abs();
+    let e = exp(2.0 * if a > 20.0 { 20.0 } else { a });
     (-2.0f64).mul_add(recip(e + 1.0), 1.0).copysign(x)
 }
 
-/// The logistic function `1 / (1 + exp(-x))`.
+/// The logistic function `1 / (1 + exp(-x))`; NaN for NaN (`clamp` keeps a NaN).
 #[inline(always)]
 pub(crate) fn sigmoid(x: f64) -> f64 {
     // Beyond +-700 the result is 1 or below 1e-304; the clamp keeps 1 / a normal.
@@ -106,18 +110,32 @@ fn recip_f32(a: f32) -> f32 {
     y
 }
 
-/// `tanh(x)` in `f32` (absolute error about 2e-7).
+/// `tanh(x)` in `f32` (absolute error about 2e-7); NaN for NaN (see [`tanh`]).
 #[inline(always)]
 pub(crate) fn tanh_f32(x: f32) -> f32 {
-    let e = exp_f32(2.0 * x.abs().min(10.0));
+    let a = x.abs();
+    let e = exp_f32(2.0 * if a > 10.0 { 10.0 } else { a });
     (-2.0f32).mul_add(recip_f32(e + 1.0), 1.0).copysign(x)
+}
+
+/// `max(x, 0)`, NaN for NaN (`f64::max` alone takes 0 for NaN). Every other input gives the
+/// bits `x.max(0.0)` gives.
+#[inline(always)]
+pub(crate) fn relu(x: f64) -> f64 {
+    if x.is_nan() { x } else { x.max(0.0) }
+}
+
+/// `f32` [`relu`].
+#[inline(always)]
+fn relu_f32(x: f32) -> f32 {
+    if x.is_nan() { x } else { x.max(0.0) }
 }
 
 #[inline(always)]
 fn apply_body_f32(act: Activation, xs: &mut [f32]) {
     match act {
         Activation::Identity => {}
-        Activation::Relu => xs.iter_mut().for_each(|x| *x = x.max(0.0)),
+        Activation::Relu => xs.iter_mut().for_each(|x| *x = relu_f32(*x)),
         Activation::Tanh => xs.iter_mut().for_each(|x| *x = tanh_f32(*x)),
         Activation::Sigmoid => xs.iter_mut().for_each(|x| *x = recip_f32(1.0 + exp_f32(-x.clamp(-80.0, 80.0)))),
     }
@@ -127,7 +145,7 @@ fn apply_body_f32(act: Activation, xs: &mut [f32]) {
 fn apply_body(act: Activation, xs: &mut [f64]) {
     match act {
         Activation::Identity => {}
-        Activation::Relu => xs.iter_mut().for_each(|x| *x = x.max(0.0)),
+        Activation::Relu => xs.iter_mut().for_each(|x| *x = relu(*x)),
         Activation::Tanh => xs.iter_mut().for_each(|x| *x = tanh(*x)),
         Activation::Sigmoid => xs.iter_mut().for_each(|x| *x = sigmoid(*x)),
     }
@@ -251,6 +269,37 @@ mod tests {
         apply_in_place_f32(Activation::Sigmoid, &mut v);
         assert!(v[0] >= 0.0 && v[0] < 1e-30, "{v:?}");
         assert!((v[2] - 0.5).abs() <= f32::EPSILON && (v[4] - 1.0).abs() <= f32::EPSILON, "{v:?}");
+    }
+
+    /// A NaN entering an activation leaves it as NaN, in every kernel (scalar, slice, f64 and
+    /// f32): an activation that turned it into +-1 (tanh) or 0 (ReLU) would hide a broken input
+    /// or model behind plausible numbers.
+    #[test]
+    fn nan_propagates_through_every_activation() {
+        let acts = [Activation::Identity, Activation::Relu, Activation::Tanh, Activation::Sigmoid];
+        for nan in [f64::NAN, -f64::NAN] {
+            assert!(tanh(nan).is_nan() && sigmoid(nan).is_nan() && relu(nan).is_nan());
+            assert!(tanh_f32(nan as f32).is_nan() && relu_f32(nan as f32).is_nan());
+            for act in acts {
+                assert!(act.apply(nan).is_nan(), "{act:?}.apply(NaN)");
+                // Long enough for the vector loops, the NaN in the vector part and in the tail.
+                let mut v: Vec<f64> = (0..37).map(|i| f64::from(i) * 0.1 - 1.0).collect();
+                v[5] = nan;
+                v[36] = nan;
+                apply_in_place(act, &mut v);
+                assert!(v[5].is_nan() && v[36].is_nan(), "{act:?} on f64 slices: {v:?}");
+                assert!(v.iter().enumerate().all(|(i, x)| x.is_nan() == (i == 5 || i == 36)), "{act:?}: {v:?}");
+                let mut v: Vec<f32> = (0..37).map(|i| i as f32 * 0.1 - 1.0).collect();
+                v[5] = nan as f32;
+                v[36] = nan as f32;
+                apply_in_place_f32(act, &mut v);
+                assert!(v[5].is_nan() && v[36].is_nan(), "{act:?} on f32 slices: {v:?}");
+                assert!(v.iter().enumerate().all(|(i, x)| x.is_nan() == (i == 5 || i == 36)), "{act:?}: {v:?}");
+            }
+        }
+        // Infinities still saturate.
+        assert_eq!((tanh(f64::INFINITY), tanh(f64::NEG_INFINITY)), (1.0, -1.0));
+        assert_eq!((relu(f64::INFINITY), relu(f64::NEG_INFINITY)), (f64::INFINITY, 0.0));
     }
 
     #[test]

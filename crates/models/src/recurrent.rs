@@ -294,7 +294,8 @@ fn from_state_dict(tensors: &[NamedTensor], gates: usize, device: &Device) -> Re
 }
 
 /// Writes `tensors` as a SafeTensors file (F32, little-endian; header keys sorted, padded to 8
-/// bytes), atomically (`<file>.tmp`, then renamed).
+/// bytes), atomically through [`causarm_layout::atomic`] (a synced temporary file renamed over
+/// `path`, then the directory synced).
 pub fn write_safetensors(path: impl AsRef<Path>, tensors: &[NamedTensor]) -> Result<()> {
     let path = path.as_ref();
     let mut sorted: Vec<&NamedTensor> = tensors.iter().collect();
@@ -317,10 +318,8 @@ pub fn write_safetensors(path: impl AsRef<Path>, tensors: &[NamedTensor]) -> Res
             bytes.extend_from_slice(&v.to_le_bytes());
         }
     }
-    let io = |source: std::io::Error| ModelError::Io { path: path.to_path_buf(), source };
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, &bytes).map_err(io)?;
-    std::fs::rename(&tmp, path).map_err(io)?;
+    causarm_layout::atomic::write_atomic(path, &bytes)
+        .map_err(|e| ModelError::Io { path: e.path, source: e.source })?;
     Ok(())
 }
 

@@ -502,6 +502,14 @@ fn safetensors_export_is_readable_and_deterministic() {
         let read: Vec<f32> = data[s..e].chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect();
         assert_eq!(read, v, "{name}");
     }
+    // Written through `causarm_layout::atomic`: by way of `a.safetensors.tmp` (synced, renamed,
+    // the directory synced), never over a neighbour that happens to be called `a.tmp`.
+    let neighbour = dir.join("a.tmp");
+    std::fs::write(&neighbour, b"someone else's file").unwrap();
+    m.export_safetensors(&p1).unwrap();
+    assert_eq!(std::fs::read(&neighbour).unwrap(), b"someone else's file");
+    assert!(!dir.join("a.safetensors.tmp").exists());
+    assert_eq!(std::fs::read(&p1).unwrap(), bytes);
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
