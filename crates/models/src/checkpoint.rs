@@ -1,15 +1,19 @@
 //! Checkpoints: one self-describing file per model, written atomically.
 //!
-//! Format (version 2): the 8 bytes `CAUSARM1`, a little-endian `u64` header length, the header as
+//! Format (version 3): the 8 bytes `CAUSARM1`, a little-endian `u64` header length, the header as
 //! JSON ([`Header`]: model kind, crate version, layout, config, training config, the regressor's
-//! normalisation and heads, and the network: `{"kind": "dense", ...}` with its shape), then the
-//! weights as a burnpack buffer (Burn's own format, from `ModuleRecord::into_bytes`). The file is
-//! written through [`causarm_layout::atomic`] (a synced temporary file renamed over the target,
-//! then the directory synced), so a reader never sees a partial checkpoint.
+//! normalisation and heads, and the network: `{"kind": "dense", ...}` with its shape; beside them
+//! `weights_sha256`, the SHA-256 of the weights in lower-case hex), then the weights as a
+//! burnpack buffer (Burn's own format, from `ModuleRecord::into_bytes`). The file is written
+//! through [`causarm_layout::atomic`] (a synced temporary file renamed over the target, then the
+//! directory synced), so a reader never sees a partial checkpoint.
 //!
-//! A reader names what it expected and what it found: another model kind
-//! ([`ModelError::WrongKind`]), another network kind ([`ModelError::WrongNetwork`]), another
-//! format version, another layout ([`ModelError::LayoutMismatch`], from `load_for`).
+//! Every read checks the weights against their digest, as the dataset's readers check each shard:
+//! a file damaged in place (a flipped byte that still decodes as weights) is refused, naming the
+//! file and how to redo its job, never loaded as another model. A reader names what it expected
+//! and what it found: another model kind ([`ModelError::WrongKind`]), another network kind
+//! ([`ModelError::WrongNetwork`]), another format version (an older one has no digest), another
+//! layout ([`ModelError::LayoutMismatch`], from `load_for`).
 
 use crate::config::TrainConfig;
 use crate::error::{ModelError, Result, io};
@@ -21,13 +25,25 @@ use causarm_layout::Layout;
 use causarm_layout::atomic::{AtomicFile, WriteError};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
 use std::io::Write;
 use std::path::Path;
 
 const MAGIC: &[u8; 8] = b"CAUSARM1";
 /// The checkpoint format version this crate writes and reads (2: the header names its network's
-/// kind).
-pub const CHECKPOINT_FORMAT: u32 = 2;
+/// kind; 3: and carries the SHA-256 of the weights, checked on every load).
+pub const CHECKPOINT_FORMAT: u32 = 3;
+
+/// The header's key for the digest of the weights (written beside the [`Header`]'s fields).
+const DIGEST_KEY: &str = "weights_sha256";
+
+/// What a damaged or outdated checkpoint's error tells the user to do.
+const REDO: &str = "delete the file and rerun the stage that wrote it (it trains this model again)";
+
+/// SHA-256 of `bytes`, lower-case hex (`sha256sum` prints the same).
+fn sha256_hex(bytes: &[u8]) -> String {
+    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+}
 
 /// What a checkpoint holds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -117,10 +133,17 @@ fn written(e: WriteError) -> ModelError {
     ModelError::Io { path: e.path, source: e.source }
 }
 
-/// Writes the checkpoint of `net` to `path` atomically.
+/// Writes the checkpoint of `net` to `path` atomically, the digest of its weights in the header.
 pub(crate) fn write(path: &Path, header: &Header, net: &impl Module) -> Result<()> {
-    let json = serde_json::to_vec(header).expect("a header always serialises");
+    #[derive(Serialize)]
+    struct Written<'a> {
+        #[serde(flatten)]
+        header: &'a Header,
+        weights_sha256: String,
+    }
     let weights = net.clone().into_record().into_bytes().map_err(|e| ModelError::Weights(format!("{e:?}")))?;
+    let json = serde_json::to_vec(&Written { header, weights_sha256: sha256_hex(&weights) })
+        .expect("a header always serialises");
     let mut f = AtomicFile::create(path).map_err(written)?;
     let tmp = causarm_layout::atomic::tmp_path(path);
     (|| {
@@ -136,8 +159,9 @@ pub(crate) fn write(path: &Path, header: &Header, net: &impl Module) -> Result<(
     Ok(())
 }
 
-/// Reads the checkpoint at `path`, checking that it holds a model of kind `expected` whose network
-/// is of kind `network`; returns its header and its weights (see [`load_weights`]).
+/// Reads the checkpoint at `path`, checking its weights against the digest in its header and that
+/// it holds a model of kind `expected` whose network is of kind `network`; returns its header and
+/// its weights (see [`load_weights`]).
 pub(crate) fn read(path: &Path, expected: ModelKind, network: NetworkKind) -> Result<(Header, Bytes)> {
     let bad = |reason: String| ModelError::BadCheckpoint { path: path.to_owned(), reason };
     let bytes = std::fs::read(path).map_err(io(path))?;
@@ -154,13 +178,35 @@ pub(crate) fn read(path: &Path, expected: ModelKind, network: NetworkKind) -> Re
         format: u32,
     }
     let version: Version = serde_json::from_slice(json).map_err(|e| bad(format!("header: {e}")))?;
-    if version.format != CHECKPOINT_FORMAT {
+    if version.format < CHECKPOINT_FORMAT {
         return Err(bad(format!(
-            "format {} (this crate reads format {CHECKPOINT_FORMAT}: retrain or re-save the model)",
+            "it was written by an older causarm (checkpoint format {}; this one reads format \
+             {CHECKPOINT_FORMAT}, whose header carries a digest of the weights): {REDO}",
             version.format
         )));
     }
-    let header: Header = serde_json::from_slice(json).map_err(|e| bad(format!("header: {e}")))?;
+    if version.format > CHECKPOINT_FORMAT {
+        return Err(bad(format!(
+            "it was written by a newer causarm (checkpoint format {}; this one reads format {CHECKPOINT_FORMAT})",
+            version.format
+        )));
+    }
+    let mut fields: serde_json::Map<String, serde_json::Value> =
+        serde_json::from_slice(json).map_err(|e| bad(format!("header: {e}")))?;
+    let digest = match fields.remove(DIGEST_KEY) {
+        Some(serde_json::Value::String(d)) => d,
+        _ => return Err(bad(format!("its header has no `{DIGEST_KEY}` string (the file is damaged): {REDO}"))),
+    };
+    let weights = &bytes[16 + len..];
+    let found = sha256_hex(weights);
+    if found != digest {
+        return Err(bad(format!(
+            "its weights do not match the digest in its header (SHA-256 {found}, recorded {digest}): the file \
+             was damaged after it was written; {REDO}"
+        )));
+    }
+    let header: Header =
+        serde_json::from_value(serde_json::Value::Object(fields)).map_err(|e| bad(format!("header: {e}")))?;
     if header.kind != expected {
         return Err(ModelError::WrongKind {
             path: path.to_owned(),
@@ -176,7 +222,7 @@ pub(crate) fn read(path: &Path, expected: ModelKind, network: NetworkKind) -> Re
         });
     }
     header.layout.validate().map_err(|e| bad(format!("layout: {e}")))?;
-    let weights = Bytes::from_bytes_vec(bytes[16 + len..].to_vec());
+    let weights = Bytes::from_bytes_vec(weights.to_vec());
     tracing::info!(path = %path.display(), kind = header.kind.name(), "checkpoint read");
     Ok((header, weights))
 }

@@ -81,10 +81,12 @@
 //! * **Checkpoints.** One file: magic `CAUSARM1`, a JSON header (format [`CHECKPOINT_FORMAT`],
 //!   model kind, layout, config, training config, normalisation, and the network as
 //!   `{"kind": "dense", ...shape}`: a [`NetworkKind`], so a recurrent model fits beside the dense
-//!   ones), then the weights as a burnpack buffer; written through
+//!   ones, and `weights_sha256`), then the weights as a burnpack buffer; written through
 //!   [`causarm_layout::atomic`] (temporary file, fsync, rename, directory fsync). Loading refuses
 //!   another model kind, network kind or format, naming both; [`Model::load_for`] also another
-//!   layout.
+//!   layout. Every load checks the weights against their SHA-256: a checkpoint damaged in place,
+//!   or one of an older format without the digest, is an error naming the file and saying to
+//!   delete it and rerun the stage that wrote it.
 //! * **PyTorch.** [`Model::export_safetensors`] writes burn-store's SafeTensors with its
 //!   PyTorch adapter: `trunk.{i}.weight` `[out, in]` and `.bias`, `heads.{h}.layers.{j}.weight` and
 //!   `.bias`, `heads.{h}.skip.weight` (the bypass, no bias), the checkpoint header as JSON under

@@ -431,7 +431,50 @@ fn checkpoints_name_their_network_kind_and_refuse_another() {
     edit_header(&path, |h| h["format"] = 1.into());
     let err = ForwardModel::load(&path, &default_device()).unwrap_err();
     assert!(matches!(err, ModelError::BadCheckpoint { .. }), "{err}");
-    assert!(err.to_string().contains("format 1") && err.to_string().contains("format 2"), "{err}");
+    let this = format!("format {CHECKPOINT_FORMAT}");
+    assert!(err.to_string().contains("format 1") && err.to_string().contains(&this), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Two bytes flipped in the middle of a saved checkpoint (in its weights, which still decode):
+/// every load refuses it, naming the file and how to redo its job, instead of using other
+/// weights without a word. A checkpoint of the format before the digest is refused the same way.
+#[test]
+fn a_checkpoint_damaged_in_place_is_refused_naming_the_file() {
+    let dir = common::tmp_dir("damaged");
+    let device = default_device();
+    let data = common::transitions(4, 30, 16);
+    let config = FmConfig { trunk: vec![64, 64], head: vec![], ..FmConfig::default() };
+    let train = TrainConfig { epochs: 1, ..quick_fm().1 };
+    let (fm, _) = ForwardModel::train(&data, &config, &train, &device, &quiet).unwrap();
+    let im_cfg = ImConfig { hidden: vec![64, 64], ..ImConfig::default() };
+    let (im, _) = InverseModel::train(ImKind::Monolithic, &data, &im_cfg, &train, &device, &quiet).unwrap();
+    let refused = |err: ModelError, file: &str, what: &str| {
+        assert!(matches!(err, ModelError::BadCheckpoint { .. }), "{err}");
+        let text = err.to_string();
+        assert!(text.contains(file), "the error does not name {file}: {text}");
+        assert!(text.contains(what) && text.contains("delete the file and rerun the stage"), "{text}");
+    };
+    let fm_path = dir.join("fm.ckpt");
+    fm.save(&fm_path).unwrap();
+    ForwardModel::load(&fm_path, &device).unwrap();
+    let file = common::flip_two_bytes_in_the_middle(&fm_path);
+    refused(ForwardModel::load(&fm_path, &device).unwrap_err(), &file, "do not match the digest");
+    refused(ForwardModel::load_for(&fm_path, &common::layout(), &device).unwrap_err(), &file, "digest");
+    let im_path = dir.join("im.ckpt");
+    im.save(&im_path).unwrap();
+    let file = common::flip_two_bytes_in_the_middle(&im_path);
+    refused(InverseModel::load(&im_path, &device).unwrap_err(), &file, "do not match the digest");
+
+    // Saved again, it loads; written by the causarm before digests (format 2, no digest), it is
+    // refused as that, naming the file.
+    fm.save(&fm_path).unwrap();
+    assert_eq!(ForwardModel::load(&fm_path, &device).unwrap().flat_weights(), fm.flat_weights());
+    edit_header(&fm_path, |h| {
+        h["format"] = 2.into();
+        h.as_object_mut().unwrap().remove("weights_sha256").expect("a digest in the header");
+    });
+    refused(ForwardModel::load(&fm_path, &device).unwrap_err(), &fm_path.display().to_string(), "older causarm");
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

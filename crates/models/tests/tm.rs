@@ -186,6 +186,16 @@ fn checkpoints_round_trip_bit_exactly_and_refuse_another_layout_or_length() {
     assert_eq!(header["network"]["cell"], "gru");
     assert_eq!(header["network"]["steps"], 8);
 
+    // Damaged in place (two bytes flipped in its weights): refused, naming the file and how to
+    // redo its job.
+    let damaged = dir.join("damaged.ckpt");
+    std::fs::copy(&path, &damaged).unwrap();
+    let file = common::flip_two_bytes_in_the_middle(&damaged);
+    let err = TrajectoryModel::load_for(&damaged, &common::layout(), 8, &device).unwrap_err();
+    assert!(matches!(err, ModelError::BadCheckpoint { .. }), "{err}");
+    let text = err.to_string();
+    assert!(text.contains(&file) && text.contains("digest") && text.contains("delete the file and rerun"), "{text}");
+
     // Another layout, another length, another kind of model: each a clear error.
     let err = TrajectoryModel::load_for(&path, &common::other_layout(), 8, &device).unwrap_err();
     assert!(matches!(err, ModelError::LayoutMismatch { .. }), "{err}");

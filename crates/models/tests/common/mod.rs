@@ -93,3 +93,17 @@ pub fn tmp_dir(name: &str) -> std::path::PathBuf {
     std::fs::create_dir_all(&d).unwrap();
     d
 }
+
+/// Flips the low bit of the two bytes in the middle of the file at `path` (inside a checkpoint's
+/// weights, where the file still decodes: damage in place, as a bad disk or a stray write does)
+/// and returns the file's path as its errors print it.
+pub fn flip_two_bytes_in_the_middle(path: &std::path::Path) -> String {
+    let mut bytes = std::fs::read(path).unwrap();
+    let header_end = 16 + u64::from_le_bytes(bytes[8..16].try_into().unwrap()) as usize;
+    let mid = bytes.len() / 2;
+    assert!(mid > header_end, "the middle of {} lies in its header: use a larger model", path.display());
+    bytes[mid] ^= 1;
+    bytes[mid + 1] ^= 1;
+    std::fs::write(path, bytes).unwrap();
+    path.display().to_string()
+}
