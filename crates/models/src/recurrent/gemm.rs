@@ -522,8 +522,8 @@ mod tests {
     /// Every panel width from 1 to 33 columns (one full panel and one of one column), every row
     /// count of a kernel call and one more, one and several `KC` blocks, with the output exactly
     /// the product's size: no slack after it, so a write (or, under Miri, a pointer formed) past
-    /// its end is caught by Miri, a sanitizer or valgrind. Both kernels must give the fused
-    /// reference's bits.
+    /// its end is caught by Miri, a sanitizer or valgrind (`crates/models/miri` runs these tests
+    /// under Miri, the AVX-512 kernel included). Both kernels must give the fused reference's bits.
     #[test]
     fn every_panel_width_fits_an_exactly_sized_output_and_rounds_as_the_reference() {
         // Under Miri (minutes per thousand products) one depth and the row counts of one and of
