@@ -54,6 +54,8 @@ pub enum SeedStream {
     Episode,
     /// The training of one cross-validation fold (index: the fold).
     Fold,
+    /// One fresh planning goal, drawn apart from every recorded episode (index: the goal).
+    FreshGoal,
 }
 
 impl SeedStream {
@@ -64,6 +66,7 @@ impl SeedStream {
         match self {
             SeedStream::Episode => 0xD1B5_4A32_D192_ED03,
             SeedStream::Fold => GOLDEN_GAMMA,
+            SeedStream::FreshGoal => 0x6672_6573_685F_676F,
         }
     }
 }
@@ -99,7 +102,7 @@ mod tests {
     #[test]
     fn streams_and_indices_give_distinct_seeds() {
         let mut seen = std::collections::BTreeSet::new();
-        for stream in [SeedStream::Episode, SeedStream::Fold] {
+        for stream in [SeedStream::Episode, SeedStream::Fold, SeedStream::FreshGoal] {
             for i in 0..1000 {
                 assert!(seen.insert(derive_seed(42, stream, i)));
             }

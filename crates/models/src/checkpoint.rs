@@ -55,6 +55,8 @@ pub enum ModelKind {
     InverseModel,
     /// A [`crate::TrajectoryModel`].
     TrajectoryModel,
+    /// A goal-conditioned [`crate::Policy`].
+    Policy,
 }
 
 impl ModelKind {
@@ -64,6 +66,7 @@ impl ModelKind {
             ModelKind::ForwardModel => "forward_model",
             ModelKind::InverseModel => "inverse_model",
             ModelKind::TrajectoryModel => "trajectory_model",
+            ModelKind::Policy => "policy",
         }
     }
 }

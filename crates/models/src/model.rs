@@ -22,6 +22,7 @@ mod sealed {
     pub trait Sealed {}
     impl Sealed for crate::FmConfig {}
     impl Sealed for crate::ImSpec {}
+    impl Sealed for crate::PolicySpec {}
 }
 
 /// What distinguishes one model from another of the same kind, saved as the checkpoint's

@@ -1,7 +1,10 @@
 //! The executor: a plan turned into actions and run in the simulator, open or closed loop.
 
 use crate::action::{ActionModel, check_same_layout};
+use crate::command::{CommandHistory, CommandModel};
+use crate::controller::Controller;
 use crate::error::{PlanError, Result};
+use crate::goal::Goal;
 use crate::judge::{GOAL_TOLERANCE_M, Judgement, Task, cube_positions};
 use crate::planner::{Plan, PlanRequest, Planner};
 use crate::states::{check_state, summarise};
@@ -55,6 +58,29 @@ pub enum CommandMapping {
         /// Newton corrections after the Jacobian (>= 1).
         newton_steps: usize,
     },
+    /// Servo targets `theta(t) + e(t)` from a [`CommandModel`] fitted on recorded commands:
+    /// `e(t)` from the wanted change, the last achieved change and the last command, all known
+    /// to the robot; the simulator is only observed, never tried ahead. The executor needs the
+    /// model ([`Executor::with_command_model`]).
+    Learned,
+}
+
+impl CommandMapping {
+    /// A short name for tables and file names (`delta`, `scaled_2`, `track_6`, `learned`).
+    pub fn name(&self) -> String {
+        match self {
+            CommandMapping::Delta => "delta".into(),
+            CommandMapping::Scaled { gain } => format!("scaled_{gain}"),
+            CommandMapping::Track { newton_steps } => format!("track_{newton_steps}"),
+            CommandMapping::Learned => "learned".into(),
+        }
+    }
+
+    /// Whether the mapping looks ahead in the simulator (restores snapshots), which a robot
+    /// cannot: true only for [`CommandMapping::Track`], the upper bound.
+    pub fn looks_ahead(&self) -> bool {
+        matches!(self, CommandMapping::Track { .. })
+    }
 }
 
 /// How a plan is executed and judged.
@@ -81,7 +107,7 @@ impl Default for ExecConfig {
     fn default() -> Self {
         ExecConfig {
             mode: Mode::ClosedLoop { replan_every: None },
-            mapping: CommandMapping::Track { newton_steps: 6 },
+            mapping: CommandMapping::Learned,
             max_steps: 60,
             settle_steps: 2,
             tolerance_m: GOAL_TOLERANCE_M,
@@ -173,6 +199,23 @@ pub struct Outcome {
 }
 
 impl Outcome {
+    /// An outcome before the first step from `start`, with room for `steps` planned steps.
+    fn begin(task: Task, start: Vec<f64>, steps: usize) -> Self {
+        let sd = start.len();
+        Outcome {
+            success: false,
+            task,
+            judgement: Judgement { success: false, cube_error_m: f64::NAN, magnet_released: false, on_top: None },
+            cube_error_at_plan_end_m: f64::NAN,
+            steps: 0,
+            replans: 0,
+            step_errors: Vec::with_capacity(steps),
+            executed: start,
+            planned: Vec::with_capacity(steps * sd),
+            ended_early: None,
+        }
+    }
+
     /// The mean of each [`StepError`] field over the executed steps (`None` if none ran).
     pub fn mean_step_error(&self) -> Option<StepError> {
         let n = self.step_errors.len();
@@ -197,19 +240,48 @@ pub struct Executor {
     magnet_action: Option<usize>,
     effector: Range<usize>,
     cubes: Vec<Range<usize>>,
+    commands: Option<CommandModel>,
 }
 
 impl Executor {
     /// An executor for states of `layout` (it needs `joints`, `effector_position`, the cubes'
     /// positions, a `joints` action group and, for the magnet, a `magnet` action group).
+    ///
+    /// [`CommandMapping::Learned`] (the default) needs its model: build the executor with
+    /// [`Executor::with_command_model`] instead.
     pub fn new(layout: Layout, config: ExecConfig) -> Result<Self> {
+        config.validate()?;
+        if config.mapping == CommandMapping::Learned {
+            return Err(PlanError::Config {
+                field: "mapping",
+                reason: "the learned command mapping needs a fitted CommandModel (Executor::with_command_model)".into(),
+            });
+        }
+        Self::build(layout, config, None)
+    }
+
+    /// An executor whose [`CommandMapping::Learned`] uses `commands` (a model of the layout's
+    /// joints; with another mapping the model is kept but unused).
+    pub fn with_command_model(layout: Layout, config: ExecConfig, commands: CommandModel) -> Result<Self> {
+        Self::build(layout, config, Some(commands))
+    }
+
+    fn build(layout: Layout, config: ExecConfig, commands: Option<CommandModel>) -> Result<Self> {
         config.validate()?;
         let joints = layout.require_state(JOINTS)?.1;
         let action_joints = layout.require_action(JOINTS)?.1;
         let effector = layout.require_state(EFFECTOR_POSITION)?.1;
         let cubes = cube_positions(&layout)?;
         let magnet_action = layout.action_range(MAGNET).map(|r| r.start);
-        Ok(Executor { layout, config, joints, action_joints, magnet_action, effector, cubes })
+        if let Some(m) = &commands
+            && m.joints() != action_joints.len()
+        {
+            return Err(PlanError::Config {
+                field: "commands",
+                reason: format!("a command model of {} joints for {} joint actions", m.joints(), action_joints.len()),
+            });
+        }
+        Ok(Executor { layout, config, joints, action_joints, magnet_action, effector, cubes, commands })
     }
 
     /// The layout.
@@ -242,23 +314,7 @@ impl Executor {
             });
         }
         check_state(&self.layout, "goal state", goal)?;
-        let obs = match start {
-            Start::Seed(seed) => scene.reset(seed)?,
-            Start::State(state) => {
-                scene.restore(state)?;
-                scene.observe()
-            }
-        };
-        if obs.joints.len() != self.action_joints.len() {
-            return Err(PlanError::Config {
-                field: "layout",
-                reason: format!(
-                    "{} joint actions, the scene's robot has {} joints",
-                    self.action_joints.len(),
-                    obs.joints.len()
-                ),
-            });
-        }
+        let obs = self.start(scene, start)?;
         let (sd, ad) = (self.layout.state_dim(), self.layout.action_dim());
         let mut state = obs.state(&self.layout)?;
         let task = Task::from_states(&self.layout, &state, goal, scene.config().cube_size_m)?;
@@ -284,20 +340,10 @@ impl Executor {
             Mode::ClosedLoop { replan_every } => replan_every,
             Mode::OpenLoop => None,
         };
-        let mut out = Outcome {
-            success: false,
-            task,
-            judgement: Judgement { success: false, cube_error_m: f64::NAN, magnet_released: false, on_top: None },
-            cube_error_at_plan_end_m: f64::NAN,
-            steps: 0,
-            replans: 0,
-            step_errors: Vec::with_capacity(plan.len()),
-            executed: state.clone(),
-            planned: Vec::with_capacity(plan.len() * sd),
-            ended_early: None,
-        };
+        let mut out = Outcome::begin(task, state.clone(), plan.len());
         let mut offset = 0;
         let mut t = 0;
+        let mut history = CommandHistory::at_rest(self.action_joints.len());
         while t < budget && t - offset < plan.len() {
             if let Some(k) = replan_every
                 && t > 0
@@ -314,7 +360,7 @@ impl Executor {
                 Some(actions) => actions[t * ad..(t + 1) * ad].to_vec(),
                 None => model.actions(&state, &target)?,
             };
-            let step = match self.apply(scene, &action) {
+            let step = match self.apply(scene, &action, &history) {
                 Ok(step) => step,
                 Err(SimError::Unstable { time_s, reason }) => {
                     out.ended_early = Some(format!("step {t}: unstable simulation at {time_s:.3} s: {reason}"));
@@ -322,6 +368,7 @@ impl Executor {
                 }
                 Err(e) => return Err(e.into()),
             };
+            history = CommandHistory { achieved: step.achieved.clone(), commanded: step.commanded.clone() };
             state = step.observation.state(&self.layout)?;
             out.step_errors.push(self.step_error(&out.task, &state, &target));
             out.executed.extend_from_slice(&state);
@@ -329,12 +376,115 @@ impl Executor {
             t += 1;
         }
         out.steps = t;
+        self.finish(scene, &mut out, state, &mut |_| {})?;
+        Ok(out)
+    }
+
+    /// Runs `controller` from `start` toward `goal`: each step's action from the observed state
+    /// (closed loop by nature; [`ExecConfig::mode`] is not used), until the magnet releases a
+    /// cube (one placement per run, as the routine makes them) or the budget `max_steps` is
+    /// spent; then the settle steps and the judgement as for a plan. A stack's goal follows the
+    /// lower cube. The outcome has no planned states and no step errors. A goal the scene
+    /// cannot reach or naming no cube is an error ([`Goal::check`]).
+    pub fn execute_controller(
+        &self,
+        scene: &mut Scene,
+        start: Start<'_>,
+        goal: &Goal,
+        controller: &dyn Controller,
+    ) -> Result<Outcome> {
+        self.execute_controller_observed(scene, start, goal, controller, &mut |_| {})
+    }
+
+    /// [`Executor::execute_controller`], calling `observe` with the scene after the start and
+    /// after every step (the settle steps included), e.g. to draw it.
+    pub fn execute_controller_observed(
+        &self,
+        scene: &mut Scene,
+        start: Start<'_>,
+        goal: &Goal,
+        controller: &dyn Controller,
+        observe: &mut dyn FnMut(&Scene),
+    ) -> Result<Outcome> {
+        if controller.layout() != &self.layout {
+            return Err(PlanError::LayoutMismatch {
+                expected: summarise(&self.layout),
+                found: format!("{} (the controller's)", summarise(controller.layout())),
+            });
+        }
+        let obs = self.start(scene, start)?;
+        let size = scene.config().cube_size_m;
+        let mut state = obs.state(&self.layout)?;
+        goal.check(&self.layout, &state, scene.config())?;
+        let task = goal.task(&self.layout, &state, size)?;
+        let magnet = self.layout.state_range(MAGNET).map(|r| r.start);
+        let mut out = Outcome::begin(task, state.clone(), 0);
+        let mut history = CommandHistory::at_rest(self.action_joints.len());
+        let mut t = 0;
+        observe(scene);
+        while t < self.config.max_steps {
+            let resolved = goal.resolve(&self.layout, &state, size)?;
+            let action = controller.act(&state, &resolved)?;
+            let step = match self.apply(scene, &action, &history) {
+                Ok(step) => step,
+                Err(SimError::Unstable { time_s, reason }) => {
+                    out.ended_early = Some(format!("step {t}: unstable simulation at {time_s:.3} s: {reason}"));
+                    break;
+                }
+                Err(e) => return Err(e.into()),
+            };
+            history = CommandHistory { achieved: step.achieved.clone(), commanded: step.commanded.clone() };
+            let was_on = magnet.is_some_and(|m| state[m] >= 0.5);
+            observe(scene);
+            state = step.observation.state(&self.layout)?;
+            out.executed.extend_from_slice(&state);
+            t += 1;
+            if was_on && magnet.is_some_and(|m| state[m] < 0.5) {
+                break;
+            }
+        }
+        out.steps = t;
+        self.finish(scene, &mut out, state, observe)?;
+        Ok(out)
+    }
+
+    /// Resets or restores the scene for `start` and checks that its robot fits the layout.
+    fn start(&self, scene: &mut Scene, start: Start<'_>) -> Result<causarm_sim::Observation> {
+        let obs = match start {
+            Start::Seed(seed) => scene.reset(seed)?,
+            Start::State(state) => {
+                scene.restore(state)?;
+                scene.observe()
+            }
+        };
+        if obs.joints.len() != self.action_joints.len() {
+            return Err(PlanError::Config {
+                field: "layout",
+                reason: format!(
+                    "{} joint actions, the scene's robot has {} joints",
+                    self.action_joints.len(),
+                    obs.joints.len()
+                ),
+            });
+        }
+        Ok(obs)
+    }
+
+    /// The settle steps after the last planned step, then the judgement of the final state.
+    fn finish(
+        &self,
+        scene: &mut Scene,
+        out: &mut Outcome,
+        mut state: Vec<f64>,
+        observe: &mut dyn FnMut(&Scene),
+    ) -> Result<()> {
         out.cube_error_at_plan_end_m = self.cube_error(&out.task, &state);
         if out.ended_early.is_none() {
             let hold = vec![0.0; self.action_joints.len()];
             for s in 0..self.config.settle_steps {
                 match scene.step(&Command { joints: JointTarget::Delta(&hold), magnet: MagnetSwitch::Keep }) {
                     Ok(step) => {
+                        observe(scene);
                         state = step.observation.state(&self.layout)?;
                         out.executed.extend_from_slice(&state);
                     }
@@ -348,7 +498,7 @@ impl Executor {
         }
         out.judgement = out.task.judge(&self.layout, &state, self.config.tolerance_m)?;
         out.success = out.judgement.success && out.ended_early.is_none();
-        Ok(out)
+        Ok(())
     }
 
     fn check_plan(&self, plan: &Plan) -> Result<()> {
@@ -379,7 +529,7 @@ impl Executor {
     }
 
     /// One step of `action` (a row of the layout's actions) through the command mapping.
-    fn apply(&self, scene: &mut Scene, action: &[f64]) -> Result<StepOutcome, SimError> {
+    fn apply(&self, scene: &mut Scene, action: &[f64], history: &CommandHistory) -> Result<StepOutcome, SimError> {
         let wanted = &action[self.action_joints.clone()];
         let magnet = match self.magnet_action.map(|c| action[c]) {
             Some(v) if v > self.config.magnet_threshold => MagnetSwitch::On,
@@ -393,6 +543,11 @@ impl Executor {
                 scene.step(&Command { joints: JointTarget::Delta(&scaled), magnet })
             }
             CommandMapping::Track { newton_steps } => track(scene, wanted, magnet, newton_steps),
+            CommandMapping::Learned => {
+                let model = self.commands.as_ref().expect("Executor::new refuses Learned without a model");
+                let e = model.command(wanted, history);
+                scene.step(&Command { joints: JointTarget::Delta(&e), magnet })
+            }
         }
     }
 }

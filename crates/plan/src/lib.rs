@@ -31,20 +31,14 @@
 //!   observed joints) let a released cube come to rest before the judgement.
 //! * **Command mapping** ([`CommandMapping`]). An action's joint change is the change the data
 //!   recorded as *achieved*; the position servos lag, so targets at `theta(t) + a` achieve only
-//!   part of it (in the scripted routine's data the commands were 2-3 times the achieved change).
-//!   Measured with the oracle on 100 recorded episodes of each of run seeds 0 and 1 (the
-//!   `oracle_rates` example; the routine itself placed all 200): `Delta` succeeds on none, open
-//!   or closed loop (the magnet never comes within reach of the cube); `Scaled { gain: 2 }`, a
-//!   fixed lead, on 94 and 97 closed loop and none open loop (open loop, every shortfall stays);
-//!   `Track`, a tracking controller that finds on a snapshot the command achieving `a` (a
-//!   Jacobian by finite differences, then Newton steps with Broyden updates), with 6 Newton
-//!   steps on 95 and 92 open loop and 97 and 99 closed loop, at ~0.1 s per episode (with 2
-//!   steps: 71 and 73 open loop, 97 and 97 closed). On experiment 3's quick test split
-//!   (episodes 800 to 999 of seed 0, `oracle_rates -- 200 0 800`): 6 steps 184/200 open loop and
-//!   196 closed, 2 steps 154 open and 196 closed, `Scaled { gain: 2 }` 192 closed; states rounded
-//!   to `f32` as the datasets store them change none of these by more than one episode.
-//!   `Track { newton_steps: 6 }` is the default. Its misses are steps where the servos saturate and the arm's velocity, which a
-//!   joint-position plan does not fix, builds up.
+//!   part of it (`Delta`). The default, `Learned`, is what a robot can run: a [`CommandModel`]
+//!   fitted on recorded `a_*` / `cmd_*` columns gives the servo offset from the wanted change,
+//!   the last achieved change and the last command, observing the simulator and nothing more
+//!   ([`Scene::restores`](causarm_sim::Scene::restores) stays 0). `Scaled { gain }` is a fixed
+//!   lead. `Track` finds on a snapshot of the true simulator the command that achieves `a` (a
+//!   finite-difference Jacobian, then Newton steps with Broyden updates): it looks ahead in the
+//!   world, which no robot can, and is kept as the upper bound. The rates of each mapping on
+//!   recorded plans are measured by the `oracle_rates` example and reported by experiment 3.
 //! * **Magnet.** `a_mgt > 0.5` switches the magnet on, `< -0.5` off ([`ExecConfig::magnet_threshold`]).
 //! * **Success** ([`Task::judge`]): the moved cube (the one the goal displaces most) ends within
 //!   2 cm ([`GOAL_TOLERANCE_M`]) of its position in `s(T)` with the magnet released; for a stack
@@ -61,20 +55,30 @@
 //!
 //! ```
 //! use causarm_datagen::{PickAndPlace, Routine, run_episode};
-//! use causarm_plan::{ExecConfig, Executor, Mode, OracleActions, RecordedPlanner, Start};
+//! use causarm_plan::{CommandEpisode, CommandModel, ExecConfig, Executor, Mode, OracleActions, RecordedPlanner, Start};
 //! use causarm_sim::Scene;
 //!
 //! let routine = PickAndPlace::default();
 //! let mut scene = Scene::new(routine.scene_config())?;
-//! let (run_seed, index) = (0, 1);
-//! let recorded = run_episode(&routine, &mut scene, index, run_seed)?;
-//!
+//! let run_seed = 0;
 //! let layout = routine.layout();
-//! let planner = RecordedPlanner::new(layout.clone(), recorded.episode.states)?;
+//! // The servo-command model, fitted on a few recorded episodes (not the one executed).
+//! let recorded: Vec<_> = (10..20).map(|i| run_episode(&routine, &mut scene, i, run_seed)).collect::<Result<_, _>>()?;
+//! let commands = CommandModel::fit(&layout, recorded.iter().map(|r| CommandEpisode {
+//!     states: &r.episode.states,
+//!     actions: &r.episode.actions,
+//!     commands: &r.episode.commands,
+//! }))?;
+//!
+//! let index = 1;
+//! let episode = run_episode(&routine, &mut scene, index, run_seed)?;
+//! let planner = RecordedPlanner::new(layout.clone(), episode.episode.states)?;
 //! let oracle = OracleActions::new(layout.clone())?;
 //! let config = ExecConfig { mode: Mode::ClosedLoop { replan_every: None }, ..ExecConfig::default() };
-//! let executor = Executor::new(layout, config)?;
+//! let executor = Executor::with_command_model(layout, config, commands)?;
+//! let restores = scene.restores();
 //! let outcome = executor.execute(&mut scene, Start::episode(run_seed, index), planner.goal(), &planner, &oracle)?;
+//! assert_eq!(scene.restores(), restores, "the learned mapping never looks ahead");
 //! assert!(outcome.success, "{:?}", outcome.judgement);
 //! assert!(outcome.judgement.cube_error_m < 0.02 && outcome.judgement.magnet_released);
 //! # Ok::<(), Box<dyn std::error::Error>>(())
@@ -82,16 +86,22 @@
 #![deny(missing_docs)]
 
 mod action;
+mod command;
+mod controller;
 mod error;
 mod execute;
+mod goal;
 mod judge;
 mod padding;
 mod planner;
 mod states;
 
 pub use action::{ActionModel, OracleActions};
+pub use command::{CommandEpisode, CommandFit, CommandHistory, CommandModel};
+pub use controller::{Controller, GoalPolicy};
 pub use error::{PlanError, Result};
 pub use execute::{CommandMapping, ExecConfig, Executor, Mode, Outcome, Start, StepError};
+pub use goal::{GOAL_FEATURES, Goal, ResolvedGoal, Target, goal_features, sample_goal};
 pub use judge::{GOAL_TOLERANCE_M, Judgement, Task, on_top};
 pub use padding::{PaddingTail, padding_tail};
 pub use planner::{Plan, PlanRequest, Planner, RecordedPlanner, StraightLine};

@@ -42,7 +42,55 @@ impl Fixture {
 }
 
 fn executor(layout: &Layout, mode: Mode, mapping: CommandMapping) -> Executor {
-    Executor::new(layout.clone(), ExecConfig { mode, mapping, ..ExecConfig::default() }).unwrap()
+    Executor::with_command_model(layout.clone(), ExecConfig { mode, mapping, ..ExecConfig::default() }, commands())
+        .unwrap()
+}
+
+/// The servo-command model fitted on 30 recorded episodes that no test executes (indices from
+/// 1,000 up), once per test binary.
+fn commands() -> CommandModel {
+    static MODEL: std::sync::OnceLock<CommandModel> = std::sync::OnceLock::new();
+    MODEL
+        .get_or_init(|| {
+            let routine = PickAndPlace::default();
+            let mut scene = Scene::new(routine.scene_config()).unwrap();
+            let runs: Vec<Recorded> =
+                (1000..1030).map(|i| run_episode(&routine, &mut scene, i, RUN_SEED).unwrap()).collect();
+            CommandModel::fit(
+                &routine.layout(),
+                runs.iter().map(|r| CommandEpisode {
+                    states: &r.episode.states,
+                    actions: &r.episode.actions,
+                    commands: &r.episode.commands,
+                }),
+            )
+            .unwrap()
+        })
+        .clone()
+}
+
+#[test]
+fn the_learned_mapping_places_the_recorded_plans_without_looking_ahead() {
+    let fit = commands().fit_report();
+    assert!(fit.mae_rad < 0.5 * fit.delta_mae_rad, "the fit explains the servos' lead: {fit:?}");
+    for (index, stacking) in [(0, true), (1, false)] {
+        let mut f = fixture(index);
+        let before = f.scene.restores();
+        let out = f.run(CLOSED, CommandMapping::Learned);
+        assert_eq!(f.scene.restores(), before, "a robot-like mapping restores no snapshot");
+        assert!(out.success, "episode {index}: {:?}", out.judgement);
+        assert_eq!(out.task.stacking, stacking);
+        // Tracking does look ahead: the counter counts.
+        f.run(CLOSED, TRACK);
+        assert!(f.scene.restores() > before, "Track tries each step on a snapshot");
+    }
+}
+
+#[test]
+fn the_learned_mapping_needs_its_model() {
+    let layout = PickAndPlace::default().layout();
+    let e = Executor::new(layout, ExecConfig::default()).unwrap_err();
+    assert!(e.to_string().contains("CommandModel"), "{e}");
 }
 
 const CLOSED: Mode = Mode::ClosedLoop { replan_every: None };

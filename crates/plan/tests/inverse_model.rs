@@ -58,7 +58,8 @@ fn an_inverse_model_gives_batched_actions_and_runs_a_plan() {
     assert_eq!(tail.steps, 3);
     assert!(tail.mean_norm.unwrap() > 0.0 && tail.max_norm.unwrap().is_finite());
     let planner = RecordedPlanner::new(layout.clone(), states).unwrap();
-    let exec = Executor::new(layout, ExecConfig::default()).unwrap();
+    let config = ExecConfig { mapping: CommandMapping::Scaled { gain: 2.0 }, ..ExecConfig::default() };
+    let exec = Executor::new(layout, config).unwrap();
     let out = exec.execute(&mut scene, Start::episode(0, 1), planner.goal(), &planner, &im).unwrap();
     assert_eq!(out.steps, n);
     assert!(out.step_errors.iter().all(|e| e.effector_m.is_finite()));

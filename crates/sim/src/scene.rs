@@ -175,6 +175,8 @@ pub struct Scene {
     magnet_on: bool,
     held: Option<usize>,
     warnings_at_reset: i64,
+    /// Snapshots restored since the scene was built ([`Scene::restores`]).
+    restores: u64,
 }
 
 impl std::fmt::Debug for Scene {
@@ -240,6 +242,7 @@ impl Scene {
             magnet_on: false,
             held: None,
             warnings_at_reset: 0,
+            restores: 0,
         };
         let start = scene.clip(&scene.config.start_joints());
         scene.locked = scene.config.locked_joints.iter().map(|&j| (j, start[j])).collect();

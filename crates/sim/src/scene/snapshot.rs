@@ -69,6 +69,12 @@ pub struct SceneState {
 }
 
 impl Scene {
+    /// How many snapshots this scene has restored since it was built (a controller that looks
+    /// ahead in the simulator restores one per try; one that only observes, none).
+    pub fn restores(&self) -> u64 {
+        self.restores
+    }
+
     /// The whole state of the world now, to [`restore`](Scene::restore) later, here or in another
     /// scene of the same config. Reads only; the simulation is not disturbed.
     pub fn snapshot(&self) -> SceneState {
@@ -107,6 +113,7 @@ impl Scene {
     /// values in the error; so is a state with a non-finite value or an impossible magnet state.
     pub fn restore(&mut self, state: &SceneState) -> Result<(), SimError> {
         self.check_snapshot(state)?;
+        self.restores += 1;
         let d = &mut self.data;
         d.set_time(state.time_s);
         d.qpos_mut().copy_from_slice(&state.qpos);

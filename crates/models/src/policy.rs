@@ -1,0 +1,179 @@
+//! Goal-conditioned policies `a(t) = pi(s(t), g)`: behaviour cloning of the demonstrations,
+//! the baseline that robot-learning users compare planners against (beyond the thesis).
+//!
+//! The goal `g` is a vector of named *goal features* that the caller builds (the planning crate
+//! builds them from a partial goal: which cube, where to); the policy reads `[s(t), g]` and
+//! gives the layout's actions, trained on the same dense network and loss as the inverse model.
+
+use crate::checkpoint::ModelKind;
+use crate::config::{ImConfig, TrainConfig};
+use crate::error::{ModelError, Result};
+use crate::model::{Model, ModelSpec, check_matrix, hcat};
+use crate::regressor::{DenseSpec, Regressor, RegressorSpec};
+use crate::trainer::TrainReport;
+use burn::tensor::Device;
+use causarm_dataset::Matrix;
+use causarm_layout::Layout;
+use serde::{Deserialize, Serialize};
+
+/// A trained goal-conditioned policy. Accessors, checkpoints and exports are those of every
+/// [`Model`].
+pub type Policy = Model<PolicySpec>;
+
+/// What a policy is: the goal features it reads and its architecture (a checkpoint's `config`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PolicySpec {
+    /// The names of the goal features, in the order of the goal rows.
+    pub goal_columns: Vec<String>,
+    /// The network (the inverse model's kind of dense network).
+    pub config: ImConfig,
+}
+
+impl ModelSpec for PolicySpec {
+    const KIND: ModelKind = ModelKind::Policy;
+}
+
+/// What a policy learns from: `s(t)`, the goal features of its episode and `a(t)`, row by row.
+#[derive(Debug, Clone, Copy)]
+pub struct PolicyData<'a> {
+    /// The layout of the states and actions.
+    pub layout: &'a Layout,
+    /// `n x state_dim`.
+    pub states: &'a Matrix,
+    /// `n x goal_columns.len()`.
+    pub goals: &'a Matrix,
+    /// The goal features' names.
+    pub goal_columns: &'a [String],
+    /// `n x action_dim`.
+    pub actions: &'a Matrix,
+}
+
+impl Model<PolicySpec> {
+    /// Trains a policy on `data`. `progress` is called after each epoch.
+    pub fn train(
+        data: PolicyData<'_>,
+        config: &ImConfig,
+        train: &TrainConfig,
+        device: &Device,
+        progress: &dyn Fn(usize, f64),
+    ) -> Result<(Policy, TrainReport)> {
+        config.validate()?;
+        let layout = data.layout.clone();
+        let (sd, gd) = (layout.state_dim(), data.goal_columns.len());
+        if gd == 0 {
+            return Err(crate::error::invalid("goal columns", "a policy needs at least one goal feature"));
+        }
+        check_matrix("states", data.states, sd)?;
+        check_matrix("goals", data.goals, gd)?;
+        check_matrix("actions", data.actions, layout.action_dim())?;
+        for (what, m) in [("goal", data.goals), ("action", data.actions)] {
+            if m.rows() != data.states.rows() {
+                return Err(ModelError::Shape {
+                    what: format!("{what} rows"),
+                    expected: data.states.rows(),
+                    got: m.rows(),
+                });
+            }
+        }
+        let mut inputs: Vec<String> = layout.state_columns().into_iter().map(str::to_owned).collect();
+        inputs.extend(data.goal_columns.iter().map(|c| format!("goal_{c}")));
+        let spec = RegressorSpec {
+            head_sizes: vec![layout.action_dim()],
+            input_columns: inputs,
+            output_columns: layout.action_columns().into_iter().map(str::to_owned).collect(),
+            skip: vec![None; layout.action_dim()],
+            periodic: layout.action.iter().flat_map(|g| std::iter::repeat_n(g.kind.is_periodic(), g.len())).collect(),
+            network: DenseSpec {
+                trunk: config.hidden.clone(),
+                head_hidden: vec![],
+                activation: config.activation,
+                linear_skip: config.linear_skip,
+            },
+            std_floor: config.std_floor,
+        };
+        let x = hcat(data.states.as_slice(), sd, data.goals.as_slice(), gd);
+        let (reg, report) = Regressor::fit(spec, &x, data.actions.as_slice(), train, device, progress)?;
+        let spec = PolicySpec { goal_columns: data.goal_columns.to_vec(), config: config.clone() };
+        Ok((Model { spec, layout, train: Some(train.clone()), reg }, report))
+    }
+
+    /// The goal features' names.
+    pub fn goal_columns(&self) -> &[String] {
+        &self.spec.goal_columns
+    }
+
+    /// `a(t)` for rows of `s(t)` (`n x state_dim`) and goal features (`n x goal_columns`).
+    pub fn predict(&self, states: &Matrix, goals: &Matrix) -> Result<Matrix> {
+        let (sd, gd) = (self.layout.state_dim(), self.spec.goal_columns.len());
+        check_matrix("states", states, sd)?;
+        check_matrix("goals", goals, gd)?;
+        if goals.rows() != states.rows() {
+            return Err(ModelError::Shape { what: "goal rows".into(), expected: states.rows(), got: goals.rows() });
+        }
+        let x = hcat(states.as_slice(), sd, goals.as_slice(), gd);
+        Ok(Matrix::new(states.rows(), self.reg.outputs(), self.reg.predict(&x))?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use causarm_layout::{FeatureKind, Group};
+    use rand::{Rng, SeedableRng};
+
+    /// A point in the plane that moves by its action: the policy must learn to head for the goal.
+    fn reach_layout() -> Layout {
+        Layout {
+            state: vec![Group::suffixed("position", "p_", &["x", "y"], FeatureKind::Position, "m")],
+            action: vec![Group::suffixed("step", "a_", &["x", "y"], FeatureKind::Position, "m")],
+            command: vec![],
+        }
+    }
+
+    /// The demonstrator: a step of at most 0.1 m toward the goal.
+    fn expert(s: [f32; 2], g: [f32; 2]) -> [f32; 2] {
+        let d = [g[0] - s[0], g[1] - s[1]];
+        let n = d[0].hypot(d[1]);
+        let k = if n > 0.1 { 0.1 / n } else { 1.0 };
+        [k * d[0], k * d[1]]
+    }
+
+    #[test]
+    fn a_policy_learns_a_toy_reach_task_to_success() {
+        let layout = reach_layout();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut point = || [rng.random_range(-1.0f32..1.0), rng.random_range(-1.0f32..1.0)];
+        let (mut s, mut g, mut a) = (Vec::new(), Vec::new(), Vec::new());
+        for _ in 0..4000 {
+            let (p, q) = (point(), point());
+            s.extend(p);
+            g.extend(q);
+            a.extend(expert(p, q));
+        }
+        let m = |v: Vec<f32>| Matrix::new(4000, 2, v).unwrap();
+        let (s, g, a) = (m(s), m(g), m(a));
+        let cols = ["x".to_owned(), "y".to_owned()];
+        let data = PolicyData { layout: &layout, states: &s, goals: &g, goal_columns: &cols, actions: &a };
+        let config = ImConfig { hidden: vec![64, 64], ..ImConfig::default() };
+        let train = TrainConfig { epochs: 60, batch_size: 128, ..TrainConfig::inverse_model() };
+        let device = crate::default_device();
+        let (policy, _) = Policy::train(data, &config, &train, &device, &|_, _| {}).unwrap();
+        // Closed loop from fresh starts to fresh goals: every run ends within 3 cm.
+        let mut reached = 0;
+        for _ in 0..50 {
+            let (mut p, q) = (point(), point());
+            for _ in 0..40 {
+                let out =
+                    policy.predict(&Matrix::new(1, 2, p.to_vec()).unwrap(), &Matrix::new(1, 2, q.to_vec()).unwrap());
+                let step = out.unwrap();
+                p = [p[0] + step.row(0)[0], p[1] + step.row(0)[1]];
+            }
+            reached += usize::from((p[0] - q[0]).hypot(p[1] - q[1]) < 0.03);
+        }
+        assert!(reached >= 48, "{reached} of 50 reached their goal");
+        // A goal row of the wrong width is refused.
+        let e = policy.predict(&Matrix::new(1, 2, vec![0.0; 2]).unwrap(), &Matrix::new(1, 3, vec![0.0; 3]).unwrap());
+        assert!(e.is_err());
+    }
+}
