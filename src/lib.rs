@@ -22,6 +22,7 @@ pub mod config;
 pub mod experiment1;
 pub mod experiment2;
 pub mod experiment3;
+pub mod goal;
 pub mod intervention;
 pub mod pipeline;
 pub mod render;

@@ -84,6 +84,22 @@ enum Cmd {
     /// Draw an episode of a run: an animated GIF and a contact sheet in its figures/ (needs the
     /// `render` feature: `cargo xtask render RUN` builds with it).
     Render(RenderArgs),
+    /// Run a goal you give with an experiment-3 run's policy: `plan RUN --goal "obj1 on obj2"` or
+    /// `--goal "obj1 at 0.1,0.6"` (metres); writes `RUN/plans/<goal>.json` and, with the `render`
+    /// feature (`cargo xtask plan` builds with it), the clip in `RUN/figures/`.
+    Plan(PlanArgs),
+}
+
+#[derive(Args)]
+struct PlanArgs {
+    /// The experiment-3 run directory (`runs/experiment-3/<preset>-seed<S>`).
+    run: PathBuf,
+    /// The goal: `objI on objJ`, or `objI at X,Y` (metres, world frame).
+    #[arg(long)]
+    goal: String,
+    /// Which fresh start (a scene no recorded episode shares).
+    #[arg(long, default_value_t = 0)]
+    start: u64,
 }
 
 fn main() {
@@ -106,6 +122,7 @@ fn real_main() -> Result<()> {
         Cmd::Experiment2(a) => (2, a),
         Cmd::Experiment3(a) => (3, a),
         Cmd::Render(a) => return render(a),
+        Cmd::Plan(a) => return plan(a),
     };
     let plan = match &args.config {
         Some(file) => ExperimentPlan::from_config_file(n, file, args.stage, &args.out)?,
@@ -150,6 +167,27 @@ fn real_main() -> Result<()> {
     println!("data in {}", plan.dir.join("data").display());
     if plan.dir.join("report.md").exists() && args.stage != Stage::Datagen {
         println!("report in {}", plan.dir.join("report.md").display());
+    }
+    Ok(())
+}
+
+/// `causarm plan`: a user's goal, executed.
+fn plan(a: PlanArgs) -> Result<()> {
+    let run = causarm::RunDir::new(a.run);
+    let request = causarm::goal::GoalRequest { goal: a.goal, start: a.start };
+    let out = causarm::goal::run_goal(&run, &request)?;
+    let j = &out.outcome.judgement;
+    println!(
+        "{}: {} after {} steps (cube {:.3} m from its goal, magnet {}); mapping {}",
+        out.goal,
+        if out.outcome.success { "placed" } else { "missed" },
+        out.outcome.steps,
+        j.cube_error_m,
+        if j.magnet_released { "released" } else { "still on" },
+        out.mapping
+    );
+    if let Some((gif, sheet)) = &out.clip {
+        println!("clip: {}, {}", run.root().join(gif).display(), run.root().join(sheet).display());
     }
     Ok(())
 }

@@ -126,6 +126,68 @@ where
     Ok(Some(model))
 }
 
+/// One training job of a run: a model saved as `<dir>/<name>.ckpt` and its record (what training
+/// reported) as `<dir>/<name>.json`. The record is written last, after the checkpoint, so it marks
+/// the job done: [`Job::run`] reuses a job whose record and checkpoint both load, trains one that
+/// has no record (an interrupted job leaves at most a checkpoint, which is overwritten), and
+/// refuses, naming the file, one whose record or checkpoint is present but unusable. A job is
+/// thus what a scheduler outside the process can run, one at a time, idempotently.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Job {
+    /// The job's name (the stem of its files).
+    pub name: String,
+    /// `<dir>/<name>.ckpt`.
+    pub checkpoint: PathBuf,
+    /// `<dir>/<name>.json`.
+    pub record: PathBuf,
+}
+
+impl Job {
+    /// The job `name` with its files in `dir`.
+    pub fn new(dir: &Path, name: &str) -> Self {
+        Job {
+            name: name.to_owned(),
+            checkpoint: dir.join(format!("{name}.ckpt")),
+            record: dir.join(format!("{name}.json")),
+        }
+    }
+
+    /// Whether the job is done (its record exists).
+    pub fn is_done(&self) -> bool {
+        self.record.exists()
+    }
+
+    /// The job's model and record: loaded by `load` when the job is done, else made by `train`,
+    /// saved by `save` to the checkpoint path, and its record written.
+    pub fn run<M, R, E>(
+        &self,
+        load: impl FnOnce(&Path) -> Result<M, E>,
+        train: impl FnOnce() -> Result<(M, R)>,
+        save: impl FnOnce(&M, &Path) -> Result<()>,
+    ) -> Result<(M, R)>
+    where
+        R: Serialize + DeserializeOwned,
+        E: std::error::Error + Send + Sync + 'static,
+    {
+        if let Some(record) = load_json::<R>(&self.record)? {
+            let model = load_model(&self.checkpoint, load)?.with_context(|| {
+                format!(
+                    "job {}: its record {} exists but its checkpoint {} is missing; {}",
+                    self.name,
+                    self.record.display(),
+                    self.checkpoint.display(),
+                    redo_hint(&self.record)
+                )
+            })?;
+            return Ok((model, record));
+        }
+        let (model, record) = train()?;
+        save(&model, &self.checkpoint)?;
+        let record = save_json(&self.record, record)?;
+        Ok((model, record))
+    }
+}
+
 /// Writes `contents` to `path` atomically (temporary file, fsync, rename, fsync of the directory).
 pub fn write_atomic(path: &Path, contents: impl AsRef<[u8]>) -> Result<()> {
     Ok(causarm_layout::atomic::write_atomic(path, contents)?)

@@ -34,6 +34,8 @@ fn smoke_experiment_3_end_to_end() {
         "models/jobs/tm-v1.ckpt",
         "models/jobs/tm-v5.safetensors",
         "models/jobs/tm-v1-aided-0.5.ckpt",
+        "models/jobs/policy.ckpt",
+        "models/jobs/command_model.json",
         "figures/tm_loss_curves.png",
         "figures/tm_loss_curves.svg",
         "figures/aided_loss_curves.svg",
@@ -72,6 +74,31 @@ fn smoke_experiment_3_end_to_end() {
     for key in ["plan.tm_v1.open.success", "plan.tm_v5.replan.success", "plan.straight_line.closed.success"] {
         assert!((0.0..=1.0).contains(&v(key)), "{key}");
     }
+    // The robot-like rows: the learned servo-command model explains the servos' lead better than
+    // targets at theta + a; the look-ahead mapping is the upper bound; the policy ran on every
+    // executed test episode and on the fresh goals, and its planning time was measured.
+    assert!(v("command.mae_rad") < 0.5 * v("command.delta_mae_rad"));
+    assert_eq!(v("plan.recorded_oracle_track.closed.success"), 1.0);
+    for key in ["plan.policy.closed.success", "plan.policy_fresh.closed.success"] {
+        assert!(v(key).is_finite(), "{key}");
+    }
+    assert!(v("plan.policy.closed.plan_ms_per_step") > 0.0 && v("policy.train_wall_s") > 0.0);
+    let plans: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("models/plans.json")).unwrap()).unwrap();
+    let runs = plans["runs"].as_array().unwrap();
+    let run_of = |name: &str| runs.iter().find(|r| r["planner"] == name).unwrap_or_else(|| panic!("{name} ran"));
+    assert_eq!(run_of("policy_fresh")["episodes"].as_array().unwrap().len(), 2);
+    assert_eq!(run_of("policy")["mapping"], "learned");
+    assert_eq!(run_of("recorded_oracle_track")["mapping"], "track_6");
+    // A user's goal runs from a fresh start; a goal naming no cube or out of reach is refused.
+    let run_dir = causarm::RunDir::new(d.clone());
+    let ask =
+        |goal: &str| causarm::goal::run_goal(&run_dir, &causarm::goal::GoalRequest { goal: goal.into(), start: 1 });
+    let done = ask("obj1 on obj2").unwrap();
+    assert_eq!(done.goal, "obj1 on obj2");
+    assert!(done.outcome.steps >= 1 && d.join("plans/plan-obj1-on-obj2-start1.json").exists());
+    assert!(ask("obj3 on obj1").unwrap_err().to_string().contains("names no cube"));
+    assert!(format!("{:#}", ask("obj1 at 2.0,0.5").unwrap_err()).contains("out of reach"));
     assert!(v("padding.v1.tail_norm").is_finite() && v("padding.data_joint_norm_rad") > 0.0);
     for key in
         ["aided.elementwise.n8.loss", "aided.aided.n8.aided_loss", "aided.aided.n4.success", "aided.aided.n4.epoch_s"]
@@ -99,7 +126,8 @@ fn smoke_experiment_3_end_to_end() {
     assert!(err.to_string().contains("fm.ckpt") || err.to_string().to_lowercase().contains("trajectory"), "{err}");
     let tm = TrajectoryModel::load_for(&ckpt, &layout, 40, &device).unwrap();
     let planner = TmPlanner::new(&tm);
-    let exec = Executor::new(causarm_layout::Layout::experiment_2(), ExecConfig::default()).unwrap();
+    let config = ExecConfig { mapping: causarm_plan::CommandMapping::Scaled { gain: 2.0 }, ..ExecConfig::default() };
+    let exec = Executor::new(causarm_layout::Layout::experiment_2(), config).unwrap();
     let routine = causarm_datagen::MagnetPlay::default();
     let mut scene = causarm_sim::Scene::new(causarm_datagen::Routine::scene_config(&routine)).unwrap();
     let goal = vec![0.0; causarm_layout::Layout::experiment_2().state_dim()];

@@ -29,6 +29,23 @@ pub struct Exp3Models {
     pub aided: AidedSettings,
     /// Plans executed in the simulator.
     pub plan: PlanSettings,
+    /// The goal-conditioned policy (behaviour cloning, beyond the thesis).
+    pub policy: PolicySettings,
+}
+
+/// The goal-conditioned policy `a(t) = pi(s(t), g)`: trained on the trajectory models' training
+/// episodes, executed closed loop toward the held-out recorded goals and toward fresh goals.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PolicySettings {
+    /// The network.
+    pub net: ImConfig,
+    /// Its training.
+    pub train: TrainConfig,
+    /// Step budget of one run (the routine's own `max_steps` by default).
+    pub max_steps: usize,
+    /// Fresh goals (from no recorded episode) to execute.
+    pub fresh_goals: usize,
 }
 
 /// The trajectory models (Section 4.4, Table 5.5): each variant is Table 5.5's recurrent cell,
@@ -149,8 +166,14 @@ impl Exp3Models {
                 fractions: if preset == Preset::Smoke { vec![1.0, 0.5] } else { vec![1.0, 0.3, 0.1] },
                 train: tm_train,
             },
+            policy: PolicySettings {
+                net: ImConfig { hidden: vec![256, 256], ..ImConfig::default() },
+                train: TrainConfig { epochs: size(5, 300, 300), batch_size: 256, ..TrainConfig::inverse_model() },
+                max_steps: 60,
+                fresh_goals: size(2, 100, 200),
+            },
             plan: PlanSettings {
-                episodes: size(2, 100, 2400),
+                episodes: size(2, 200, 2400),
                 replan_every: 10,
                 // The executor's default: on test episodes 800..1000 of seed 0 the recorded states
                 // with exact actions place 196/200 closed loop with 2 Newton steps or 6, but open
@@ -192,6 +215,10 @@ impl ModelsConfig for Exp3Models {
             ensure!(!a.fractions[..i].contains(&f), "models.aided.fractions holds {f} twice");
         }
         a.train.validate().context("in models.aided.train")?;
+        let pol = &self.policy;
+        pol.net.validate().context("in models.policy.net")?;
+        pol.train.validate().context("in models.policy.train")?;
+        ensure!(pol.max_steps >= 1, "models.policy.max_steps must be at least 1");
         let p = &self.plan;
         ensure!(p.episodes >= 1, "models.plan.episodes must be at least 1");
         ensure!(p.replan_every >= 1, "models.plan.replan_every must be at least 1");

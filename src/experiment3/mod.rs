@@ -14,12 +14,14 @@
 pub mod config;
 mod figures;
 mod planning;
+mod policy;
 mod report;
 mod stages;
 mod tm;
 
-pub use config::{AidedSettings, Exp3Models, PlanSettings, TmSettings};
+pub use config::{AidedSettings, Exp3Models, PlanSettings, PolicySettings, TmSettings};
 pub use planning::TmPlanner;
+pub use policy::FRESH_FIRST_INDEX;
 
 use crate::config::Exp3Config;
 use crate::pipeline::{Progress, RunDir, with_stage_context};

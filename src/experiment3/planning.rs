@@ -8,20 +8,23 @@
 //! plan and the IM applied once to `[s(0), s(T)]`. Each (planner, mode) is a job of its own
 //! (`models/jobs/plan-<planner>-<mode>.json`), reused on a rerun.
 
+use super::policy::{FRESH_FIRST_INDEX, fresh_goal_seed};
 use super::stages::{Context, TmResults};
 use super::tm::{Env, TmData, load_tm};
-use crate::pipeline::{Task, counter, load_json, save_json};
+use crate::pipeline::{Job, Task, counter, load_json, save_json};
 use anyhow::{Context as _, Result};
 use causarm_dataset::Matrix;
 use causarm_layout::Layout;
 use causarm_layout::groups::{EFFECTOR_POSITION, JOINTS, OBJECT1_POSITION, OBJECT2_POSITION};
-use causarm_models::{InverseModel, TrajectoryModel, cpu_threads, run_jobs};
+use causarm_models::{InverseModel, Policy, TrajectoryModel, cpu_threads, run_jobs};
 use causarm_plan::{
-    ActionModel, ExecConfig, Executor, Mode, OracleActions, Plan, PlanError, PlanRequest, Planner, RecordedPlanner,
-    Start, StraightLine, padding_tail,
+    ActionModel, CommandMapping, CommandModel, Controller, ExecConfig, Executor, Goal, GoalPolicy, Mode, OracleActions,
+    Outcome, Plan, PlanError, PlanRequest, Planner, RecordedPlanner, ResolvedGoal, Start, StraightLine, padding_tail,
+    sample_goal,
 };
 use causarm_sim::Scene;
 use serde::{Deserialize, Serialize};
+use std::cell::Cell;
 use std::time::Instant;
 
 /// A trajectory model as a planner: `[s, s(T)] -> s^(1..L)` from the state it is asked from (the
@@ -97,6 +100,14 @@ pub(super) enum PlannerKind {
     StraightLine,
     /// The IM applied to `[s(0), s(T)]` as one step.
     OneStep,
+    /// The recorded states with exact actions through the `Track` mapping, which tries each step
+    /// on a snapshot of the simulator: the upper bound no robot reaches.
+    RecordedOracleTrack,
+    /// The goal-conditioned policy toward the recorded goal (made partial: the moved cube's
+    /// place only).
+    Policy,
+    /// The goal-conditioned policy toward fresh goals, from fresh starts.
+    PolicyFresh,
 }
 
 impl PlannerKind {
@@ -107,7 +118,23 @@ impl PlannerKind {
             PlannerKind::Recorded => "recorded".into(),
             PlannerKind::StraightLine => "straight_line".into(),
             PlannerKind::OneStep => "one_step".into(),
+            PlannerKind::RecordedOracleTrack => "recorded_oracle_track".into(),
+            PlannerKind::Policy => "policy".into(),
+            PlannerKind::PolicyFresh => "policy_fresh".into(),
         }
+    }
+
+    /// The command mapping its runs use: the config's, but `Track` for the upper bound.
+    pub(super) fn mapping(&self, configured: CommandMapping) -> CommandMapping {
+        match self {
+            PlannerKind::RecordedOracleTrack => CommandMapping::Track { newton_steps: 6 },
+            _ => configured,
+        }
+    }
+
+    /// Whether it acts from the observed state toward the goal, with no planned states.
+    pub(super) fn is_policy(&self) -> bool {
+        matches!(self, PlannerKind::Policy | PlannerKind::PolicyFresh)
     }
 }
 
@@ -150,11 +177,24 @@ pub(super) struct PlanRun {
     /// The paths of the first `models.plan.figure_episodes` episodes (trajectory models only).
     pub(super) paths: Vec<Paths>,
     pub(super) wall_s: f64,
+    /// The command mapping's name ([`CommandMapping::name`]).
+    #[serde(default)]
+    pub(super) mapping: String,
+    /// Seconds spent in the planner or policy (not the simulator), and the steps executed.
+    #[serde(default)]
+    pub(super) plan_s: f64,
+    #[serde(default)]
+    pub(super) executed_steps: usize,
 }
 
 impl PlanRun {
     pub(super) fn success_rate(&self) -> f64 {
         self.episodes.iter().filter(|e| e.success).count() as f64 / self.episodes.len().max(1) as f64
+    }
+
+    /// Planning time per executed step (ms).
+    pub(super) fn plan_ms_per_step(&self) -> f64 {
+        1e3 * self.plan_s / self.executed_steps.max(1) as f64
     }
 }
 
@@ -204,7 +244,10 @@ fn plan_jobs(tm: &TmResults) -> Vec<(PlannerKind, RunMode)> {
     }
     for mode in [RunMode::Open, RunMode::Closed] {
         jobs.push((PlannerKind::RecordedOracle, mode));
+        jobs.push((PlannerKind::RecordedOracleTrack, mode));
     }
+    jobs.push((PlannerKind::Policy, RunMode::Closed));
+    jobs.push((PlannerKind::PolicyFresh, RunMode::Closed));
     for mode in [RunMode::Open, RunMode::Closed] {
         jobs.push((PlannerKind::Recorded, mode));
         jobs.push((PlannerKind::StraightLine, mode));
@@ -224,7 +267,7 @@ fn f64s(v: &[f32]) -> Vec<f64> {
 }
 
 /// Episode `i`'s recorded states `s(0..T)` from the trajectory set (start, then the true rows).
-fn recorded_states(data: &causarm_models::TrajectorySet, i: usize) -> Vec<f64> {
+pub(super) fn recorded_states(data: &causarm_models::TrajectorySet, i: usize) -> Vec<f64> {
     let sd = data.layout().state_dim();
     let mut states = f64s(data.starts().row(i));
     states.extend(f64s(&data.padded(i).as_slice()[..data.lengths()[i] * sd]));
@@ -232,20 +275,30 @@ fn recorded_states(data: &causarm_models::TrajectorySet, i: usize) -> Vec<f64> {
 }
 
 /// Runs the stage: every job side by side, each reused when saved.
-pub(super) fn planning_stage(cx: &Context, data: &TmData, tm: &TmResults, im: &InverseModel) -> Result<PlanResults> {
+pub(super) fn planning_stage(
+    cx: &Context,
+    data: &TmData,
+    tm: &TmResults,
+    im: &InverseModel,
+    commands: &CommandModel,
+) -> Result<PlanResults> {
     let t = Instant::now();
     let p = &cx.config.models.plan;
     let layout = cx.data.layout.clone();
     let picked = evenly_spaced(data.test.len(), p.episodes);
     let jobs = plan_jobs(tm);
-    let tick = counter((cx.progress)(&Task::new("plans", (jobs.len() * picked.len()) as u64, "episodes")));
+    let fresh = cx.config.models.policy.fresh_goals;
+    let total: usize =
+        jobs.iter().map(|(p, _)| if *p == PlannerKind::PolicyFresh { fresh } else { picked.len() }).sum();
+    let tick = counter((cx.progress)(&Task::new("plans", total as u64, "episodes")));
+    let policy_path = Job::new(&cx.run.jobs()?, "policy").checkpoint;
     let im_path = cx.run.jobs()?.join("im-tm_split.ckpt");
     let env = Env::new(cx);
     let runs = run_jobs(jobs.len(), cpu_threads(), |j| -> Result<PlanRun> {
         let (planner, mode) = &jobs[j];
         let path = env.run.jobs()?.join(format!("plan-{}-{}.json", planner.name(), mode.name()));
         if let Some(run) = load_json::<PlanRun>(&path)? {
-            picked.iter().for_each(|_| tick());
+            (0..run.episodes.len()).for_each(|_| tick());
             return Ok(run);
         }
         // Each job loads its own models: nothing is shared across the worker threads.
@@ -255,7 +308,18 @@ pub(super) fn planning_stage(cx: &Context, data: &TmData, tm: &TmResults, im: &I
             PlannerKind::Tm(name) => Some(load_tm(env, name)?),
             _ => None,
         };
-        let run = execute_job(env, data, &picked, planner, *mode, tm.as_ref(), &im, &tick)?;
+        let policy = match planner.is_policy() {
+            true => Some(
+                Policy::load_for(&policy_path, &layout, env.device)
+                    .with_context(|| format!("loading {}", policy_path.display()))?,
+            ),
+            false => None,
+        };
+        let models = JobModels { tm: tm.as_ref(), im: &im, policy: policy.as_ref(), commands };
+        let run = match planner {
+            PlannerKind::PolicyFresh => execute_fresh(env, fresh, &models, &tick)?,
+            _ => execute_job(env, data, &picked, planner, *mode, &models, &tick)?,
+        };
         save_json(&path, run)
     })?;
     let mut padding = Vec::new();
@@ -279,18 +343,150 @@ pub(super) fn planning_stage(cx: &Context, data: &TmData, tm: &TmResults, im: &I
     })
 }
 
+/// The models a planning job runs with (each job loads its own).
+struct JobModels<'a> {
+    tm: Option<&'a TrajectoryModel>,
+    im: &'a InverseModel,
+    policy: Option<&'a Policy>,
+    commands: &'a CommandModel,
+}
+
+/// The executor of a job: the config's mode, budget and tolerance, and `mapping`.
+fn executor(
+    cx: Env,
+    mode: Mode,
+    mapping: CommandMapping,
+    max_steps: usize,
+    commands: &CommandModel,
+) -> Result<Executor> {
+    let routine = &cx.config.routine;
+    let config = ExecConfig {
+        mode,
+        mapping,
+        max_steps,
+        settle_steps: routine.settle_steps,
+        tolerance_m: routine.tolerance_m,
+        ..ExecConfig::default()
+    };
+    Ok(Executor::with_command_model(cx.data.layout.clone(), config, commands.clone())?)
+}
+
+/// A planner that counts the time spent in it.
+struct Timed<'a, T: ?Sized> {
+    inner: &'a T,
+    spent_s: Cell<f64>,
+}
+
+impl<'a, T: ?Sized> Timed<'a, T> {
+    fn new(inner: &'a T) -> Self {
+        Timed { inner, spent_s: Cell::new(0.0) }
+    }
+
+    fn time<R>(&self, f: impl FnOnce(&T) -> R) -> R {
+        let t = Instant::now();
+        let r = f(self.inner);
+        self.spent_s.set(self.spent_s.get() + t.elapsed().as_secs_f64());
+        r
+    }
+}
+
+impl Planner for Timed<'_, dyn Planner + '_> {
+    fn layout(&self) -> &Layout {
+        self.inner.layout()
+    }
+    fn plan(&self, request: &PlanRequest<'_>) -> causarm_plan::Result<Plan> {
+        self.time(|p| p.plan(request))
+    }
+}
+
+impl ActionModel for Timed<'_, dyn ActionModel + '_> {
+    fn layout(&self) -> &Layout {
+        self.inner.layout()
+    }
+    fn actions(&self, states: &[f64], next_states: &[f64]) -> causarm_plan::Result<Vec<f64>> {
+        self.time(|m| m.actions(states, next_states))
+    }
+}
+
+impl Controller for Timed<'_, dyn Controller + '_> {
+    fn layout(&self) -> &Layout {
+        self.inner.layout()
+    }
+    fn act(&self, state: &[f64], goal: &ResolvedGoal) -> causarm_plan::Result<Vec<f64>> {
+        self.time(|c| c.act(state, goal))
+    }
+}
+
+/// The outcome of one executed episode as the report keeps it.
+fn episode_run(episode: u64, length: usize, out: &Outcome) -> EpisodeRun {
+    let mean = out.mean_step_error();
+    EpisodeRun {
+        episode,
+        length,
+        success: out.success,
+        stacking: out.task.stacking,
+        cube_error_m: out.judgement.cube_error_m,
+        steps: out.steps,
+        effector_step_error_m: mean.map_or(f64::NAN, |m| m.effector_m),
+        cube_step_error_m: mean.map_or(f64::NAN, |m| m.cube_m),
+        ended_early: out.ended_early.is_some(),
+    }
+}
+
+/// The policy toward `fresh` goals drawn from the routine's goal distribution, each from a
+/// fresh start (episode indices from [`FRESH_FIRST_INDEX`], never recorded).
+fn execute_fresh(cx: Env, fresh: usize, models: &JobModels, tick: &(dyn Fn() + Sync)) -> Result<PlanRun> {
+    let t = Instant::now();
+    let layout = &cx.data.layout;
+    let routine = &cx.config.routine;
+    let policy = GoalPolicy::new(models.policy.context("a policy job has its policy")?)?;
+    let mapping = cx.config.models.plan.mapping;
+    let exec = executor(
+        cx,
+        Mode::ClosedLoop { replan_every: None },
+        mapping,
+        cx.config.models.policy.max_steps,
+        models.commands,
+    )?;
+    let timed = Timed::new(&policy as &dyn Controller);
+    let mut scene = Scene::new(causarm_datagen::Routine::scene_config(routine))?;
+    let mut episodes = Vec::with_capacity(fresh);
+    let seed = cx.config.datagen.seed;
+    for k in 0..fresh as u64 {
+        let index = FRESH_FIRST_INDEX + k;
+        let start = causarm_datagen::episode_seed(seed, index);
+        let state = scene.reset(start)?.state(layout)?;
+        let goal = sample_goal(fresh_goal_seed(seed, k), layout, &state, &routine.scene, routine.stack_probability)?;
+        let out = exec
+            .execute_controller(&mut scene, Start::Seed(start), &goal, &timed)
+            .with_context(|| format!("executing fresh goal {k} ({goal})"))?;
+        episodes.push(episode_run(index, 0, &out));
+        tick();
+    }
+    let executed_steps = episodes.iter().map(|e| e.steps).sum();
+    Ok(PlanRun {
+        planner: PlannerKind::PolicyFresh,
+        mode: RunMode::Closed,
+        episodes,
+        paths: Vec::new(),
+        wall_s: t.elapsed().as_secs_f64(),
+        mapping: mapping.name(),
+        plan_s: timed.spent_s.get(),
+        executed_steps,
+    })
+}
+
 /// One job's episodes, executed in a scene of its own.
-#[allow(clippy::too_many_arguments)]
 fn execute_job(
     cx: Env,
     data: &TmData,
     picked: &[usize],
     planner: &PlannerKind,
     mode: RunMode,
-    tm: Option<&TrajectoryModel>,
-    im: &InverseModel,
+    models: &JobModels,
     tick: &(dyn Fn() + Sync),
 ) -> Result<PlanRun> {
+    let (tm, im) = (models.tm, models.im);
     let t = Instant::now();
     let p = &cx.config.models.plan;
     let layout = &cx.data.layout;
@@ -301,17 +497,12 @@ fn execute_job(
         RunMode::Closed => Mode::ClosedLoop { replan_every: None },
         RunMode::Replan => Mode::ClosedLoop { replan_every: Some(p.replan_every) },
     };
-    let exec = Executor::new(
-        layout.clone(),
-        ExecConfig {
-            mode: exec_mode,
-            mapping: p.mapping,
-            max_steps: steps,
-            settle_steps: routine.settle_steps,
-            tolerance_m: routine.tolerance_m,
-            ..ExecConfig::default()
-        },
-    )?;
+    let mapping = planner.mapping(p.mapping);
+    let budget = if planner.is_policy() { cx.config.models.policy.max_steps } else { steps };
+    let exec = executor(cx, exec_mode, mapping, budget, models.commands)?;
+    let policy = models.policy.map(GoalPolicy::new).transpose()?;
+    let size = routine.scene.cube_size_m;
+    let mut plan_s = 0.0;
     let mut scene = Scene::new(causarm_datagen::Routine::scene_config(routine))?;
     let oracle = OracleActions::new(layout.clone())?;
     let straight = StraightLine::new(layout.clone(), steps)?;
@@ -328,6 +519,17 @@ fn execute_job(
         let id = data.test.episodes()[i];
         let recorded = recorded_states(&data.test, i);
         let goal = &recorded[recorded.len() - sd..];
+        if let Some(policy) = &policy {
+            let goal = Goal::from_states(layout, &recorded[..sd], goal, size)?;
+            let timed = Timed::new(policy as &dyn Controller);
+            let out = exec
+                .execute_controller(&mut scene, Start::episode(cx.config.datagen.seed, id), &goal, &timed)
+                .with_context(|| format!("executing test episode {id} (policy toward {goal})"))?;
+            plan_s += timed.spent_s.get();
+            episodes.push(episode_run(id, data.test.lengths()[i], &out));
+            tick();
+            continue;
+        }
         let replay;
         let tm_planner;
         let (plan_from, actions): (&dyn Planner, &dyn ActionModel) = match planner {
@@ -335,29 +537,21 @@ fn execute_job(
                 tm_planner = TmPlanner::new(tm.context("a trajectory-model job has its model")?);
                 (&tm_planner, im)
             }
-            PlannerKind::RecordedOracle | PlannerKind::Recorded => {
+            PlannerKind::RecordedOracle | PlannerKind::RecordedOracleTrack | PlannerKind::Recorded => {
                 replay = RecordedPlanner::new(layout.clone(), recorded.clone())?;
-                let actions: &dyn ActionModel = if *planner == PlannerKind::RecordedOracle { &oracle } else { im };
+                let actions: &dyn ActionModel = if *planner == PlannerKind::Recorded { im } else { &oracle };
                 (&replay, actions)
             }
             PlannerKind::StraightLine => (&straight, im),
             PlannerKind::OneStep => (&one_step, im),
+            PlannerKind::Policy | PlannerKind::PolicyFresh => unreachable!("policies ran above"),
         };
+        let (timed_plan, timed_actions) = (Timed::new(plan_from), Timed::new(actions));
         let out = exec
-            .execute(&mut scene, Start::episode(cx.config.datagen.seed, id), goal, plan_from, actions)
+            .execute(&mut scene, Start::episode(cx.config.datagen.seed, id), goal, &timed_plan, &timed_actions)
             .with_context(|| format!("executing test episode {id} ({} plan, {})", planner.name(), mode.name()))?;
-        let mean = out.mean_step_error();
-        episodes.push(EpisodeRun {
-            episode: id,
-            length: data.test.lengths()[i],
-            success: out.success,
-            stacking: out.task.stacking,
-            cube_error_m: out.judgement.cube_error_m,
-            steps: out.steps,
-            effector_step_error_m: mean.map_or(f64::NAN, |m| m.effector_m),
-            cube_step_error_m: mean.map_or(f64::NAN, |m| m.cube_m),
-            ended_early: out.ended_early.is_some(),
-        });
+        plan_s += timed_plan.spent_s.get() + timed_actions.spent_s.get();
+        episodes.push(episode_run(id, data.test.lengths()[i], &out));
         if tm.is_some() && paths.len() < p.figure_episodes {
             let cube = &cubes[out.task.moved_cube];
             paths.push(Paths {
@@ -371,7 +565,17 @@ fn execute_job(
         }
         tick();
     }
-    Ok(PlanRun { planner: planner.clone(), mode, episodes, paths, wall_s: t.elapsed().as_secs_f64() })
+    let executed_steps = episodes.iter().map(|e| e.steps).sum();
+    Ok(PlanRun {
+        planner: planner.clone(),
+        mode,
+        episodes,
+        paths,
+        wall_s: t.elapsed().as_secs_f64(),
+        mapping: mapping.name(),
+        plan_s,
+        executed_steps,
+    })
 }
 
 /// Eq. 4.10 for one trajectory model over every test episode.

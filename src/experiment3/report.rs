@@ -95,7 +95,71 @@ fn planner_label(p: &PlannerKind, tm: &[TmRun]) -> String {
         PlannerKind::Recorded => "recorded states, IM actions".into(),
         PlannerKind::StraightLine => "straight line of L states, IM".into(),
         PlannerKind::OneStep => "IM on [s(0), s(T)] as one step".into(),
+        PlannerKind::RecordedOracleTrack => "recorded states, exact actions, Track (looks ahead: upper bound)".into(),
+        PlannerKind::Policy => "goal-conditioned policy (BC), recorded goals".into(),
+        PlannerKind::PolicyFresh => "goal-conditioned policy (BC), fresh goals".into(),
     }
+}
+
+/// Published figures of the methods robot-learning users compare against, on their own
+/// benchmarks (not ours): (method, task, success, source).
+const ANCHORS: [(&str, &str, &str, &str); 6] = [
+    (
+        "Diffusion Policy (state), best / mean of last 10 checkpoints",
+        "robomimic Lift",
+        "1.00 / 0.98",
+        "Chi et al. 2023, Table 1",
+    ),
+    (
+        "Diffusion Policy (state), best / mean of last 10 checkpoints",
+        "robomimic Can",
+        "1.00 / 0.96",
+        "Chi et al. 2023, Table 1",
+    ),
+    (
+        "Diffusion Policy (state), best / mean of last 10 checkpoints",
+        "robomimic Square",
+        "1.00 / 0.93",
+        "Chi et al. 2023, Table 1",
+    ),
+    ("BC-RNN", "robomimic Lift / Can (proficient human)", "about 1.00", "Mandlekar et al. 2021"),
+    ("TD-MPC2, after 1M environment steps", "ManiSkill2 PickCube", "0.93", "Hansen et al. 2024"),
+    ("TD-MPC2, after 2M environment steps", "ManiSkill2 StackCube", "0.50", "Hansen et al. 2024"),
+];
+
+/// The planners a robot could run (no look-ahead in the simulator), beside the ceilings: one row
+/// each with its mapping, success open and closed loop, planning time per step and training time.
+fn robot_grid(results: &Results) -> Vec<Vec<String>> {
+    let tm = &results.tm;
+    let mut planners = vec![
+        (PlannerKind::RecordedOracleTrack, None),
+        (PlannerKind::RecordedOracle, None),
+        (PlannerKind::Recorded, Some(results.split.im_report.wall_s)),
+        (PlannerKind::Policy, Some(results.policy.wall_s)),
+        (PlannerKind::PolicyFresh, Some(results.policy.wall_s)),
+    ];
+    if let Some(b) = best_variant(results) {
+        planners.push((PlannerKind::Tm(b.name.clone()), Some(b.report.wall_s)));
+    }
+    planners
+        .into_iter()
+        .map(|(p, train_s)| {
+            let open = run_of(results, &p, RunMode::Open);
+            let closed = run_of(results, &p, RunMode::Closed);
+            let any = closed.or(open);
+            let rate = |r: Option<&PlanRun>| {
+                r.map_or("—".into(), |r| format!("{:.2} ({})", r.success_rate(), r.episodes.len()))
+            };
+            vec![
+                planner_label(&p, &tm.variants),
+                any.map_or("—".into(), |r| r.mapping.clone()),
+                rate(open),
+                rate(closed),
+                closed.map_or("—".into(), |r| format!("{:.2}", r.plan_ms_per_step())),
+                train_s.map_or("—".into(), |s| format!("{s:.0}")),
+            ]
+        })
+        .collect()
 }
 
 /// The rows of one executed run: success, median final cube error, mean step errors, and by
@@ -302,6 +366,43 @@ pub(super) fn write(run: &RunDir, config: &Exp3Config, data: &Transitions, resul
             &bins,
         ));
     }
+    for r in &plans.runs {
+        plan_table.push(Row::new(
+            &format!("plan.{}.{}.plan_ms_per_step", r.planner.name(), r.mode.name()),
+            &format!("{}, {}: planning time per executed step", r.planner.name(), r.mode.name()),
+            r.plan_ms_per_step(),
+            None,
+            None,
+            "ms",
+        ));
+    }
+    let fit = &results.command_fit;
+    plan_table.extend([
+        Row::new(
+            "command.mae_rad",
+            "servo-command model: MAE of the command offset (training steps)",
+            fit.mae_rad,
+            None,
+            None,
+            "rad",
+        ),
+        Row::new(
+            "command.delta_mae_rad",
+            "targets at theta + a: MAE of the command offset (training steps)",
+            fit.delta_mae_rad,
+            None,
+            None,
+            "rad",
+        ),
+        Row::new(
+            "policy.train_wall_s",
+            "goal-conditioned policy: training time",
+            results.policy.wall_s,
+            None,
+            None,
+            "s",
+        ),
+    ]);
     if let Some(s) = plans.routine_success {
         plan_table.push(higher(Row::new(
             "plan.routine.success",
@@ -459,12 +560,23 @@ pub(super) fn write(run: &RunDir, config: &Exp3Config, data: &Transitions, resul
     };
     let mut planners: Vec<PlannerKind> = tm.variants.iter().map(|v| PlannerKind::Tm(v.name.clone())).collect();
     planners.extend([
+        PlannerKind::RecordedOracleTrack,
         PlannerKind::RecordedOracle,
         PlannerKind::Recorded,
+        PlannerKind::Policy,
+        PlannerKind::PolicyFresh,
         PlannerKind::StraightLine,
         PlannerKind::OneStep,
     ]);
     let routine = plans.routine_success.map_or("not recorded".into(), |s| format!("{s:.2}"));
+    md.section("Planning as a robot runs it (beyond the thesis)")
+        .paragraph(&format!(
+            "Every row but the first runs without looking ahead in the simulator: the `learned` mapping turns a wanted joint change into servo targets by a linear model of the servos fitted on the training episodes' commands (from the wanted change, the last achieved change and the last command; its offset MAE {} rad against {} rad for targets at theta + a). `track_6` tries each step on a snapshot of the true simulator: the upper bound. The policy reads the observed state and a partial goal (which cube, where to: the arm's final pose is left free) and acts until the magnet releases the cube (budget {} steps); the fresh goals come from fresh starts (episode indices from 2^40, none recorded), drawn by the routine's own rule ({} goals: a stack with probability {}, else a free table spot). Success on held-out episodes of the split, closed loop unless the column says open.",
+            format_value(fit.mae_rad), format_value(fit.delta_mae_rad), m.policy.max_steps, m.policy.fresh_goals, config.routine.stack_probability
+        ))
+        .grid(&["planner", "mapping", "open loop (n)", "closed loop (n)", "planning ms / step", "training s"], &robot_grid(results))
+        .paragraph("For scale, the published figures of the methods robot-learning users compare against, each on its own benchmark and data (ours: the quick data's transitions above); they are anchors, not the same task:")
+        .grid(&["method", "task", "success", "source"], &ANCHORS.iter().map(|a| vec![a.0.into(), a.1.into(), a.2.into(), a.3.into()]).collect::<Vec<_>>());
     md.section("Plans executed in the simulator (beyond the thesis)")
         .paragraph(&format!("Each of {} test episodes starts from its own seed's scene (its recorded s(0)) toward its recorded goal s(T). The IM of the training split turns the plan into actions (Eq. 4.9); open loop computes them all from the plan, closed loop each from the observed state and the next planned state, and the third mode replans from the observed state every {} steps (the trajectory model was trained from episode starts only, so a replan asks it from states it never started from). A trajectory model's plan has all L = {} steps: the planner is not told T. The scripted routine's own placement success over the run: {routine}.", plans.executed.len(), m.plan.replan_every, m.tm.steps))
         .paragraph("Success rate per planner and mode, then the median distance of the moved cube from its goal at the end (m) and the mean distance of the effector from the planned state aimed at in each step (m); `metrics.json` has every figure (`plan.<planner>.<mode>.*`).")

@@ -58,6 +58,8 @@ pub(super) struct Results {
     pub(super) split: SplitModels,
     pub(super) tm: TmResults,
     pub(super) plans: PlanResults,
+    pub(super) policy: super::policy::PolicyRecord,
+    pub(super) command_fit: causarm_plan::CommandFit,
 }
 
 /// Runs every stage (each reused when done before).
@@ -87,8 +89,10 @@ pub(super) fn run_stages(cx: &Context) -> Result<Results> {
             wall_s: t.elapsed().as_secs_f64(),
         })
     })?;
-    let plans = cached_json(&models.join("plans.json"), || planning_stage(cx, &data, &tm, &split_im))?;
-    Ok(Results { fm, im, split, tm, plans })
+    let commands = super::policy::command_model(cx, &data)?;
+    let (_policy, policy) = super::policy::policy(cx, &data)?;
+    let plans = cached_json(&models.join("plans.json"), || planning_stage(cx, &data, &tm, &split_im, &commands))?;
+    Ok(Results { fm, im, split, tm, plans, policy, command_fit: commands.fit_report() })
 }
 
 /// The FM and IM of the trajectory models' training split, side by side, each reused when saved

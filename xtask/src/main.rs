@@ -55,6 +55,13 @@ enum Task {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<String>,
     },
+    /// Run a goal you give with an experiment-3 run's policy (`causarm plan RUN --goal "obj1 on
+    /// obj2" | --goal "obj1 at X,Y" [--start N]`): the outcome as JSON and the executed clip.
+    #[command(disable_help_flag = true)]
+    Plan {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
     /// Benchmarks: `sim`, `datagen`, `train`, `explain` (all of them when none is named).
     Bench {
         /// Which benchmarks to run.
@@ -117,6 +124,10 @@ fn run() -> Result<()> {
         Task::Render { args } => {
             mujoco::ensure_installed(&root)?;
             cargo(&root, RELEASE_RUN.map(String::from).into_iter().chain(["render".into()]).chain(args))
+        }
+        Task::Plan { args } => {
+            mujoco::ensure_installed(&root)?;
+            cargo(&root, RELEASE_RUN.map(String::from).into_iter().chain(["plan".into()]).chain(args))
         }
         Task::Bench { which } => {
             mujoco::ensure_installed(&root)?;
