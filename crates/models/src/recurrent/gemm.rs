@@ -288,9 +288,57 @@ fn micro(
 /// `a[q, i] b[i, j]` in the order `i = 0, 1, ..` by one fused multiply-add each
 /// ([`f32::mul_add`]: hardware FMA where [`with_simd`] enables it, a correctly rounded software
 /// one elsewhere); only then, when `acc`, is the old output added, one more rounding.
+///
+/// On x86-64 with AVX2 and FMA the body is compiled for them (hardware fused multiply-adds,
+/// vectorised); without, `mul_add` is the library's correctly rounded `fmaf`, the same bits,
+/// far slower. The features must be enabled here, on the kernel itself: a closure that reaches
+/// it through a thread pool is not compiled under its caller's target features.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn portable(
+    r: usize,
+    a: View,
+    row0: usize,
+    k0: usize,
+    kc: usize,
+    panel: &[f32],
+    out: &mut [f32],
+    ldc: usize,
+    cols: usize,
+    acc: bool,
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2,fma")]
+        #[allow(clippy::too_many_arguments)]
+        fn fused(
+            r: usize,
+            a: View,
+            row0: usize,
+            k0: usize,
+            kc: usize,
+            panel: &[f32],
+            out: &mut [f32],
+            ldc: usize,
+            cols: usize,
+            acc: bool,
+        ) {
+            portable_body(r, a, row0, k0, kc, panel, out, ldc, cols, acc);
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU has AVX2 and FMA, the features `fused` is compiled for (checked
+            // just above); it is otherwise the safe `portable_body`.
+            unsafe { fused(r, a, row0, k0, kc, panel, out, ldc, cols, acc) };
+            return;
+        }
+    }
+    portable_body(r, a, row0, k0, kc, panel, out, ldc, cols, acc);
+}
+
+/// The portable kernel's arithmetic (see [`portable`]).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn portable_body(
     r: usize,
     a: View,
     row0: usize,
