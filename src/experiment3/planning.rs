@@ -152,8 +152,9 @@ pub(super) struct EpisodeRun {
     pub(super) steps: usize,
     /// Mean over the executed steps of the effector's and the moved cube's distance from the
     /// planned state aimed at (m).
-    pub(super) effector_step_error_m: f64,
-    pub(super) cube_step_error_m: f64,
+    /// `None` for a policy, which plans no states.
+    pub(super) effector_step_error_m: Option<f64>,
+    pub(super) cube_step_error_m: Option<f64>,
     pub(super) ended_early: bool,
 }
 
@@ -427,8 +428,8 @@ fn episode_run(episode: u64, length: usize, out: &Outcome) -> EpisodeRun {
         stacking: out.task.stacking,
         cube_error_m: out.judgement.cube_error_m,
         steps: out.steps,
-        effector_step_error_m: mean.map_or(f64::NAN, |m| m.effector_m),
-        cube_step_error_m: mean.map_or(f64::NAN, |m| m.cube_m),
+        effector_step_error_m: mean.map(|m| m.effector_m),
+        cube_step_error_m: mean.map(|m| m.cube_m),
         ended_early: out.ended_early.is_some(),
     }
 }

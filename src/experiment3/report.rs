@@ -63,7 +63,8 @@ pub(super) fn bin_success(run: &PlanRun, lo: usize, hi: usize) -> Option<f64> {
 
 /// The mean per-step effector distance from the plan of a run's episodes of length `lo..=hi`.
 pub(super) fn bin_step_error(run: &PlanRun, lo: usize, hi: usize) -> Option<f64> {
-    let errors: Vec<f64> = in_bin(run, lo, hi).map(|e| e.effector_step_error_m).filter(|e| e.is_finite()).collect();
+    let errors: Vec<f64> =
+        in_bin(run, lo, hi).filter_map(|e| e.effector_step_error_m).filter(|e| e.is_finite()).collect();
     (!errors.is_empty()).then(|| errors.iter().sum::<f64>() / errors.len() as f64)
 }
 
@@ -167,8 +168,8 @@ fn robot_grid(results: &Results) -> Vec<Vec<String>> {
 fn plan_rows(run: &PlanRun, label: &str, bins: &[(usize, usize)]) -> Vec<Row> {
     let key = format!("plan.{}.{}", run.planner.name(), run.mode.name());
     let n = run.episodes.len();
-    let mean = |f: fn(&super::planning::EpisodeRun) -> f64| {
-        let v: Vec<f64> = run.episodes.iter().map(f).filter(|x| x.is_finite()).collect();
+    let mean = |f: fn(&super::planning::EpisodeRun) -> Option<f64>| {
+        let v: Vec<f64> = run.episodes.iter().filter_map(f).filter(|x| x.is_finite()).collect();
         v.iter().sum::<f64>() / v.len().max(1) as f64
     };
     let mode = run.mode.name();
@@ -189,15 +190,17 @@ fn plan_rows(run: &PlanRun, label: &str, bins: &[(usize, usize)]) -> Vec<Row> {
             None,
             "m",
         ),
-        Row::new(
+    ];
+    if run.episodes.iter().any(|e| e.effector_step_error_m.is_some()) {
+        rows.push(Row::new(
             &format!("{key}.effector_step_error_m"),
             &format!("{label}, {mode}: mean effector distance from the plan"),
             mean(|e| e.effector_step_error_m),
             None,
             None,
             "m",
-        ),
-    ];
+        ));
+    }
     for &(lo, hi) in bins {
         if let Some(s) = bin_success(run, lo, hi) {
             rows.push(higher(Row::new(
@@ -582,7 +585,7 @@ pub(super) fn write(run: &RunDir, config: &Exp3Config, data: &Transitions, resul
         .paragraph("Success rate per planner and mode, then the median distance of the moved cube from its goal at the end (m) and the mean distance of the effector from the planned state aimed at in each step (m); `metrics.json` has every figure (`plan.<planner>.<mode>.*`).")
         .grid(&["planner", "open loop", "closed loop", &format!("closed, replan every {}", m.plan.replan_every)], &planners.iter().map(|p| grid_row(p, &|r| format!("{:.2}", r.success_rate()))).collect::<Vec<_>>())
         .grid(&["planner: cube error / effector step error", "open loop", "closed loop", "replanning"], &planners.iter().map(|p| grid_row(p, &|r| {
-            let mean_step = r.episodes.iter().map(|e| e.effector_step_error_m).filter(|x| x.is_finite()).sum::<f64>() / r.episodes.len().max(1) as f64;
+            let mean_step = r.episodes.iter().filter_map(|e| e.effector_step_error_m).filter(|x| x.is_finite()).sum::<f64>() / r.episodes.len().max(1) as f64;
             format!("{} / {}", format_value(median(r.episodes.iter().map(|e| e.cube_error_m).collect())), format_value(mean_step))
         })).collect::<Vec<_>>());
     if let Some(b) = best {
