@@ -116,7 +116,8 @@ impl Goal {
     }
 
     /// Checks the goal against a scene: its cubes exist, and a table spot lies inside the
-    /// area where the scene places cubes (the arm's reachable table), away from the other
+    /// area where the scene places cubes (the arm's reachable table; widened by the placement
+    /// tolerance, as a placed cube may rest that far beyond its edge), away from the other
     /// cubes' start positions in `state` by the scene's cube clearance.
     pub fn check(&self, layout: &Layout, state: &[f64], scene: &SceneConfig) -> Result<()> {
         let cubes = cube_positions(layout)?;
@@ -130,8 +131,11 @@ impl Goal {
             }
             Target::On { .. } => Ok(()),
             Target::At { x_m, y_m } => {
-                let [x0, x1] = scene.cube_area_x_m;
-                let [y0, y1] = scene.cube_area_y_m;
+                // The area where the scene places cubes, widened by the placement tolerance: a
+                // cube placed at its edge may come to rest that far beyond it.
+                let m = crate::judge::GOAL_TOLERANCE_M;
+                let [x0, x1] = [scene.cube_area_x_m[0] - m, scene.cube_area_x_m[1] + m];
+                let [y0, y1] = [scene.cube_area_y_m[0] - m, scene.cube_area_y_m[1] + m];
                 if !(x0..=x1).contains(&x_m) || !(y0..=y1).contains(&y_m) {
                     return Err(PlanError::Goal(format!(
                         "({x_m}, {y_m}) is out of reach: table goals must lie in x [{x0}, {x1}] m, y [{y0}, {y1}] m"
