@@ -17,12 +17,14 @@ use causarm_models::CvReport;
 /// The thesis's keys (`docs/thesis-results.toml`, `[experiment_1]`).
 const THESIS: &str = "experiment_1";
 
+/// One cross-validated row: (metrics key, label, cross-validation, head, thesis key, unit).
+type CvRow<'a> = (&'a str, &'a str, &'a CvReport, &'a str, Option<&'a str>, &'a str);
+
 /// The table rows of Table 5.2 and the FM, in report order.
 fn model_rows(results: &Results) -> Result<Vec<Row>> {
     let Results { fm, im, floor, .. } = results;
     let thesis = |k: &str| format!("{THESIS}.{k}");
-    // (metrics key, label, cross-validation, head, thesis key, unit)
-    let cv_rows: [(&str, &str, &CvReport, &str, Option<&str>, &str); 6] = [
+    let cv_rows: [CvRow; 6] = [
         (
             "fm.effector_position.mae_m",
             "FM effector position MAE",

@@ -360,15 +360,7 @@ impl Executor {
                 Some(actions) => actions[t * ad..(t + 1) * ad].to_vec(),
                 None => model.actions(&state, &target)?,
             };
-            let step = match self.apply(scene, &action, &history) {
-                Ok(step) => step,
-                Err(SimError::Unstable { time_s, reason }) => {
-                    out.ended_early = Some(format!("step {t}: unstable simulation at {time_s:.3} s: {reason}"));
-                    break;
-                }
-                Err(e) => return Err(e.into()),
-            };
-            history = CommandHistory { achieved: step.achieved.clone(), commanded: step.commanded.clone() };
+            let Some(step) = self.step(scene, &action, &mut history, &mut out, t)? else { break };
             state = step.observation.state(&self.layout)?;
             out.step_errors.push(self.step_error(&out.task, &state, &target));
             out.executed.extend_from_slice(&state);
@@ -425,15 +417,7 @@ impl Executor {
         while t < self.config.max_steps {
             let resolved = goal.resolve(&self.layout, &state, size)?;
             let action = controller.act(&state, &resolved)?;
-            let step = match self.apply(scene, &action, &history) {
-                Ok(step) => step,
-                Err(SimError::Unstable { time_s, reason }) => {
-                    out.ended_early = Some(format!("step {t}: unstable simulation at {time_s:.3} s: {reason}"));
-                    break;
-                }
-                Err(e) => return Err(e.into()),
-            };
-            history = CommandHistory { achieved: step.achieved.clone(), commanded: step.commanded.clone() };
+            let Some(step) = self.step(scene, &action, &mut history, &mut out, t)? else { break };
             let was_on = magnet.is_some_and(|m| state[m] >= 0.5);
             observe(scene);
             state = step.observation.state(&self.layout)?;
@@ -446,6 +430,29 @@ impl Executor {
         out.steps = t;
         self.finish(scene, &mut out, state, observe)?;
         Ok(out)
+    }
+
+    /// One step of `action` through the mapping, the history updated; `None` (and the outcome
+    /// marked ended early) when the simulation went unstable.
+    fn step(
+        &self,
+        scene: &mut Scene,
+        action: &[f64],
+        history: &mut CommandHistory,
+        out: &mut Outcome,
+        t: usize,
+    ) -> Result<Option<StepOutcome>> {
+        match self.apply(scene, action, history) {
+            Ok(step) => {
+                *history = CommandHistory { achieved: step.achieved.clone(), commanded: step.commanded.clone() };
+                Ok(Some(step))
+            }
+            Err(SimError::Unstable { time_s, reason }) => {
+                out.ended_early = Some(format!("step {t}: unstable simulation at {time_s:.3} s: {reason}"));
+                Ok(None)
+            }
+            Err(e) => Err(e.into()),
+        }
     }
 
     /// Resets or restores the scene for `start` and checks that its robot fits the layout.
