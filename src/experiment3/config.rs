@@ -4,7 +4,7 @@ use crate::Preset;
 use crate::config::{ModelsConfig, validate_fm_im};
 use anyhow::Result;
 use anyhow::{Context, ensure};
-use causarm_models::{FmConfig, ImConfig, TmConfig, TrainConfig};
+use causarm_models::{FmConfig, ImConfig, PolicyOutput, TmConfig, TrainConfig};
 use causarm_plan::{CommandMapping, ExecConfig};
 use serde::{Deserialize, Serialize};
 
@@ -46,6 +46,14 @@ pub struct PolicySettings {
     pub max_steps: usize,
     /// Fresh goals (from no recorded episode) to execute.
     pub fresh_goals: usize,
+    /// What the policy gives: the layout's actions (mapped to servo commands by
+    /// `models.plan.mapping`) or the servo commands themselves.
+    pub output: PolicyOutput,
+    /// DAgger rounds after behaviour cloning: each runs the last round's policy from every
+    /// training episode's start toward its goal, has the routine label each state it visited
+    /// with its own action there, and trains the next policy on all labels so far (0: plain
+    /// behaviour cloning).
+    pub dagger_rounds: usize,
 }
 
 /// The trajectory models (Section 4.4, Table 5.5): each variant is Table 5.5's recurrent cell,
@@ -171,6 +179,8 @@ impl Exp3Models {
                 train: TrainConfig { epochs: size(5, 300, 300), batch_size: 256, ..TrainConfig::inverse_model() },
                 max_steps: 60,
                 fresh_goals: size(2, 100, 200),
+                output: PolicyOutput::Commands,
+                dagger_rounds: size(1, 3, 3),
             },
             plan: PlanSettings {
                 episodes: size(2, 200, 2400),

@@ -471,7 +471,7 @@ fn execute_fresh(cx: Env, fresh: usize, models: &JobModels, tick: &(dyn Fn() + S
         episodes,
         paths: Vec::new(),
         wall_s: t.elapsed().as_secs_f64(),
-        mapping: mapping.name(),
+        mapping: exec.mapping_for(&policy).name(),
         plan_s: timed.spent_s.get(),
         executed_steps,
     })
@@ -573,7 +573,10 @@ fn execute_job(
         episodes,
         paths,
         wall_s: t.elapsed().as_secs_f64(),
-        mapping: mapping.name(),
+        mapping: match &policy {
+            Some(policy) => exec.mapping_for(policy).name(),
+            None => mapping.name(),
+        },
         plan_s,
         executed_steps,
     })

@@ -4,17 +4,25 @@
 //! fitted on the trajectory models' training episodes only. Fresh goals, from no recorded
 //! episode, test the policy on what it never saw.
 
-use super::planning::recorded_states;
 use super::stages::Context;
-use super::tm::{TmData, episode_transitions};
+use super::tm::TmData;
 use crate::pipeline::{Job, Task, cached_json, counter};
 use anyhow::{Context as _, Result};
+use causarm_datagen::PlacementExpert;
 use causarm_dataset::{Dataset, Matrix};
+use causarm_layout::Layout;
+use causarm_layout::groups::{JOINTS, MAGNET};
 use causarm_layout::seed::{SeedStream, derive_seed};
-use causarm_models::{Policy, PolicyData, TrainReport};
-use causarm_plan::{CommandEpisode, CommandModel, GOAL_FEATURES, Goal, goal_features};
+use causarm_models::{Policy, PolicyData, PolicyOutput, TrainConfig, TrainReport, cpu_threads, run_jobs};
+use causarm_plan::{
+    CommandEpisode, CommandMapping, CommandModel, ExecConfig, Executor, GOAL_FEATURES, Goal, GoalPolicy, Labelled,
+    Mode, ResolvedGoal, Start, goal_features,
+};
+use causarm_sim::{MagnetSwitch, Scene};
 use serde::{Deserialize, Serialize};
-use std::collections::{HashMap, HashSet};
+use std::cell::Cell;
+use std::collections::HashSet;
+use std::path::Path;
 use std::time::Instant;
 
 /// The first episode index of the fresh goals' starts: far beyond any run's recorded episodes,
@@ -49,59 +57,258 @@ pub(super) fn command_model(cx: &Context, data: &TmData) -> Result<CommandModel>
     })
 }
 
-/// The policy's training record (`models/jobs/policy.json`).
+/// The policy's training record (`models/jobs/policy.json`, and `policy-r<k>.json` for the
+/// DAgger rounds before it).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub(super) struct PolicyRecord {
-    /// Training rows (transitions of the training episodes).
+    /// Training rows: the demonstrations' transitions and every earlier round's labels.
     pub(super) rows: usize,
     pub(super) report: TrainReport,
     pub(super) wall_s: f64,
+    /// The rollouts that labelled this round's new rows (none for behaviour cloning).
+    #[serde(default)]
+    pub(super) rounds: Vec<DaggerRound>,
 }
 
-/// The goal-conditioned policy of the training episodes (a [`Job`] of its own: `policy.ckpt`).
+impl PolicyRecord {
+    /// Seconds spent making the policy: every round's training and rollouts.
+    pub(super) fn total_wall_s(&self) -> f64 {
+        self.wall_s + self.rounds.iter().map(|r| r.train_wall_s + r.wall_s).sum::<f64>()
+    }
+}
+
+/// One DAgger round's rollouts: the last policy run from every training episode's start.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub(super) struct DaggerRound {
+    /// Training time of the policy rolled out (s).
+    pub(super) train_wall_s: f64,
+    /// Time of the rollouts and their labelling (s).
+    pub(super) wall_s: f64,
+    /// Rollouts (training episodes).
+    pub(super) rollouts: usize,
+    /// Those that placed their cube.
+    pub(super) successes: usize,
+    /// States labelled by the routine.
+    pub(super) labelled: usize,
+}
+
+/// Rows a policy learns from: `s(t)`, the goal's features and the target row.
+struct Rows {
+    states: Vec<f32>,
+    goals: Vec<f32>,
+    targets: Vec<f32>,
+}
+
+impl Rows {
+    fn len(&self, state_dim: usize) -> usize {
+        self.states.len() / state_dim
+    }
+
+    fn push(&mut self, layout: &Layout, state: &[f64], goal: &ResolvedGoal, target: &[f64]) -> Result<()> {
+        self.states.extend(state.iter().map(|&x| x as f32));
+        self.goals.extend(goal_features(layout, state, goal)?.into_iter().map(|x| x as f32));
+        self.targets.extend(target.iter().map(|&x| x as f32));
+        Ok(())
+    }
+}
+
+/// A training episode: where it starts and the goal its routine reached (one a run may be
+/// asked for: a cube knocked off the cube area is the goal of no run).
+struct Demo {
+    id: u64,
+    goal: Goal,
+}
+
+/// The goal-conditioned policy of the training episodes: behaviour cloning, then
+/// `policy.dagger_rounds` DAgger rounds, each a [`Job`] of its own (`policy-r<k>.ckpt`; the
+/// last is `policy.ckpt`), so that an interrupted run resumes at its last finished round.
 pub(super) fn policy(cx: &Context, data: &TmData) -> Result<(Policy, PolicyRecord)> {
     let p = &cx.config.models.policy;
     let (layout, device) = (&cx.data.layout, cx.device);
-    let tick = counter((cx.progress)(&Task::new("policy", p.train.epochs as u64, "epochs")));
-    let job = Job::new(&cx.run.jobs()?, "policy");
-    if job.is_done() {
-        (0..p.train.epochs).for_each(|_| tick());
+    let rounds = p.dagger_rounds;
+    let total = (rounds as u64 + 1) * p.train.epochs as u64;
+    let tick = counter((cx.progress)(&Task::new("policy", total, "epochs")));
+    let (demos, mut rows) = demonstrations(cx, data)?;
+    let demo_rows = rows.len(layout.state_dim());
+    let mut history = Vec::new();
+    for round in 0..=rounds {
+        let name = if round == rounds { "policy".to_owned() } else { format!("policy-r{round}") };
+        let job = Job::new(&cx.run.jobs()?, &name);
+        // Every round takes as many optimiser steps as behaviour cloning did.
+        let n = rows.len(layout.state_dim());
+        let epochs = (p.train.epochs * demo_rows).div_ceil(n.max(1)).max(1);
+        let train_config = TrainConfig { epochs, ..p.train.clone() };
+        // The bar counts behaviour-cloning epochs: a round's epochs fill the same share.
+        let base = p.train.epochs;
+        let done = Cell::new(0usize);
+        let tick_round = || {
+            let i = done.get();
+            done.set(i + 1);
+            ((i * base / epochs)..((i + 1) * base / epochs)).for_each(|_| tick());
+        };
+        if job.is_done() {
+            (0..base).for_each(|_| tick());
+        }
+        let (policy, record) = job.run(
+            |path| Policy::load_for(path, layout, device),
+            || {
+                let t = Instant::now();
+                let m = |v: &[f32], w: usize| Matrix::new(n, w, v.to_vec());
+                let (states, goals) = (m(&rows.states, layout.state_dim())?, m(&rows.goals, GOAL_FEATURES.len())?);
+                let targets = m(&rows.targets, layout.action_dim())?;
+                let cols: Vec<String> = GOAL_FEATURES.iter().map(|&c| c.to_owned()).collect();
+                let train = PolicyData {
+                    layout,
+                    states: &states,
+                    goals: &goals,
+                    goal_columns: &cols,
+                    output: p.output,
+                    actions: &targets,
+                };
+                let (policy, report) = Policy::train(train, &p.net, &train_config, device, &|_, _| tick_round())?;
+                let wall_s = t.elapsed().as_secs_f64();
+                Ok((policy, PolicyRecord { rows: n, report, wall_s, rounds: history.clone() }))
+            },
+            |policy, path| Ok(policy.save(path)?),
+        )?;
+        if round == rounds {
+            return Ok((policy, record));
+        }
+        drop(policy);
+        history = record.rounds.clone();
+        let mut rolled = dagger_round(cx, data, &job.checkpoint, &demos, &mut rows)?;
+        rolled.train_wall_s = record.wall_s;
+        history.push(rolled);
+        let last = history.last().expect("just pushed");
+        tracing::info!(round, rollouts = last.rollouts, successes = last.successes, labelled = last.labelled, "DAgger");
     }
-    job.run(
-        |path| Policy::load_for(path, layout, device),
-        || {
-            let t = Instant::now();
-            let (states, goals, actions) = policy_rows(cx, data)?;
-            let cols: Vec<String> = GOAL_FEATURES.iter().map(|&c| c.to_owned()).collect();
-            let rows = states.rows();
-            let train = PolicyData { layout, states: &states, goals: &goals, goal_columns: &cols, actions: &actions };
-            let (policy, report) = Policy::train(train, &p.net, &p.train, device, &|_, _| tick())?;
-            Ok((policy, PolicyRecord { rows, report, wall_s: t.elapsed().as_secs_f64() }))
-        },
-        |policy, path| Ok(policy.save(path)?),
-    )
+    unreachable!("the last round returns")
 }
 
-/// Every transition of the training episodes with the goal features of its episode's goal
-/// (the recorded `s(T)` made a partial goal, resolved in `s(t)`).
-fn policy_rows(cx: &Context, data: &TmData) -> Result<(Matrix, Matrix, Matrix)> {
+/// The training episodes whose goals a run may be asked for, and every training episode's
+/// transitions as rows: `s(t)`, the goal's features and
+/// the target (the recorded action, or the recorded command in the joints' place; the magnet
+/// column as the level the routine wants, +1 on and -1 off, not the switch it flicked).
+fn demonstrations(cx: &Context, data: &TmData) -> Result<(Vec<Demo>, Rows)> {
     let layout = &cx.data.layout;
-    let sd = layout.state_dim();
+    let (sd, ad) = (layout.state_dim(), layout.action_dim());
     let size = cx.config.routine.scene.cube_size_m;
-    let mut goal_of = HashMap::new();
-    for (i, &id) in data.train.episodes().iter().enumerate() {
-        let states = recorded_states(&data.train, i);
-        let goal = Goal::from_states(layout, &states[..sd], &states[states.len() - sd..], size)
-            .with_context(|| format!("the goal of training episode {id}"))?;
-        goal_of.insert(id, goal);
+    let joints = layout.require_action(JOINTS)?.1;
+    let magnet = layout.action_range(MAGNET).map(|r| r.start);
+    let commands = cx.config.models.policy.output == PolicyOutput::Commands;
+    let train: HashSet<u64> = data.train.episodes().iter().copied().collect();
+    let dataset = Dataset::open(cx.run.data()).context("opening the experiment's data")?;
+    let mut demos = Vec::new();
+    let mut rows = Rows { states: Vec::new(), goals: Vec::new(), targets: Vec::new() };
+    for e in dataset.episodes() {
+        let e = e?;
+        if !train.contains(&e.id) {
+            continue;
+        }
+        let steps = e.actions.len() / ad;
+        let goal = Goal::from_states(layout, &e.states[..sd], &e.states[steps * sd..], size)
+            .with_context(|| format!("the goal of training episode {}", e.id))?;
+        let mut level = -1.0;
+        for t in 0..steps {
+            let state = &e.states[t * sd..(t + 1) * sd];
+            let mut target = e.actions[t * ad..(t + 1) * ad].to_vec();
+            if commands {
+                let n = joints.len();
+                target[joints.clone()].copy_from_slice(&e.commands[t * n..(t + 1) * n]);
+            }
+            if let Some(m) = magnet {
+                if target[m] != 0.0 {
+                    level = target[m].signum();
+                }
+                target[m] = level;
+            }
+            rows.push(layout, state, &goal.resolve(layout, state, size)?, &target)?;
+        }
+        if goal.check(layout, &e.states[..sd], &cx.config.routine.scene).is_ok() {
+            demos.push(Demo { id: e.id, goal });
+        }
     }
-    let train = episode_transitions(cx.data, data.train.episodes());
-    let mut goals = Vec::with_capacity(train.len() * GOAL_FEATURES.len());
-    for r in 0..train.len() {
-        let s: Vec<f64> = train.states.row(r).iter().map(|&x| f64::from(x)).collect();
-        let resolved = goal_of[&train.episode[r]].resolve(layout, &s, size)?;
-        goals.extend(goal_features(layout, &s, &resolved)?.into_iter().map(|x| x as f32));
-    }
-    let goals = Matrix::new(train.len(), GOAL_FEATURES.len(), goals)?;
-    Ok((train.states, goals, train.actions))
+    demos.sort_by_key(|d| d.id);
+    Ok((demos, rows))
 }
+
+/// One DAgger round: `policy` run from every demonstration's start toward its goal, each state
+/// it acted in labelled with the routine's own action there (as `demonstrations` labels its
+/// rows), the labels appended to `rows` in episode order.
+fn dagger_round(
+    cx: &Context,
+    data: &TmData,
+    checkpoint: &Path,
+    demos: &[Demo],
+    rows: &mut Rows,
+) -> Result<DaggerRound> {
+    let t = Instant::now();
+    let layout = &cx.data.layout;
+    let p = &cx.config.models.policy;
+    let routine = &cx.config.routine;
+    let joints = layout.require_action(JOINTS)?.1;
+    let magnet = layout.action_range(MAGNET).map(|r| r.start);
+    let mapping = cx.config.models.plan.mapping;
+    let config = ExecConfig {
+        mode: Mode::ClosedLoop { replan_every: None },
+        mapping,
+        max_steps: p.max_steps,
+        ..ExecConfig::default()
+    };
+    let exec = match mapping {
+        CommandMapping::Learned => Executor::with_command_model(layout.clone(), config, command_model(cx, data)?)?,
+        _ => Executor::new(layout.clone(), config)?,
+    };
+    let seed = cx.config.datagen.seed;
+    let label = |expert: &mut PlacementExpert, scene: &Scene, goal: &ResolvedGoal| -> Vec<f64> {
+        let obs = scene.observe();
+        let a = expert.act(scene, &obs, goal.cube, goal.position_m);
+        let mut row = vec![0.0; layout.action_dim()];
+        for (k, j) in joints.clone().enumerate() {
+            // The command offset, or the change the routine asks for (the same for a
+            // servo that arrives; the executor's mapping makes it so).
+            row[j] = a.joints[k] - obs.joints[k];
+        }
+        if let Some(m) = magnet {
+            row[m] = if a.magnet == MagnetSwitch::Off { -1.0 } else { 1.0 };
+        }
+        row
+    };
+    let chunks: Vec<&[Demo]> = demos.chunks(ROLLOUT_CHUNK).collect();
+    let device = cx.device;
+    // Each worker loads its own policy: nothing is shared across the worker threads.
+    let runs = run_jobs(chunks.len(), cpu_threads(), |c| -> Result<Vec<(bool, Vec<Labelled>)>> {
+        let policy = Policy::load_for(checkpoint, layout, device)
+            .with_context(|| format!("loading {}", checkpoint.display()))?;
+        let controller = GoalPolicy::new(&policy)?;
+        let mut scene = Scene::new(causarm_datagen::Routine::scene_config(routine))?;
+        let mut out = Vec::with_capacity(chunks[c].len());
+        for d in chunks[c] {
+            let mut expert = routine.expert();
+            let (run, labelled) = exec
+                .execute_controller_labelled(
+                    &mut scene,
+                    Start::episode(seed, d.id),
+                    &d.goal,
+                    &controller,
+                    &mut |s, g| Ok(label(&mut expert, s, g)),
+                )
+                .with_context(|| format!("DAgger rollout of training episode {}", d.id))?;
+            out.push((run.success, labelled));
+        }
+        Ok(out)
+    })?;
+    let mut round = DaggerRound { train_wall_s: 0.0, wall_s: 0.0, rollouts: demos.len(), successes: 0, labelled: 0 };
+    for (success, labelled) in runs.into_iter().flatten() {
+        round.successes += usize::from(success);
+        round.labelled += labelled.len();
+        for l in labelled {
+            rows.push(layout, &l.state, &l.goal, &l.label)?;
+        }
+    }
+    round.wall_s = t.elapsed().as_secs_f64();
+    Ok(round)
+}
+
+/// Rollouts per scene in a DAgger round.
+const ROLLOUT_CHUNK: usize = 25;

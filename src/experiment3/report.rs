@@ -14,7 +14,7 @@ use crate::report::{
 use anyhow::Result;
 use causarm_dataset::Transitions;
 use causarm_layout::groups::{JOINTS, MAGNET};
-use causarm_models::Metrics;
+use causarm_models::{Metrics, PolicyOutput};
 
 /// The thesis's keys (`docs/thesis-results.toml`, `[experiment_3]`).
 const THESIS: &str = "experiment_3";
@@ -97,9 +97,40 @@ fn planner_label(p: &PlannerKind, tm: &[TmRun]) -> String {
         PlannerKind::StraightLine => "straight line of L states, IM".into(),
         PlannerKind::OneStep => "IM on [s(0), s(T)] as one step".into(),
         PlannerKind::RecordedOracleTrack => "recorded states, exact actions, Track (looks ahead: upper bound)".into(),
-        PlannerKind::Policy => "goal-conditioned policy (BC), recorded goals".into(),
-        PlannerKind::PolicyFresh => "goal-conditioned policy (BC), fresh goals".into(),
+        PlannerKind::Policy => "goal-conditioned policy, recorded goals".into(),
+        PlannerKind::PolicyFresh => "goal-conditioned policy, fresh goals".into(),
     }
+}
+
+/// How the goal-conditioned policy was made and run, with each DAgger round's rollouts.
+fn policy_paragraph(results: &Results, config: &Exp3Config) -> String {
+    let p = &config.models.policy;
+    let gives = match p.output {
+        PolicyOutput::Commands => {
+            "the servo commands themselves (offsets from the observed joints, sent as they are: mapping `delta`)"
+        }
+        PolicyOutput::Actions => "joint changes, through the configured mapping",
+    };
+    let rounds: Vec<String> = results
+        .policy
+        .rounds
+        .iter()
+        .enumerate()
+        .map(|(k, r)| format!("round {}: {}/{} placed, {} states labelled", k + 1, r.successes, r.rollouts, r.labelled))
+        .collect();
+    let dagger = match rounds.is_empty() {
+        true => "It is plain behaviour cloning of the training episodes.".to_owned(),
+        false => format!(
+            "It is behaviour cloning of the training episodes followed by {} DAgger rounds: each runs the last policy from every training episode's start toward that episode's goal, the routine labels every state the policy acted in with its own action there, and the next policy trains on all labels so far ({} rows in the end; each round as many optimiser steps as the first). The rollouts of each round, on training goals: {}.",
+            rounds.len(),
+            results.policy.rows,
+            rounds.join("; ")
+        ),
+    };
+    format!(
+        "The policy reads the observed state and a partial goal (which cube, where to: the arm's final pose is left free) and gives {gives}, until the magnet releases the cube (budget {} steps). {dagger} The fresh goals come from fresh starts (episode indices from 2^40, none recorded), drawn by the routine's own rule ({} goals: a stack with probability {}, else a free table spot).",
+        p.max_steps, p.fresh_goals, config.routine.stack_probability
+    )
 }
 
 /// Published figures of the methods robot-learning users compare against, on their own
@@ -136,8 +167,8 @@ fn robot_grid(results: &Results) -> Vec<Vec<String>> {
         (PlannerKind::RecordedOracleTrack, None),
         (PlannerKind::RecordedOracle, None),
         (PlannerKind::Recorded, Some(results.split.im_report.wall_s)),
-        (PlannerKind::Policy, Some(results.policy.wall_s)),
-        (PlannerKind::PolicyFresh, Some(results.policy.wall_s)),
+        (PlannerKind::Policy, Some(results.policy.total_wall_s())),
+        (PlannerKind::PolicyFresh, Some(results.policy.total_wall_s())),
     ];
     if let Some(b) = best_variant(results) {
         planners.push((PlannerKind::Tm(b.name.clone()), Some(b.report.wall_s)));
@@ -399,8 +430,8 @@ pub(super) fn write(run: &RunDir, config: &Exp3Config, data: &Transitions, resul
         ),
         Row::new(
             "policy.train_wall_s",
-            "goal-conditioned policy: training time",
-            results.policy.wall_s,
+            "goal-conditioned policy: training time, every DAgger round and its rollouts included",
+            results.policy.total_wall_s(),
             None,
             None,
             "s",
@@ -574,9 +605,10 @@ pub(super) fn write(run: &RunDir, config: &Exp3Config, data: &Transitions, resul
     let routine = plans.routine_success.map_or("not recorded".into(), |s| format!("{s:.2}"));
     md.section("Planning as a robot runs it (beyond the thesis)")
         .paragraph(&format!(
-            "Every row but the first runs without looking ahead in the simulator: the `learned` mapping turns a wanted joint change into servo targets by a linear model of the servos fitted on the training episodes' commands (from the wanted change, the last achieved change and the last command; its offset MAE {} rad against {} rad for targets at theta + a). `track_6` tries each step on a snapshot of the true simulator: the upper bound. The policy reads the observed state and a partial goal (which cube, where to: the arm's final pose is left free) and acts until the magnet releases the cube (budget {} steps); the fresh goals come from fresh starts (episode indices from 2^40, none recorded), drawn by the routine's own rule ({} goals: a stack with probability {}, else a free table spot). Success on held-out episodes of the split, closed loop unless the column says open.",
-            format_value(fit.mae_rad), format_value(fit.delta_mae_rad), m.policy.max_steps, m.policy.fresh_goals, config.routine.stack_probability
+            "Every row but the first runs without looking ahead in the simulator: the `learned` mapping turns a wanted joint change into servo targets by a linear model of the servos fitted on the training episodes' commands (from the wanted change, the last achieved change and the last command; its offset MAE {} rad against {} rad for targets at theta + a). `track_6` tries each step on a snapshot of the true simulator: the upper bound. Success on held-out episodes of the split, closed loop unless the column says open.",
+            format_value(fit.mae_rad), format_value(fit.delta_mae_rad)
         ))
+        .paragraph(&policy_paragraph(results, config))
         .grid(&["planner", "mapping", "open loop (n)", "closed loop (n)", "planning ms / step", "training s"], &robot_grid(results))
         .paragraph("For scale, the published figures of the methods robot-learning users compare against, each on its own benchmark and data (ours: the quick data's transitions above); they are anchors, not the same task:")
         .grid(&["method", "task", "success", "source"], &ANCHORS.iter().map(|a| vec![a.0.into(), a.1.into(), a.2.into(), a.3.into()]).collect::<Vec<_>>());

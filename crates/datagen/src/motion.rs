@@ -7,7 +7,7 @@ pub(crate) const DOWN: [f64; 3] = [0.0, 0.0, -1.0];
 
 /// Joint targets that move the effector from `from` toward `goal` by at most `speed_m`, the
 /// magnet facing down, joint 7 (theta_6) held where it is (0 in these routines).
-pub(crate) fn toward(scene: &mut Scene, joints: &[f64], from: [f64; 3], goal: [f64; 3], speed_m: f64) -> Vec<f64> {
+pub(crate) fn toward(scene: &Scene, joints: &[f64], from: [f64; 3], goal: [f64; 3], speed_m: f64) -> Vec<f64> {
     let d = [goal[0] - from[0], goal[1] - from[1], goal[2] - from[2]];
     let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
     let s = if len > speed_m { speed_m / len } else { 1.0 };
@@ -21,7 +21,7 @@ pub(crate) fn toward(scene: &mut Scene, joints: &[f64], from: [f64; 3], goal: [f
 /// Iteration limits: 30 for the local solve (3-5 used typically), 20 for the fresh one (those that
 /// converge take 2-6, rarely up to 17; those that do not are waypoints the magnet cannot reach
 /// facing down, which the tilted solve then handles).
-pub(crate) fn reach(scene: &mut Scene, joints: &[f64], position_m: [f64; 3]) -> Vec<f64> {
+pub(crate) fn reach(scene: &Scene, joints: &[f64], position_m: [f64; 3]) -> Vec<f64> {
     let options = IkOptions { locked: vec![6], max_iterations: 30, ..IkOptions::default() };
     let target = IkTarget { position_m, z_axis: Some(DOWN) };
     let local = scene.solve_ik(joints, &target, &options);

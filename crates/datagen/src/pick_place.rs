@@ -89,6 +89,116 @@ impl Routine for PickAndPlace {
     }
 }
 
+/// The release comes when the carried cube's centre is this close to its target (m).
+const RELEASE_DISTANCE_M: f64 = 0.004;
+
+/// The descent onto a target begins when the carried cube is this close to above it (m).
+const OVER_DISTANCE_M: f64 = 0.01;
+
+/// The routine as an expert to ask at states it need not have visited (the expert of
+/// DAgger-style imitation), following one placement through a run that someone else steers.
+/// Its phase comes from what it sees, and one thing it remembers: not holding the cube, it
+/// approaches it with the magnet on; holding it, it carries it over the target, then lowers it
+/// (once over the target, it keeps lowering, as the routine does) and releases it at the
+/// target. Along the routine's own path it answers with the routine's own actions (but for
+/// the magnet: the routine switches it on once, the expert at every approach step).
+#[derive(Debug, Clone)]
+pub struct PlacementExpert {
+    cfg: PickAndPlace,
+    lowering: bool,
+}
+
+impl PlacementExpert {
+    /// The next action toward placing `cube` with its centre at `target_m`, seen from
+    /// `observation`. For a stack, pass the centre one cube above the lower cube's current
+    /// centre, as the routine's own plan follows it.
+    pub fn act(&mut self, scene: &Scene, observation: &Observation, cube: usize, target_m: [f64; 3]) -> Action {
+        let (obs, cfg) = (observation, &self.cfg);
+        if obs.held_cube != Some(cube) {
+            self.lowering = false;
+            return Action::absolute(cfg.approach(scene, obs, cube)).with_magnet(MagnetSwitch::On);
+        }
+        self.lowering |= cfg.over_target(obs, cube, target_m);
+        if !self.lowering {
+            return Action::absolute(cfg.carry(scene, obs, cube, target_m));
+        }
+        if at_target(obs, cube, target_m) {
+            return Action::absolute(obs.joints.clone()).with_magnet(MagnetSwitch::Off);
+        }
+        Action::absolute(cfg.lower(scene, obs, cube, target_m))
+    }
+}
+
+impl PickAndPlace {
+    /// The routine as an expert for one placement ([`PlacementExpert`]).
+    pub fn expert(&self) -> PlacementExpert {
+        PlacementExpert { cfg: self.clone(), lowering: false }
+    }
+
+    /// Joint targets toward `cube`: above it at the carrying height, then straight down onto it.
+    fn approach(&self, scene: &Scene, obs: &Observation, cube: usize) -> Vec<f64> {
+        let ef = obs.effector_position_m;
+        let p = obs.cubes[cube].position_m;
+        let top = p[2] + scene.config().cube_size_m / 2.0;
+        let above = [p[0], p[1], top + self.carry_clearance_m];
+        let (goal, speed) = if horizontal_distance(ef, above) > 0.01 && ef[2] > top + 0.02 {
+            (above, self.travel_speed_m)
+        } else {
+            ([p[0], p[1], top], self.fine_speed_m)
+        };
+        toward(scene, &obs.joints, ef, goal, speed)
+    }
+
+    /// Where the held cube's centre waits before its descent: above the target.
+    fn over(&self, target: [f64; 3]) -> [f64; 3] {
+        [target[0], target[1], target[2] + self.carry_clearance_m]
+    }
+
+    /// Whether the held cube is above its target, ready to descend.
+    fn over_target(&self, obs: &Observation, cube: usize, target: [f64; 3]) -> bool {
+        horizontal_distance(obs.cubes[cube].position_m, self.over(target)) < OVER_DISTANCE_M
+    }
+
+    /// Joint targets that move the effector so that the held cube (hanging where the weld caught
+    /// it) goes to `cube_goal`, by at most `speed`.
+    fn move_cube(&self, scene: &Scene, obs: &Observation, cube: usize, cube_goal: [f64; 3], speed: f64) -> Vec<f64> {
+        let ef = obs.effector_position_m;
+        let p = obs.cubes[cube].position_m;
+        let goal = [0, 1, 2].map(|i| cube_goal[i] + (ef[i] - p[i]));
+        toward(scene, &obs.joints, ef, goal, speed)
+    }
+
+    /// Joint targets that carry the held cube over its target, rising to the carrying height
+    /// before travelling sideways.
+    fn carry(&self, scene: &Scene, obs: &Observation, cube: usize, target: [f64; 3]) -> Vec<f64> {
+        let p = obs.cubes[cube].position_m;
+        let over = self.over(target);
+        let lift = p[2] < over[2] - 0.02 && horizontal_distance(p, over) > 0.05;
+        let goal = if lift { [p[0], p[1], over[2]] } else { over };
+        self.move_cube(scene, obs, cube, goal, self.travel_speed_m)
+    }
+
+    /// Joint targets that lower the held cube onto its target.
+    fn lower(&self, scene: &Scene, obs: &Observation, cube: usize, target: [f64; 3]) -> Vec<f64> {
+        self.move_cube(scene, obs, cube, target, self.fine_speed_m)
+    }
+}
+
+/// Whether the held cube is at its target, to be released.
+fn at_target(obs: &Observation, cube: usize, target: [f64; 3]) -> bool {
+    distance(obs.cubes[cube].position_m, target) < RELEASE_DISTANCE_M
+}
+
+/// The plan's target now (a stack's follows the lower cube).
+fn plan_target(scene: &Scene, obs: &Observation, plan: Plan) -> [f64; 3] {
+    if plan.stack {
+        let p = obs.cubes[1 - plan.cube].position_m;
+        [p[0], p[1], p[2] + scene.config().cube_size_m]
+    } else {
+        plan.target
+    }
+}
+
 #[derive(Debug, Clone, Copy)]
 struct Plan {
     cube: usize,
@@ -169,15 +279,7 @@ impl Policy for Placer {
                 p
             }
         };
-        let size = scene.config().cube_size_m;
-        let ef = obs.effector_position_m;
-        let cube = &obs.cubes[plan.cube];
-        let target = if plan.stack {
-            let p = obs.cubes[1 - plan.cube].position_m;
-            [p[0], p[1], p[2] + size]
-        } else {
-            plan.target
-        };
+        let target = plan_target(scene, obs, plan);
         match self.phase {
             Phase::Approach => {
                 if obs.held_cube == Some(plan.cube) {
@@ -191,41 +293,26 @@ impl Policy for Placer {
                 } else {
                     MagnetSwitch::Keep
                 };
-                let top = cube.position_m[2] + size / 2.0;
-                let above = [cube.position_m[0], cube.position_m[1], top + self.cfg.carry_clearance_m];
-                let (goal, speed) = if horizontal_distance(ef, above) > 0.01 && ef[2] > top + 0.02 {
-                    (above, self.cfg.travel_speed_m)
-                } else {
-                    ([cube.position_m[0], cube.position_m[1], top], self.cfg.fine_speed_m)
-                };
-                Some(Action::absolute(toward(scene, &obs.joints, ef, goal, speed)).with_magnet(switch))
+                Some(Action::absolute(self.cfg.approach(scene, obs, plan.cube)).with_magnet(switch))
             }
-            Phase::Carry | Phase::Lower => {
-                // The cube hangs where the weld caught it: move the effector so the cube, not the
-                // effector, reaches the target.
-                let offset = [0, 1, 2].map(|i| ef[i] - cube.position_m[i]);
-                let over = [target[0], target[1], target[2] + self.cfg.carry_clearance_m];
-                let at = |p: [f64; 3]| [0, 1, 2].map(|i| p[i] + offset[i]);
-                if self.phase == Phase::Carry {
-                    if horizontal_distance(cube.position_m, over) < 0.01 {
-                        self.phase = Phase::Lower;
-                        return self.act(scene, obs);
-                    }
-                    // Rise to the carrying height before travelling sideways.
-                    let lift = cube.position_m[2] < over[2] - 0.02 && horizontal_distance(cube.position_m, over) > 0.05;
-                    let goal = if lift { [cube.position_m[0], cube.position_m[1], over[2]] } else { over };
-                    return Some(Action::absolute(toward(scene, &obs.joints, ef, at(goal), self.cfg.travel_speed_m)));
+            Phase::Carry => {
+                if self.cfg.over_target(obs, plan.cube, target) {
+                    self.phase = Phase::Lower;
+                    return self.act(scene, obs);
                 }
-                if distance(cube.position_m, target) < 0.004 {
+                Some(Action::absolute(self.cfg.carry(scene, obs, plan.cube, target)))
+            }
+            Phase::Lower => {
+                if at_target(obs, plan.cube, target) {
                     self.stats.place_attempts += 1;
                     self.phase = Phase::Settle(self.cfg.settle_steps);
                     return Some(Action::absolute(obs.joints.clone()).with_magnet(MagnetSwitch::Off));
                 }
-                Some(Action::absolute(toward(scene, &obs.joints, ef, at(target), self.cfg.fine_speed_m)))
+                Some(Action::absolute(self.cfg.lower(scene, obs, plan.cube, target)))
             }
             Phase::Settle(0) => {
                 self.phase = Phase::Done;
-                if distance(cube.position_m, target) < self.cfg.tolerance_m {
+                if distance(obs.cubes[plan.cube].position_m, target) < self.cfg.tolerance_m {
                     self.stats.place_successes += 1;
                 }
                 None
@@ -233,6 +320,7 @@ impl Policy for Placer {
             Phase::Settle(n) => {
                 self.phase = Phase::Settle(n - 1);
                 // Lift clear of the released cube.
+                let ef = obs.effector_position_m;
                 let up = [ef[0], ef[1], ef[2] + 0.03];
                 Some(Action::absolute(toward(scene, &obs.joints, ef, up, self.cfg.travel_speed_m)))
             }
@@ -246,5 +334,56 @@ impl Policy for Placer {
 
     fn failure(&self) -> Option<String> {
         self.failure.clone()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::episode_seed;
+    use rand::SeedableRng;
+
+    /// Asked along the routine's own path, the expert answers with the routine's own actions,
+    /// bit for bit (the magnet aside: the routine switches it on once, the expert at every
+    /// approach step), up to and including the release.
+    #[test]
+    fn the_expert_gives_the_routines_own_actions_on_its_own_path() {
+        let routine = PickAndPlace::default();
+        let mut scene = Scene::new(routine.scene_config()).unwrap();
+        let (mut compared, mut released, mut stacks) = (0, 0, 0);
+        for index in 0..8 {
+            let mut obs = scene.reset(episode_seed(0, index)).unwrap();
+            let mut expert = routine.expert();
+            let mut placer = Placer {
+                cfg: routine.clone(),
+                rng: ChaCha8Rng::seed_from_u64(index),
+                plan: None,
+                phase: Phase::Approach,
+                stats: EpisodeStats::default(),
+                failure: None,
+            };
+            while let Some(action) = placer.act(&mut scene, &obs) {
+                let plan = placer.plan.unwrap();
+                if matches!(placer.phase, Phase::Settle(n) if n < routine.settle_steps) {
+                    break;
+                }
+                let expert = expert.act(&scene, &obs, plan.cube, plan_target(&scene, &obs, plan));
+                assert_eq!(expert.joints, action.joints, "episode {index}, phase {:?}", placer.phase);
+                match action.magnet {
+                    MagnetSwitch::Off => {
+                        assert_eq!(expert.magnet, MagnetSwitch::Off);
+                        released += 1;
+                        stacks += usize::from(plan.stack);
+                    }
+                    _ => assert_ne!(expert.magnet, MagnetSwitch::Off, "episode {index}"),
+                }
+                compared += 1;
+                obs = scene.step(&action.command()).unwrap().observation;
+            }
+        }
+        assert!(
+            compared > 100 && released >= 6 && stacks >= 1,
+            "{compared} steps, {released} releases, {stacks} stacks"
+        );
     }
 }

@@ -20,12 +20,57 @@ use serde::{Deserialize, Serialize};
 /// [`Model`].
 pub type Policy = Model<PolicySpec>;
 
+/// What a policy's rows are: the layout's actions, or servo commands in their place.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PolicyOutput {
+    /// The layout's actions `a(t)` (the achieved joint change), which an executor maps to
+    /// servo commands.
+    #[default]
+    Actions,
+    /// The layout's actions with the joint changes replaced by the servo command offsets
+    /// `target(t) - theta(t)` (the layout's command columns), sent to the servos as they are.
+    Commands,
+}
+
+impl PolicyOutput {
+    /// The names of the output columns in `layout`: its action columns, the joint group's
+    /// replaced by the command columns for [`PolicyOutput::Commands`]. A layout whose command
+    /// group does not match its joint actions cannot have command outputs.
+    pub fn columns(self, layout: &Layout) -> Result<Vec<String>> {
+        let actions = layout.action_columns().into_iter().map(str::to_owned);
+        match self {
+            PolicyOutput::Actions => Ok(actions.collect()),
+            PolicyOutput::Commands => {
+                let joints = layout
+                    .action_range(causarm_layout::groups::JOINTS)
+                    .ok_or_else(|| crate::error::invalid("output", "command outputs need a joints action group"))?;
+                let commands = layout.command_columns();
+                if commands.len() != joints.len() {
+                    return Err(crate::error::invalid(
+                        "output",
+                        format!("{} command columns for {} joint actions", commands.len(), joints.len()),
+                    ));
+                }
+                let mut columns: Vec<String> = actions.collect();
+                for (c, name) in columns[joints].iter_mut().zip(commands) {
+                    name.clone_into(c);
+                }
+                Ok(columns)
+            }
+        }
+    }
+}
+
 /// What a policy is: the goal features it reads and its architecture (a checkpoint's `config`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PolicySpec {
     /// The names of the goal features, in the order of the goal rows.
     pub goal_columns: Vec<String>,
+    /// What its rows are (actions when absent, as in checkpoints that predate the choice).
+    #[serde(default)]
+    pub output: PolicyOutput,
     /// The network (the inverse model's kind of dense network).
     pub config: ImConfig,
 }
@@ -45,7 +90,9 @@ pub struct PolicyData<'a> {
     pub goals: &'a Matrix,
     /// The goal features' names.
     pub goal_columns: &'a [String],
-    /// `n x action_dim`.
+    /// What `actions` holds.
+    pub output: PolicyOutput,
+    /// `n x action_dim`: the layout's actions, or commands in the joints' place (`output`).
     pub actions: &'a Matrix,
 }
 
@@ -81,7 +128,7 @@ impl Model<PolicySpec> {
         let spec = RegressorSpec {
             head_sizes: vec![layout.action_dim()],
             input_columns: inputs,
-            output_columns: layout.action_columns().into_iter().map(str::to_owned).collect(),
+            output_columns: data.output.columns(&layout)?,
             skip: vec![None; layout.action_dim()],
             periodic: layout.action.iter().flat_map(|g| std::iter::repeat_n(g.kind.is_periodic(), g.len())).collect(),
             network: DenseSpec {
@@ -94,13 +141,18 @@ impl Model<PolicySpec> {
         };
         let x = hcat(data.states.as_slice(), sd, data.goals.as_slice(), gd);
         let (reg, report) = Regressor::fit(spec, &x, data.actions.as_slice(), train, device, progress)?;
-        let spec = PolicySpec { goal_columns: data.goal_columns.to_vec(), config: config.clone() };
+        let spec = PolicySpec { goal_columns: data.goal_columns.to_vec(), output: data.output, config: config.clone() };
         Ok((Model { spec, layout, train: Some(train.clone()), reg }, report))
     }
 
     /// The goal features' names.
     pub fn goal_columns(&self) -> &[String] {
         &self.spec.goal_columns
+    }
+
+    /// What its rows are.
+    pub fn output(&self) -> PolicyOutput {
+        self.spec.output
     }
 
     /// `a(t)` for rows of `s(t)` (`n x state_dim`) and goal features (`n x goal_columns`).
@@ -140,6 +192,20 @@ mod tests {
     }
 
     #[test]
+    fn command_outputs_name_the_commands_in_the_joints_place() {
+        let layout = Layout::experiment_3();
+        let actions = PolicyOutput::Actions.columns(&layout).unwrap();
+        let commands = PolicyOutput::Commands.columns(&layout).unwrap();
+        assert_eq!(actions, layout.action_columns());
+        assert_eq!(commands.len(), actions.len());
+        let joints = layout.action_range(causarm_layout::groups::JOINTS).unwrap();
+        assert_eq!(commands[joints.clone()], layout.command_columns()[..]);
+        assert_eq!(commands[joints.end..], actions[joints.end..], "the magnet column stays");
+        // A layout without commands cannot have command outputs.
+        assert!(PolicyOutput::Commands.columns(&reach_layout()).is_err());
+    }
+
+    #[test]
     fn a_policy_learns_a_toy_reach_task_to_success() {
         let layout = reach_layout();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
@@ -154,7 +220,14 @@ mod tests {
         let m = |v: Vec<f32>| Matrix::new(4000, 2, v).unwrap();
         let (s, g, a) = (m(s), m(g), m(a));
         let cols = ["x".to_owned(), "y".to_owned()];
-        let data = PolicyData { layout: &layout, states: &s, goals: &g, goal_columns: &cols, actions: &a };
+        let data = PolicyData {
+            layout: &layout,
+            states: &s,
+            goals: &g,
+            goal_columns: &cols,
+            output: PolicyOutput::Actions,
+            actions: &a,
+        };
         let config = ImConfig { hidden: vec![64, 64], ..ImConfig::default() };
         let train = TrainConfig { epochs: 60, batch_size: 128, ..TrainConfig::inverse_model() };
         let device = crate::default_device();

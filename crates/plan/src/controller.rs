@@ -6,15 +6,22 @@ use crate::goal::{GOAL_FEATURES, ResolvedGoal, goal_features};
 use crate::states::check_state;
 use causarm_dataset::Matrix;
 use causarm_layout::Layout;
-use causarm_models::Policy;
+use causarm_models::{Policy, PolicyOutput};
 
 /// Anything that acts from the observed state toward a resolved goal.
 pub trait Controller {
     /// The layout of the states it reads and the actions it gives.
     fn layout(&self) -> &Layout;
 
-    /// `a(t)` (a row of the layout's actions) in `state` toward `goal`.
+    /// `a(t)` (a row of the layout's actions, or of commands in the joints' place: see
+    /// [`Controller::output`]) in `state` toward `goal`.
     fn act(&self, state: &[f64], goal: &ResolvedGoal) -> Result<Vec<f64>>;
+
+    /// What its rows are: actions, which the executor maps to servo commands by its
+    /// [`CommandMapping`](crate::CommandMapping), or the commands themselves, sent as they are.
+    fn output(&self) -> PolicyOutput {
+        PolicyOutput::Actions
+    }
 }
 
 /// A trained [`Policy`] whose goal features are [`goal_features`] ([`GOAL_FEATURES`]).
@@ -39,6 +46,10 @@ impl<'a> GoalPolicy<'a> {
 impl Controller for GoalPolicy<'_> {
     fn layout(&self) -> &Layout {
         self.policy.layout()
+    }
+
+    fn output(&self) -> PolicyOutput {
+        self.policy.output()
     }
 
     fn act(&self, state: &[f64], goal: &ResolvedGoal) -> Result<Vec<f64>> {

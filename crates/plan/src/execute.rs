@@ -2,9 +2,7 @@
 
 use crate::action::{ActionModel, check_same_layout};
 use crate::command::{CommandHistory, CommandModel};
-use crate::controller::Controller;
 use crate::error::{PlanError, Result};
-use crate::goal::Goal;
 use crate::judge::{GOAL_TOLERANCE_M, Judgement, Task, cube_positions};
 use crate::planner::{Plan, PlanRequest, Planner};
 use crate::states::{check_state, summarise};
@@ -200,7 +198,7 @@ pub struct Outcome {
 
 impl Outcome {
     /// An outcome before the first step from `start`, with room for `steps` planned steps.
-    fn begin(task: Task, start: Vec<f64>, steps: usize) -> Self {
+    pub(crate) fn begin(task: Task, start: Vec<f64>, steps: usize) -> Self {
         let sd = start.len();
         Outcome {
             success: false,
@@ -233,10 +231,10 @@ impl Outcome {
 /// Executes plans in a scene of `layout`'s world (see the crate docs for the design).
 #[derive(Debug, Clone)]
 pub struct Executor {
-    layout: Layout,
-    config: ExecConfig,
+    pub(crate) layout: Layout,
+    pub(crate) config: ExecConfig,
     joints: Range<usize>,
-    action_joints: Range<usize>,
+    pub(crate) action_joints: Range<usize>,
     magnet_action: Option<usize>,
     effector: Range<usize>,
     cubes: Vec<Range<usize>>,
@@ -360,7 +358,7 @@ impl Executor {
                 Some(actions) => actions[t * ad..(t + 1) * ad].to_vec(),
                 None => model.actions(&state, &target)?,
             };
-            let Some(step) = self.step(scene, &action, &mut history, &mut out, t)? else { break };
+            let Some(step) = self.step(scene, self.config.mapping, &action, &mut history, &mut out, t)? else { break };
             state = step.observation.state(&self.layout)?;
             out.step_errors.push(self.step_error(&out.task, &state, &target));
             out.executed.extend_from_slice(&state);
@@ -372,77 +370,18 @@ impl Executor {
         Ok(out)
     }
 
-    /// Runs `controller` from `start` toward `goal`: each step's action from the observed state
-    /// (closed loop by nature; [`ExecConfig::mode`] is not used), until the magnet releases a
-    /// cube (one placement per run, as the routine makes them) or the budget `max_steps` is
-    /// spent; then the settle steps and the judgement as for a plan. A stack's goal follows the
-    /// lower cube. The outcome has no planned states and no step errors. A goal the scene
-    /// cannot reach or naming no cube is an error ([`Goal::check`]).
-    pub fn execute_controller(
-        &self,
-        scene: &mut Scene,
-        start: Start<'_>,
-        goal: &Goal,
-        controller: &dyn Controller,
-    ) -> Result<Outcome> {
-        self.execute_controller_observed(scene, start, goal, controller, &mut |_| {})
-    }
-
-    /// [`Executor::execute_controller`], calling `observe` with the scene after the start and
-    /// after every step (the settle steps included), e.g. to draw it.
-    pub fn execute_controller_observed(
-        &self,
-        scene: &mut Scene,
-        start: Start<'_>,
-        goal: &Goal,
-        controller: &dyn Controller,
-        observe: &mut dyn FnMut(&Scene),
-    ) -> Result<Outcome> {
-        if controller.layout() != &self.layout {
-            return Err(PlanError::LayoutMismatch {
-                expected: summarise(&self.layout),
-                found: format!("{} (the controller's)", summarise(controller.layout())),
-            });
-        }
-        let obs = self.start(scene, start)?;
-        let size = scene.config().cube_size_m;
-        let mut state = obs.state(&self.layout)?;
-        goal.check(&self.layout, &state, scene.config())?;
-        let task = goal.task(&self.layout, &state, size)?;
-        let magnet = self.layout.state_range(MAGNET).map(|r| r.start);
-        let mut out = Outcome::begin(task, state.clone(), 0);
-        let mut history = CommandHistory::at_rest(self.action_joints.len());
-        let mut t = 0;
-        observe(scene);
-        while t < self.config.max_steps {
-            let resolved = goal.resolve(&self.layout, &state, size)?;
-            let action = controller.act(&state, &resolved)?;
-            let Some(step) = self.step(scene, &action, &mut history, &mut out, t)? else { break };
-            let was_on = magnet.is_some_and(|m| state[m] >= 0.5);
-            observe(scene);
-            state = step.observation.state(&self.layout)?;
-            out.executed.extend_from_slice(&state);
-            t += 1;
-            if was_on && magnet.is_some_and(|m| state[m] < 0.5) {
-                break;
-            }
-        }
-        out.steps = t;
-        self.finish(scene, &mut out, state, observe)?;
-        Ok(out)
-    }
-
     /// One step of `action` through the mapping, the history updated; `None` (and the outcome
     /// marked ended early) when the simulation went unstable.
-    fn step(
+    pub(crate) fn step(
         &self,
         scene: &mut Scene,
+        mapping: CommandMapping,
         action: &[f64],
         history: &mut CommandHistory,
         out: &mut Outcome,
         t: usize,
     ) -> Result<Option<StepOutcome>> {
-        match self.apply(scene, action, history) {
+        match self.apply(scene, mapping, action, history) {
             Ok(step) => {
                 *history = CommandHistory { achieved: step.achieved.clone(), commanded: step.commanded.clone() };
                 Ok(Some(step))
@@ -456,7 +395,7 @@ impl Executor {
     }
 
     /// Resets or restores the scene for `start` and checks that its robot fits the layout.
-    fn start(&self, scene: &mut Scene, start: Start<'_>) -> Result<causarm_sim::Observation> {
+    pub(crate) fn start(&self, scene: &mut Scene, start: Start<'_>) -> Result<causarm_sim::Observation> {
         let obs = match start {
             Start::Seed(seed) => scene.reset(seed)?,
             Start::State(state) => {
@@ -478,7 +417,7 @@ impl Executor {
     }
 
     /// The settle steps after the last planned step, then the judgement of the final state.
-    fn finish(
+    pub(crate) fn finish(
         &self,
         scene: &mut Scene,
         out: &mut Outcome,
@@ -536,14 +475,20 @@ impl Executor {
     }
 
     /// One step of `action` (a row of the layout's actions) through the command mapping.
-    fn apply(&self, scene: &mut Scene, action: &[f64], history: &CommandHistory) -> Result<StepOutcome, SimError> {
+    fn apply(
+        &self,
+        scene: &mut Scene,
+        mapping: CommandMapping,
+        action: &[f64],
+        history: &CommandHistory,
+    ) -> Result<StepOutcome, SimError> {
         let wanted = &action[self.action_joints.clone()];
         let magnet = match self.magnet_action.map(|c| action[c]) {
             Some(v) if v > self.config.magnet_threshold => MagnetSwitch::On,
             Some(v) if v < -self.config.magnet_threshold => MagnetSwitch::Off,
             _ => MagnetSwitch::Keep,
         };
-        match self.config.mapping {
+        match mapping {
             CommandMapping::Delta => scene.step(&Command { joints: JointTarget::Delta(wanted), magnet }),
             CommandMapping::Scaled { gain } => {
                 let scaled: Vec<f64> = wanted.iter().map(|a| gain * a).collect();

@@ -94,6 +94,7 @@ mod goal;
 mod judge;
 mod padding;
 mod planner;
+mod rollout;
 mod states;
 
 pub use action::{ActionModel, OracleActions};
@@ -105,3 +106,4 @@ pub use goal::{GOAL_FEATURES, Goal, ResolvedGoal, Target, goal_features, sample_
 pub use judge::{GOAL_TOLERANCE_M, Judgement, Task, on_top};
 pub use padding::{PaddingTail, padding_tail};
 pub use planner::{Plan, PlanRequest, Planner, RecordedPlanner, StraightLine};
+pub use rollout::Labelled;
