@@ -9,6 +9,8 @@ use crate::attributions::{Attributions, DependenceStats, FeatureNames, HeatMap};
 use crate::error::{ExplainError, Result};
 use crate::matrix::Matrix;
 use plotters::coord::Shift;
+use plotters::coord::ranged1d::Ranged;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use plotters::style::FontDesc;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
@@ -191,23 +193,132 @@ fn text_width(text: &str, size: f64) -> u32 {
     )
 }
 
-/// "Nice" tick values (1, 2 or 5 times a power of ten) from 0 to at least `max`.
-fn nice_ticks(max: f64) -> (Vec<f64>, usize) {
+/// "Nice" tick values (1, 2, 2.5 or 5 times a power of ten) from 0 to at least `max`.
+fn nice_ticks(max: f64) -> Vec<f64> {
     if max <= 0.0 || !max.is_finite() {
-        return (vec![0.0], 1);
+        return vec![0.0];
     }
     let raw = max / 6.0;
     let mag = 10f64.powf(raw.log10().floor());
     let step = [1.0, 2.0, 2.5, 5.0, 10.0].iter().map(|m| m * mag).find(|s| *s >= raw).unwrap_or(10.0 * mag);
-    // Enough decimals for the step (2.5e-2 needs three).
-    let decimals =
-        (0..10).find(|&d| ((step * 10f64.powi(d)).round() - step * 10f64.powi(d)).abs() < 1e-6).unwrap_or(10) as usize;
     let n = (max / step).floor() as usize;
-    ((0..=n).map(|k| k as f64 * step).collect(), decimals)
+    (0..=n).map(|k| k as f64 * step).collect()
 }
 
-fn format_tick(v: f64, decimals: usize) -> String {
-    if v != 0.0 && (v.abs() < 1e-3 || v.abs() >= 1e5) { format!("{v:.1e}") } else { format!("{v:.decimals$}") }
+/// The ticks plotters draws on an axis from `lo` to `hi` with at most `labels` labels (the same
+/// computation as `configure_mesh().x_labels(labels)`), so that their labels can be measured and
+/// formatted before the chart is drawn.
+fn axis_ticks(lo: f64, hi: f64, labels: usize) -> Vec<f64> {
+    RangedCoordf64::from(lo..hi).key_points(labels)
+}
+
+/// How the tick labels of one axis are written: plain decimals with as many digits as the step
+/// between two ticks needs (0.6, not `6.00e-1`), the same number on every tick; scientific notation
+/// (`2.5e-4`, a mantissa without trailing zeros) only where the axis's largest tick is tiny (below
+/// 1e-3) or huge (1e5 or more); zero as "0".
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct TickFormat {
+    /// Digits after the point (of the mantissa, if scientific).
+    decimals: usize,
+    scientific: bool,
+}
+
+/// The fewest decimals (at most 9) that write `step` exactly, up to rounding noise: 0.25 needs
+/// two, 0.30000000000000004 one, 5 none.
+fn decimals_of(step: f64) -> usize {
+    (0..9)
+        .find(|&d| {
+            let scaled = step * 10f64.powi(d);
+            (scaled.round() - scaled).abs() < 1e-6 * scaled.abs().max(1.0)
+        })
+        .unwrap_or(9) as usize
+}
+
+impl TickFormat {
+    fn for_ticks(ticks: &[f64]) -> Self {
+        let finite: Vec<f64> = ticks.iter().copied().filter(|t| t.is_finite()).collect();
+        let magnitude = finite.iter().fold(0.0f64, |m, t| m.max(t.abs()));
+        let mut sorted = finite.clone();
+        sorted.sort_by(f64::total_cmp);
+        let step = sorted.windows(2).map(|w| w[1] - w[0]).filter(|d| *d > 0.0).fold(f64::INFINITY, f64::min);
+        // One tick (or all alike): as many digits as the value itself needs, three at most.
+        let step = if step.is_finite() { step } else { magnitude };
+        if step == 0.0 {
+            return Self { decimals: 0, scientific: false };
+        }
+        let scientific = !(1e-3..1e5).contains(&magnitude);
+        if scientific {
+            let unit = 10f64.powf(magnitude.log10().floor());
+            Self { decimals: decimals_of(step / unit).min(3), scientific }
+        } else {
+            Self { decimals: decimals_of(step).min(6), scientific }
+        }
+    }
+
+    fn format(&self, v: f64) -> String {
+        let d = self.decimals;
+        let s = if self.scientific {
+            // Each label has its own exponent, so the mantissa keeps only the digits it needs.
+            let s = format!("{v:.d$e}");
+            match s.split_once('e') {
+                Some((m, e)) if m.contains('.') => format!("{}e{e}", m.trim_end_matches('0').trim_end_matches('.')),
+                _ => s,
+            }
+        } else {
+            format!("{v:.d$}")
+        };
+        // Zero (and a tick that rounds to it, such as -0.000) reads "0".
+        if v == 0.0 || s.trim_start_matches('-').chars().all(|c| matches!(c, '0' | '.')) { "0".into() } else { s }
+    }
+}
+
+/// The tick mark's length in pixels on every chart axis; plotters sets the labels off the axis by
+/// twice that.
+const TICK_MARK: i32 = 5;
+/// Line height of rendered text, as a multiple of its pixel size.
+const LINE_HEIGHT: f64 = 1.25;
+
+/// Width in pixels of the label area left of a chart: the labels' gap from the axis, the widest
+/// label, a gap, and the (rotated) axis title, so that the title never overlaps the labels.
+fn y_label_area(labels: &[String], label_px: f64, title_px: f64) -> u32 {
+    let widest = labels.iter().map(|l| text_width(l, label_px)).max().unwrap_or(0) as f64;
+    (f64::from(2 * TICK_MARK) + widest + 10.0 + title_px * LINE_HEIGHT + 4.0).ceil() as u32
+}
+
+/// Height in pixels of the label area below a chart: the labels' gap, one line of labels, a gap,
+/// and the axis title.
+fn x_label_area(label_px: f64, title_px: f64) -> u32 {
+    (f64::from(2 * TICK_MARK) + label_px * LINE_HEIGHT + 8.0 + title_px * LINE_HEIGHT + 4.0).ceil() as u32
+}
+
+/// Pixel size of a chart's tick labels and of its axis titles.
+const LABEL_FONT: f64 = 13.0;
+const DESC_FONT: f64 = 15.0;
+
+/// The ticks of a chart's two axes, how their labels are written, and the room they need.
+struct Axes {
+    labels: usize,
+    x_format: TickFormat,
+    y_format: TickFormat,
+    y_labels: Vec<String>,
+}
+
+impl Axes {
+    fn new(x: (f64, f64), y: (f64, f64), labels: usize) -> Self {
+        let x_format = TickFormat::for_ticks(&axis_ticks(x.0, x.1, labels));
+        let y_ticks = axis_ticks(y.0, y.1, labels);
+        let y_format = TickFormat::for_ticks(&y_ticks);
+        let y_labels = y_ticks.iter().map(|t| y_format.format(*t)).collect();
+        Self { labels, x_format, y_format, y_labels }
+    }
+
+    fn x_area(&self) -> u32 {
+        x_label_area(LABEL_FONT, DESC_FONT)
+    }
+
+    fn y_area(&self) -> u32 {
+        y_label_area(&self.y_labels, LABEL_FONT, DESC_FONT)
+    }
 }
 
 struct HeatMapFigure<'a> {
@@ -226,7 +337,7 @@ struct HeatLayout {
     bar_x: i32,
     bar_h: i32,
     ticks: Vec<f64>,
-    decimals: usize,
+    tick_format: TickFormat,
 }
 
 const PAD: i32 = 18;
@@ -241,8 +352,9 @@ impl<'a> HeatMapFigure<'a> {
         let names = map.names();
         let ylab = names.inputs().iter().map(|n| text_width(n, label_font)).max().unwrap_or(0) as i32;
         let xlab = names.outputs().iter().map(|n| text_width(n, label_font)).max().unwrap_or(0) as i32;
-        let (ticks, decimals) = nice_ticks(map.max());
-        let tick_w = ticks.iter().map(|t| text_width(&format_tick(*t, decimals), label_font)).max().unwrap_or(0) as i32;
+        let ticks = nice_ticks(map.max());
+        let tick_format = TickFormat::for_ticks(&ticks);
+        let tick_w = ticks.iter().map(|t| text_width(&tick_format.format(*t), label_font)).max().unwrap_or(0) as i32;
         let title_h = if style.title.is_empty() { 0 } else { TITLE_FONT as i32 + 16 };
         let grid_w = cell * map.outputs() as i32;
         let grid_h = cell * map.inputs() as i32;
@@ -264,7 +376,7 @@ impl<'a> HeatMapFigure<'a> {
             bar_x,
             bar_h,
             ticks,
-            decimals,
+            tick_format,
         };
         Self { map, style, layout }
     }
@@ -335,7 +447,7 @@ impl Figure for HeatMapFigure<'_> {
             let y = by + bh - 1 - if max > 0.0 { ((t / max) * f64::from(bh - 1)).round() as i32 } else { 0 };
             root.draw(&PathElement::new(vec![(bx + BAR_W, y), (bx + BAR_W + 5, y)], BLACK.stroke_width(1)))
                 .map_err(plot_err)?;
-            let s = format_tick(t, l.decimals);
+            let s = l.tick_format.format(t);
             tick_w = tick_w.max(text_width(&s, l.label_font) as i32);
             root.draw_text(&s, &tick_style, (bx + BAR_W + 8, y)).map_err(plot_err)?;
         }
@@ -424,23 +536,29 @@ impl Figure for GridFigure<'_> {
                 .map_err(plot_err)?;
             let (x0, x1) = padded_range(panel.points.iter().map(|p| p.0), false);
             let (y0, y1) = padded_range(panel.points.iter().map(|p| p.1), true);
+            let axes = Axes::new((x0, x1), (y0, y1), 6);
             let mut chart = ChartBuilder::on(&area)
                 .margin(10)
                 .margin_top(52)
-                .x_label_area_size(44)
-                .y_label_area_size(64)
+                .x_label_area_size(axes.x_area())
+                .y_label_area_size(axes.y_area())
                 .build_cartesian_2d(x0..x1, y0..y1)
                 .map_err(plot_err)?;
+            let (fx, fy) = (axes.x_format, axes.y_format);
+            let (fx, fy) = (move |v: &f64| fx.format(*v), move |v: &f64| fy.format(*v));
             chart
                 .configure_mesh()
                 .light_line_style(RGBColor(238, 238, 238))
                 .bold_line_style(RGBColor(215, 215, 215))
-                .x_labels(6)
-                .y_labels(6)
+                .x_labels(axes.labels)
+                .y_labels(axes.labels)
+                .set_all_tick_mark_size(TICK_MARK)
+                .x_label_formatter(&fx)
+                .y_label_formatter(&fy)
                 .x_desc(panel.x_name.as_str())
                 .y_desc(panel.y_name.as_str())
-                .label_style(font(13.0))
-                .axis_desc_style(font(15.0))
+                .label_style(font(LABEL_FONT))
+                .axis_desc_style(font(DESC_FONT))
                 .draw()
                 .map_err(plot_err)?;
             chart
@@ -510,6 +628,27 @@ pub struct LinePanel {
     pub series: Vec<Series>,
 }
 
+/// The range of a line panel's axis over values from `lo` to `hi`: exactly that along x; along y
+/// (`from_zero`), from 0 (or a little below the least value, if one is negative) to a little above
+/// the greatest. A single value gets room either side, so that it lies inside the chart.
+fn line_range(lo: f64, hi: f64, from_zero: bool) -> (f64, f64) {
+    if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+        return (0.0, 1.0);
+    }
+    let (lo, hi) = if from_zero { (lo.min(0.0), hi.max(0.0)) } else { (lo, hi) };
+    let span = hi - lo;
+    if span <= f64::EPSILON * hi.abs().max(lo.abs()).max(1.0) {
+        let pad = lo.abs().max(1e-3) * 0.1;
+        return (lo - pad, hi + pad);
+    }
+    if from_zero {
+        let pad = span * 0.08;
+        (if lo < 0.0 { lo - pad } else { 0.0 }, if hi > 0.0 { hi + pad } else { 0.0 })
+    } else {
+        (lo, hi)
+    }
+}
+
 struct LineFigure<'a> {
     panels: &'a [LinePanel],
     panel_size: (u32, u32),
@@ -528,45 +667,72 @@ impl Figure for LineFigure<'_> {
         let areas = root.split_evenly((1, self.panels.len()));
         for (panel, area) in self.panels.iter().zip(&areas) {
             let pts = panel.series.iter().flat_map(|s| s.points.iter());
-            let x0 = pts.clone().map(|p| p.0).fold(f64::INFINITY, f64::min);
-            let x1 = pts.clone().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
-            let y1 = pts.clone().map(|p| p.1 + p.2).fold(0.0, f64::max);
-            let (x0, x1) = if x0.is_finite() && x1 > x0 { (x0, x1) } else { (0.0, 1.0) };
-            let y1 = if y1 > 0.0 && y1.is_finite() { y1 * 1.08 } else { 1.0 };
+            let least = |v: &mut dyn Iterator<Item = f64>| v.fold(f64::INFINITY, f64::min);
+            let most = |v: &mut dyn Iterator<Item = f64>| v.fold(f64::NEG_INFINITY, f64::max);
+            let (x0, x1) = line_range(least(&mut pts.clone().map(|p| p.0)), most(&mut pts.clone().map(|p| p.0)), false);
+            let (y0, y1) =
+                line_range(least(&mut pts.clone().map(|p| p.1)), most(&mut pts.clone().map(|p| p.1 + p.2)), true);
+            let axes = Axes::new((x0, x1), (y0, y1), 8);
             let mut chart = ChartBuilder::on(area)
                 .caption(panel.title.as_str(), font(17.0))
                 .margin(12)
-                .x_label_area_size(44)
-                .y_label_area_size(78)
-                .build_cartesian_2d(x0..x1, 0.0..y1)
+                .x_label_area_size(axes.x_area())
+                .y_label_area_size(axes.y_area())
+                .build_cartesian_2d(x0..x1, y0..y1)
                 .map_err(plot_err)?;
+            let (fx, fy) = (axes.x_format, axes.y_format);
+            let (fx, fy) = (move |v: &f64| fx.format(*v), move |v: &f64| fy.format(*v));
             chart
                 .configure_mesh()
+                .x_labels(axes.labels)
+                .y_labels(axes.labels)
+                .set_all_tick_mark_size(TICK_MARK)
+                .x_label_formatter(&fx)
+                .y_label_formatter(&fy)
                 .x_desc(panel.x_label.as_str())
                 .y_desc(panel.y_label.as_str())
-                .label_style(font(13.0))
-                .axis_desc_style(font(15.0))
-                .y_label_formatter(&|v| format!("{v:.2e}"))
+                .label_style(font(LABEL_FONT))
+                .axis_desc_style(font(DESC_FONT))
                 .draw()
                 .map_err(plot_err)?;
             for (k, s) in panel.series.iter().enumerate() {
                 let colour = PALETTE[k % PALETTE.len()];
-                let upper = s.points.iter().map(|p| (p.0, p.1 + p.2));
-                let lower = s.points.iter().rev().map(|p| (p.0, (p.1 - p.2).max(0.0)));
-                chart
-                    .draw_series(std::iter::once(Polygon::new(
-                        upper.chain(lower).collect::<Vec<_>>(),
-                        colour.mix(0.18),
-                    )))
-                    .map_err(plot_err)?;
-                chart
-                    .draw_series(LineSeries::new(s.points.iter().map(|p| (p.0, p.1)), colour.stroke_width(2)))
-                    .map_err(plot_err)?
-                    .label(s.name.as_str())
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2)));
-                chart
-                    .draw_series(s.points.iter().map(|p| Circle::new((p.0, p.1), 3, colour.filled())))
-                    .map_err(plot_err)?;
+                // A band, a line: only where they have an extent on the page. usvg skips a polyline
+                // of fewer than two points and tiny-skia cannot stroke one of zero length, and both
+                // say so on the log; a series that is a single spot is drawn as its markers.
+                let pixels = |ys: &mut dyn Iterator<Item = (f64, f64)>| {
+                    let mut v: Vec<(i32, i32)> = ys.map(|p| chart.backend_coord(&p)).collect();
+                    v.dedup();
+                    v.len()
+                };
+                let band =
+                    s.points.iter().any(|p| p.2 > 0.0) && pixels(&mut s.points.iter().map(|p| (p.0, p.1 + p.2))) >= 2;
+                let line = pixels(&mut s.points.iter().map(|p| (p.0, p.1))) >= 2;
+                if band {
+                    let upper = s.points.iter().map(|p| (p.0, p.1 + p.2));
+                    let lower = s.points.iter().rev().map(|p| (p.0, (p.1 - p.2).max(y0)));
+                    chart
+                        .draw_series(std::iter::once(Polygon::new(
+                            upper.chain(lower).collect::<Vec<_>>(),
+                            colour.mix(0.18),
+                        )))
+                        .map_err(plot_err)?;
+                }
+                let markers = s.points.iter().map(|p| Circle::new((p.0, p.1), 3, colour.filled()));
+                if line {
+                    chart
+                        .draw_series(LineSeries::new(s.points.iter().map(|p| (p.0, p.1)), colour.stroke_width(2)))
+                        .map_err(plot_err)?
+                        .label(s.name.as_str())
+                        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2)));
+                    chart.draw_series(markers).map_err(plot_err)?;
+                } else {
+                    chart
+                        .draw_series(markers)
+                        .map_err(plot_err)?
+                        .label(s.name.as_str())
+                        .legend(move |(x, y)| Circle::new((x + 9, y), 4, colour.filled()));
+                }
             }
             chart
                 .configure_series_labels()
@@ -763,4 +929,76 @@ pub fn write_relation_graph(graph: &RelationGraph, path: impl AsRef<Path>, style
         }
     }
     write_figure(&GraphFigure::new(graph, style), path.as_ref())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn labels(ticks: &[f64]) -> Vec<String> {
+        let f = TickFormat::for_ticks(ticks);
+        ticks.iter().map(|t| f.format(*t)).collect()
+    }
+
+    #[test]
+    fn ticks_are_plain_decimals_with_the_digits_of_their_step() {
+        assert_eq!(labels(&[0.0, 0.2, 0.4, 0.6000000000000001, 0.8]), ["0", "0.2", "0.4", "0.6", "0.8"]);
+        assert_eq!(labels(&[0.1, 0.15, 0.2, 0.25]), ["0.10", "0.15", "0.20", "0.25"]);
+        assert_eq!(labels(&[0.0, 0.0025, 0.005, 0.0075, 0.01]), ["0", "0.0025", "0.0050", "0.0075", "0.0100"]);
+        assert_eq!(labels(&[0.0, 50.0, 100.0, 150.0]), ["0", "50", "100", "150"]);
+        assert_eq!(labels(&[-0.3, -0.2, -0.1, 0.0, 0.1]), ["-0.3", "-0.2", "-0.1", "0", "0.1"]);
+        // Rounding noise around zero reads "0", not "-0.0" or "0.0".
+        assert_eq!(labels(&[-1e-17, 0.5, 1.0]), ["0", "0.5", "1.0"]);
+        assert_eq!(labels(&[0.6]), ["0.6"]);
+        assert_eq!(labels(&[0.0]), ["0"]);
+        assert_eq!(labels(&[]), Vec::<String>::new());
+    }
+
+    #[test]
+    fn ticks_are_scientific_only_for_tiny_or_huge_axes() {
+        assert_eq!(labels(&[0.0, 2e-5, 4e-5, 6e-5, 8e-5, 1e-4]), ["0", "2e-5", "4e-5", "6e-5", "8e-5", "1e-4"]);
+        assert_eq!(labels(&[0.0, 2.5e-4, 5e-4, 7.5e-4]), ["0", "2.5e-4", "5e-4", "7.5e-4"]);
+        assert_eq!(labels(&[0.0, 1e5, 2e5]), ["0", "1e5", "2e5"]);
+        // An axis reaching 1e-3 is plain.
+        assert_eq!(labels(&[0.0, 5e-4, 1e-3]), ["0", "0.0005", "0.0010"]);
+        assert_eq!(labels(&[0.0, 2e4, 4e4, 6e4, 8e4]), ["0", "20000", "40000", "60000", "80000"]);
+    }
+
+    #[test]
+    fn the_axis_ticks_are_those_plotters_draws_and_format_plainly() {
+        let ticks = axis_ticks(0.0, 0.65, 8);
+        assert_eq!(ticks.len(), 7, "{ticks:?}");
+        assert_eq!(labels(&ticks), ["0", "0.1", "0.2", "0.3", "0.4", "0.5", "0.6"]);
+        // The heat map's colour bar.
+        assert_eq!(labels(&nice_ticks(0.031)), ["0", "0.01", "0.02", "0.03"]);
+        assert_eq!(labels(&nice_ticks(0.014)), ["0", "0.0025", "0.0050", "0.0075", "0.0100", "0.0125"]);
+    }
+
+    #[test]
+    fn a_label_area_holds_the_widest_label_and_the_title() {
+        ensure_font().unwrap();
+        let narrow = y_label_area(&["0".into()], LABEL_FONT, DESC_FONT);
+        let wide = y_label_area(&["0".into(), "0.0075".into()], LABEL_FONT, DESC_FONT);
+        assert!(wide >= narrow + text_width("0.0075", LABEL_FONT) - text_width("0", LABEL_FONT), "{narrow} {wide}");
+        // Gap to the axis, the label, the rotated title: each needs its pixels.
+        assert!(f64::from(narrow) > f64::from(2 * TICK_MARK) + DESC_FONT * LINE_HEIGHT);
+        assert!(f64::from(x_label_area(LABEL_FONT, DESC_FONT)) > (LABEL_FONT + DESC_FONT) * LINE_HEIGHT);
+    }
+
+    #[test]
+    fn line_ranges_hold_every_point() {
+        assert_eq!(line_range(1.0, 10.0, false), (1.0, 10.0));
+        let (lo, hi) = line_range(0.2, 0.6, true);
+        assert_eq!(lo, 0.0);
+        assert!(hi > 0.6);
+        // Negative values (a side of the table) are not cut off.
+        let (lo, hi) = line_range(-0.2, 0.3, true);
+        assert!(lo < -0.2 && hi > 0.3);
+        // One value, or all alike: inside the chart, not on its edge.
+        for from_zero in [false, true] {
+            let (lo, hi) = line_range(0.4, 0.4, from_zero);
+            assert!(lo < 0.4 && 0.4 < hi, "{from_zero}: {lo}..{hi}");
+        }
+        assert_eq!(line_range(f64::INFINITY, f64::NEG_INFINITY, true), (0.0, 1.0));
+    }
 }
