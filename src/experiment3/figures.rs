@@ -102,8 +102,8 @@ pub(super) fn by_length(figures: &Path, runs: &[(&str, &PlanRun)], bins: &[(usiz
             .filter(|s| !s.points.is_empty())
             .collect()
     };
-    let success = series(&|run, lo, hi| super::report::bin_success(run, lo, hi));
-    let error = series(&|run, lo, hi| super::report::bin_step_error(run, lo, hi));
+    let success = series(&|run, lo, hi| super::analysis::bin_success(run, lo, hi));
+    let error = series(&|run, lo, hi| super::analysis::bin_step_error(run, lo, hi));
     if success.is_empty() || error.is_empty() {
         return Ok(());
     }

@@ -9,14 +9,17 @@
 //! * `stages`: the FM and IM stages and the order of all of them, each cached under `models/`;
 //! * `tm`: the trajectory models' split and training jobs;
 //! * `planning`: [`TmPlanner`] and the plans executed in the simulator;
+//! * `analysis`: figures computed from the results (by trajectory length, the best variant);
 //! * `report`: `metrics.json`, `report.md`, figures.
 
+mod analysis;
 pub mod config;
 mod figures;
 mod planning;
 mod policy;
 mod report;
 mod stages;
+mod timed;
 mod tm;
 
 pub use config::{AidedSettings, Exp3Models, PlanSettings, PolicySettings, TmSettings};
@@ -25,14 +28,95 @@ pub use policy::FRESH_FIRST_INDEX;
 
 use crate::config::Exp3Config;
 use crate::pipeline::{Progress, RunDir, with_stage_context};
+use crate::report::{Headline, Row};
 use anyhow::Result;
+use planning::{PlanResults, PlanRun, PlannerKind, RunMode};
 
-/// Runs the model stages of experiment 3 on the data already in the run's `data/`, and writes the
-/// report.
-pub fn run_models(run: &RunDir, config: &Exp3Config, progress: Progress) -> Result<()> {
+/// Runs the model stages of experiment 3 on the data already in the run's `data/`, writes the
+/// report, and returns its headline figures (the planners' executed success).
+pub fn run_models(run: &RunDir, config: &Exp3Config, progress: Progress) -> Result<Vec<Headline>> {
     with_stage_context(run, config.seed, config.models.folds, progress, |stage| {
         let cx = stages::Context { stage, config };
         let results = stages::run_stages(&cx)?;
-        report::write(run, config, cx.data, &results)
+        report::write(run, config, cx.data, &results)?;
+        Ok(headline(&results.plans))
     })
+}
+
+/// Each planner's executed success in closed loop (in open loop where it has no closed-loop run),
+/// as the report's rows `plan.<planner>.<mode>.success`: the trajectory models on one line, the
+/// other planners on the next.
+fn headline(plans: &PlanResults) -> Vec<Headline> {
+    let runs = &plans.runs;
+    let closed = |r: &&PlanRun| r.mode == RunMode::Closed;
+    let shown = runs.iter().filter(|r| {
+        closed(r) || (r.mode == RunMode::Open && !runs.iter().any(|c| closed(&c) && c.planner == r.planner))
+    });
+    let (mut tms, mut others) = (Vec::new(), Vec::new());
+    for r in shown {
+        let label =
+            if r.mode == RunMode::Closed { r.planner.name() } else { format!("{} (open loop)", r.planner.name()) };
+        let row = Row::new(
+            &format!("plan.{}.{}.success", r.planner.name(), r.mode.name()),
+            &label,
+            r.success_rate(),
+            None,
+            None,
+            "share",
+        );
+        if matches!(r.planner, PlannerKind::Tm(_)) { tms.push(row) } else { others.push(row) }
+    }
+    let episodes = plans.executed.len();
+    [
+        (format!("executed success, closed loop ({episodes} test episodes)"), tms),
+        ("other planners, closed loop".into(), others),
+    ]
+    .into_iter()
+    .filter(|(_, figures)| !figures.is_empty())
+    .map(|(title, figures)| Headline { title, figures })
+    .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(planner: serde_json::Value, mode: &str, successes: &[bool]) -> serde_json::Value {
+        let episodes: Vec<_> = successes
+            .iter()
+            .enumerate()
+            .map(|(i, &success)| {
+                serde_json::json!({
+                    "episode": i, "length": 10, "success": success, "stacking": false, "cube_error_m": 0.01,
+                    "steps": 10, "effector_step_error_m": null, "cube_step_error_m": null, "ended_early": false,
+                })
+            })
+            .collect();
+        serde_json::json!({ "planner": planner, "mode": mode, "episodes": episodes, "paths": [], "wall_s": 1.0 })
+    }
+
+    #[test]
+    fn the_headline_gives_each_planners_closed_loop_success() {
+        let plans: PlanResults = serde_json::from_value(serde_json::json!({
+            "executed": [0, 1, 2, 3],
+            "runs": [
+                run(serde_json::json!({"tm": "v1"}), "open", &[true, false, false, false]),
+                run(serde_json::json!({"tm": "v1"}), "closed", &[true, true, false, false]),
+                run(serde_json::json!({"tm": "v1"}), "replan", &[true, true, true, false]),
+                run(serde_json::json!("recorded_oracle"), "closed", &[true, true, true, true]),
+                run(serde_json::json!("one_step"), "open", &[false, false, false, false]),
+            ],
+            "padding": [], "data_joint_norm": 0.1, "routine_success": null, "wall_s": 2.0,
+        }))
+        .unwrap();
+        let lines: Vec<String> = headline(&plans).iter().map(ToString::to_string).collect();
+        assert_eq!(
+            lines,
+            [
+                "executed success, closed loop (4 test episodes): tm_v1 50%",
+                "other planners, closed loop: recorded_oracle 100%, one_step (open loop) 0%",
+            ]
+        );
+        assert_eq!(headline(&plans)[0].figures[0].key, "plan.tm_v1.closed.success");
+    }
 }

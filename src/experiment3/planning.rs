@@ -10,6 +10,7 @@
 
 use super::policy::{FRESH_FIRST_INDEX, fresh_goal_seed};
 use super::stages::{Context, TmResults};
+use super::timed::Timed;
 use super::tm::{Env, TmData, load_tm};
 use crate::pipeline::{Job, Task, counter, load_json, save_json};
 use anyhow::{Context as _, Result};
@@ -19,12 +20,10 @@ use causarm_layout::groups::{EFFECTOR_POSITION, JOINTS, OBJECT1_POSITION, OBJECT
 use causarm_models::{InverseModel, Policy, TrajectoryModel, cpu_threads, run_jobs};
 use causarm_plan::{
     ActionModel, CommandMapping, CommandModel, Controller, ExecConfig, Executor, Goal, GoalPolicy, Mode, OracleActions,
-    Outcome, Plan, PlanError, PlanRequest, Planner, RecordedPlanner, ResolvedGoal, Start, StraightLine, padding_tail,
-    sample_goal,
+    Outcome, Plan, PlanError, PlanRequest, Planner, RecordedPlanner, Start, StraightLine, padding_tail, sample_goal,
 };
 use causarm_sim::Scene;
 use serde::{Deserialize, Serialize};
-use std::cell::Cell;
 use std::time::Instant;
 
 /// A trajectory model as a planner: `[s, s(T)] -> s^(1..L)` from the state it is asked from (the
@@ -370,52 +369,6 @@ fn executor(
         ..ExecConfig::default()
     };
     Ok(Executor::with_command_model(cx.data.layout.clone(), config, commands.clone())?)
-}
-
-/// A planner that counts the time spent in it.
-struct Timed<'a, T: ?Sized> {
-    inner: &'a T,
-    spent_s: Cell<f64>,
-}
-
-impl<'a, T: ?Sized> Timed<'a, T> {
-    fn new(inner: &'a T) -> Self {
-        Timed { inner, spent_s: Cell::new(0.0) }
-    }
-
-    fn time<R>(&self, f: impl FnOnce(&T) -> R) -> R {
-        let t = Instant::now();
-        let r = f(self.inner);
-        self.spent_s.set(self.spent_s.get() + t.elapsed().as_secs_f64());
-        r
-    }
-}
-
-impl Planner for Timed<'_, dyn Planner + '_> {
-    fn layout(&self) -> &Layout {
-        self.inner.layout()
-    }
-    fn plan(&self, request: &PlanRequest<'_>) -> causarm_plan::Result<Plan> {
-        self.time(|p| p.plan(request))
-    }
-}
-
-impl ActionModel for Timed<'_, dyn ActionModel + '_> {
-    fn layout(&self) -> &Layout {
-        self.inner.layout()
-    }
-    fn actions(&self, states: &[f64], next_states: &[f64]) -> causarm_plan::Result<Vec<f64>> {
-        self.time(|m| m.actions(states, next_states))
-    }
-}
-
-impl Controller for Timed<'_, dyn Controller + '_> {
-    fn layout(&self) -> &Layout {
-        self.inner.layout()
-    }
-    fn act(&self, state: &[f64], goal: &ResolvedGoal) -> causarm_plan::Result<Vec<f64>> {
-        self.time(|c| c.act(state, goal))
-    }
 }
 
 /// The outcome of one executed episode as the report keeps it.

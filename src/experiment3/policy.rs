@@ -90,6 +90,9 @@ pub(super) struct DaggerRound {
     pub(super) successes: usize,
     /// States labelled by the routine.
     pub(super) labelled: usize,
+    /// States left out: there the routine would command a larger joint offset than any in its
+    /// own training episodes.
+    pub(super) unlabelled: usize,
 }
 
 /// Rows a policy learns from: `s(t)`, the goal's features and the target row.
@@ -97,6 +100,8 @@ struct Rows {
     states: Vec<f32>,
     goals: Vec<f32>,
     targets: Vec<f32>,
+    /// The largest joint entry of the demonstrations' targets (rad).
+    largest_joint_label: f64,
 }
 
 impl Rows {
@@ -180,7 +185,14 @@ pub(super) fn policy(cx: &Context, data: &TmData) -> Result<(Policy, PolicyRecor
         rolled.train_wall_s = record.wall_s;
         history.push(rolled);
         let last = history.last().expect("just pushed");
-        tracing::info!(round, rollouts = last.rollouts, successes = last.successes, labelled = last.labelled, "DAgger");
+        tracing::info!(
+            round,
+            rollouts = last.rollouts,
+            successes = last.successes,
+            labelled = last.labelled,
+            unlabelled = last.unlabelled,
+            "DAgger"
+        );
     }
     unreachable!("the last round returns")
 }
@@ -199,7 +211,7 @@ fn demonstrations(cx: &Context, data: &TmData) -> Result<(Vec<Demo>, Rows)> {
     let train: HashSet<u64> = data.train.episodes().iter().copied().collect();
     let dataset = Dataset::open(cx.run.data()).context("opening the experiment's data")?;
     let mut demos = Vec::new();
-    let mut rows = Rows { states: Vec::new(), goals: Vec::new(), targets: Vec::new() };
+    let mut rows = Rows { states: Vec::new(), goals: Vec::new(), targets: Vec::new(), largest_joint_label: 0.0 };
     for e in dataset.episodes() {
         let e = e?;
         if !train.contains(&e.id) {
@@ -222,6 +234,7 @@ fn demonstrations(cx: &Context, data: &TmData) -> Result<(Vec<Demo>, Rows)> {
                 }
                 target[m] = level;
             }
+            rows.largest_joint_label = rows.largest_joint_label.max(largest_joint_label(&target[joints.clone()]));
             rows.push(layout, state, &goal.resolve(layout, state, size)?, &target)?;
         }
         if goal.check(layout, &e.states[..sd], &cx.config.routine.scene).is_ok() {
@@ -298,16 +311,28 @@ fn dagger_round(
         }
         Ok(out)
     })?;
-    let mut round = DaggerRound { train_wall_s: 0.0, wall_s: 0.0, rollouts: demos.len(), successes: 0, labelled: 0 };
+    let mut round =
+        DaggerRound { train_wall_s: 0.0, wall_s: 0.0, rollouts: demos.len(), successes: 0, labelled: 0, unlabelled: 0 };
     for (success, labelled) in runs.into_iter().flatten() {
         round.successes += usize::from(success);
-        round.labelled += labelled.len();
         for l in labelled {
+            // Where the routine would jump further than it ever does in its own episodes (its
+            // IK starting afresh from a pose it never reaches), it is no demonstrator to copy.
+            if largest_joint_label(&l.label[joints.clone()]) > rows.largest_joint_label {
+                round.unlabelled += 1;
+                continue;
+            }
+            round.labelled += 1;
             rows.push(layout, &l.state, &l.goal, &l.label)?;
         }
     }
     round.wall_s = t.elapsed().as_secs_f64();
     Ok(round)
+}
+
+/// The largest magnitude among a row's joint entries.
+fn largest_joint_label(joints: &[f64]) -> f64 {
+    joints.iter().fold(0.0, |m, x| m.max(x.abs()))
 }
 
 /// Rollouts per scene in a DAgger round.

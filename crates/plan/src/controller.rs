@@ -19,9 +19,7 @@ pub trait Controller {
 
     /// What its rows are: actions, which the executor maps to servo commands by its
     /// [`CommandMapping`](crate::CommandMapping), or the commands themselves, sent as they are.
-    fn output(&self) -> PolicyOutput {
-        PolicyOutput::Actions
-    }
+    fn output(&self) -> PolicyOutput;
 }
 
 /// A trained [`Policy`] whose goal features are [`goal_features`] ([`GOAL_FEATURES`]).

@@ -96,6 +96,7 @@ mod padding;
 mod planner;
 mod rollout;
 mod states;
+mod track;
 
 pub use action::{ActionModel, OracleActions};
 pub use command::{CommandEpisode, CommandFit, CommandHistory, CommandModel};

@@ -2,7 +2,10 @@
 //! 5.5 and 5.6; the plans executed in the simulator (success per planner and mode, by trajectory
 //! length, the padding tail); L_TM^(I) against L_TM^(II); the figures.
 
+mod robot;
+
 use super::Exp3Config;
+use super::analysis::{best_variant, bin_step_error, bin_success, in_bin, length_bins, median, run_of};
 use super::planning::{PlanRun, PlannerKind, RunMode};
 use super::stages::Results;
 use super::tm::{TmLoss, TmRun};
@@ -14,13 +17,11 @@ use crate::report::{
 use anyhow::Result;
 use causarm_dataset::Transitions;
 use causarm_layout::groups::{JOINTS, MAGNET};
-use causarm_models::{Metrics, PolicyOutput};
+use causarm_models::Metrics;
+use robot::{ANCHORS, planner_label, policy_paragraph, robot_grid};
 
 /// The thesis's keys (`docs/thesis-results.toml`, `[experiment_3]`).
 const THESIS: &str = "experiment_3";
-
-/// Width of the trajectory-length bins (recorded steps `T`).
-const BIN_STEPS: usize = 4;
 
 /// Table 5.5's overall L_TM^(I) of variant `id` (`tm_variants` in the reference file).
 fn thesis_variant_loss(id: usize) -> Option<f64> {
@@ -46,150 +47,6 @@ fn head_rows(metrics: &Metrics, prefix: &str, label: &str, thesis_prefix: Option
             let thesis = thesis_prefix.map(|t| format!("{t}{}{suffix}", g.group));
             let key = format!("{prefix}.{}.mae{suffix}", g.group);
             Row::new(&key, &format!("{label} {} MAE", g.group), g.mae, None, thesis.as_deref(), &g.unit)
-        })
-        .collect()
-}
-
-/// The test episodes of a run whose length is in `lo..=hi`.
-fn in_bin(run: &PlanRun, lo: usize, hi: usize) -> impl Iterator<Item = &super::planning::EpisodeRun> {
-    run.episodes.iter().filter(move |e| (lo..=hi).contains(&e.length))
-}
-
-/// The success rate of a run's episodes of length `lo..=hi` (`None` if there are none).
-pub(super) fn bin_success(run: &PlanRun, lo: usize, hi: usize) -> Option<f64> {
-    let (n, ok) = in_bin(run, lo, hi).fold((0, 0), |(n, ok), e| (n + 1, ok + usize::from(e.success)));
-    (n > 0).then(|| ok as f64 / n as f64)
-}
-
-/// The mean per-step effector distance from the plan of a run's episodes of length `lo..=hi`.
-pub(super) fn bin_step_error(run: &PlanRun, lo: usize, hi: usize) -> Option<f64> {
-    let errors: Vec<f64> =
-        in_bin(run, lo, hi).filter_map(|e| e.effector_step_error_m).filter(|e| e.is_finite()).collect();
-    (!errors.is_empty()).then(|| errors.iter().sum::<f64>() / errors.len() as f64)
-}
-
-/// Bins of [`BIN_STEPS`] recorded steps covering the executed episodes' lengths.
-fn length_bins(runs: &[PlanRun]) -> Vec<(usize, usize)> {
-    let lengths = runs.iter().flat_map(|r| r.episodes.iter().map(|e| e.length));
-    let (Some(min), Some(max)) = (lengths.clone().min(), lengths.max()) else { return vec![] };
-    let first = min / BIN_STEPS * BIN_STEPS;
-    (first..=max).step_by(BIN_STEPS).map(|lo| (lo, lo + BIN_STEPS - 1)).collect()
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.retain(|x| x.is_finite());
-    v.sort_by(f64::total_cmp);
-    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
-}
-
-/// What a planner is called in the report.
-fn planner_label(p: &PlannerKind, tm: &[TmRun]) -> String {
-    match p {
-        PlannerKind::Tm(name) => match tm.iter().find(|r| &r.name == name) {
-            Some(r) if r.loss == TmLoss::Aided || r.name.contains('-') => {
-                format!("TM #{}, {}, {} episodes", r.variant, r.loss.label(), r.train_episodes)
-            }
-            Some(r) => format!("TM #{} ({} {}x{})", r.variant, r.config.cell.name(), r.config.layers, r.config.units),
-            None => format!("TM {name}"),
-        },
-        PlannerKind::RecordedOracle => "recorded states, exact actions (executor's ceiling)".into(),
-        PlannerKind::Recorded => "recorded states, IM actions".into(),
-        PlannerKind::StraightLine => "straight line of L states, IM".into(),
-        PlannerKind::OneStep => "IM on [s(0), s(T)] as one step".into(),
-        PlannerKind::RecordedOracleTrack => "recorded states, exact actions, Track (looks ahead: upper bound)".into(),
-        PlannerKind::Policy => "goal-conditioned policy, recorded goals".into(),
-        PlannerKind::PolicyFresh => "goal-conditioned policy, fresh goals".into(),
-    }
-}
-
-/// How the goal-conditioned policy was made and run, with each DAgger round's rollouts.
-fn policy_paragraph(results: &Results, config: &Exp3Config) -> String {
-    let p = &config.models.policy;
-    let gives = match p.output {
-        PolicyOutput::Commands => {
-            "the servo commands themselves (offsets from the observed joints, sent as they are: mapping `delta`)"
-        }
-        PolicyOutput::Actions => "joint changes, through the configured mapping",
-    };
-    let rounds: Vec<String> = results
-        .policy
-        .rounds
-        .iter()
-        .enumerate()
-        .map(|(k, r)| format!("round {}: {}/{} placed, {} states labelled", k + 1, r.successes, r.rollouts, r.labelled))
-        .collect();
-    let dagger = match rounds.is_empty() {
-        true => "It is plain behaviour cloning of the training episodes.".to_owned(),
-        false => format!(
-            "It is behaviour cloning of the training episodes followed by {} DAgger rounds: each runs the last policy from every training episode's start toward that episode's goal, the routine labels every state the policy acted in with its own action there, and the next policy trains on all labels so far ({} rows in the end; each round as many optimiser steps as the first). The rollouts of each round, on training goals: {}.",
-            rounds.len(),
-            results.policy.rows,
-            rounds.join("; ")
-        ),
-    };
-    format!(
-        "The policy reads the observed state and a partial goal (which cube, where to: the arm's final pose is left free) and gives {gives}, until the magnet releases the cube (budget {} steps). {dagger} The fresh goals come from fresh starts (episode indices from 2^40, none recorded), drawn by the routine's own rule ({} goals: a stack with probability {}, else a free table spot).",
-        p.max_steps, p.fresh_goals, config.routine.stack_probability
-    )
-}
-
-/// Published figures of the methods robot-learning users compare against, on their own
-/// benchmarks (not ours): (method, task, success, source).
-const ANCHORS: [(&str, &str, &str, &str); 6] = [
-    (
-        "Diffusion Policy (state), best / mean of last 10 checkpoints",
-        "robomimic Lift",
-        "1.00 / 0.98",
-        "Chi et al. 2023, Table 1",
-    ),
-    (
-        "Diffusion Policy (state), best / mean of last 10 checkpoints",
-        "robomimic Can",
-        "1.00 / 0.96",
-        "Chi et al. 2023, Table 1",
-    ),
-    (
-        "Diffusion Policy (state), best / mean of last 10 checkpoints",
-        "robomimic Square",
-        "1.00 / 0.93",
-        "Chi et al. 2023, Table 1",
-    ),
-    ("BC-RNN", "robomimic Lift / Can (proficient human)", "about 1.00", "Mandlekar et al. 2021"),
-    ("TD-MPC2, after 1M environment steps", "ManiSkill2 PickCube", "0.93", "Hansen et al. 2024"),
-    ("TD-MPC2, after 2M environment steps", "ManiSkill2 StackCube", "0.50", "Hansen et al. 2024"),
-];
-
-/// The planners a robot could run (no look-ahead in the simulator), beside the ceilings: one row
-/// each with its mapping, success open and closed loop, planning time per step and training time.
-fn robot_grid(results: &Results) -> Vec<Vec<String>> {
-    let tm = &results.tm;
-    let mut planners = vec![
-        (PlannerKind::RecordedOracleTrack, None),
-        (PlannerKind::RecordedOracle, None),
-        (PlannerKind::Recorded, Some(results.split.im_report.wall_s)),
-        (PlannerKind::Policy, Some(results.policy.total_wall_s())),
-        (PlannerKind::PolicyFresh, Some(results.policy.total_wall_s())),
-    ];
-    if let Some(b) = best_variant(results) {
-        planners.push((PlannerKind::Tm(b.name.clone()), Some(b.report.wall_s)));
-    }
-    planners
-        .into_iter()
-        .map(|(p, train_s)| {
-            let open = run_of(results, &p, RunMode::Open);
-            let closed = run_of(results, &p, RunMode::Closed);
-            let any = closed.or(open);
-            let rate = |r: Option<&PlanRun>| {
-                r.map_or("—".into(), |r| format!("{:.2} ({})", r.success_rate(), r.episodes.len()))
-            };
-            vec![
-                planner_label(&p, &tm.variants),
-                any.map_or("—".into(), |r| r.mapping.clone()),
-                rate(open),
-                rate(closed),
-                closed.map_or("—".into(), |r| format!("{:.2}", r.plan_ms_per_step())),
-                train_s.map_or("—".into(), |s| format!("{s:.0}")),
-            ]
         })
         .collect()
 }
@@ -343,27 +200,6 @@ fn best_head_rows(variants: &[TmRun]) -> Vec<Row> {
             )
         })
         .collect()
-}
-
-/// The variant whose plans succeed most often in closed loop (ties: the lower test loss).
-fn best_variant(results: &Results) -> Option<&TmRun> {
-    let closed = |v: &TmRun| {
-        results
-            .plans
-            .runs
-            .iter()
-            .find(|r| r.planner == PlannerKind::Tm(v.name.clone()) && r.mode == RunMode::Closed)
-            .map_or(0.0, PlanRun::success_rate)
-    };
-    results
-        .tm
-        .variants
-        .iter()
-        .max_by(|a, b| closed(a).total_cmp(&closed(b)).then(b.test.loss().total_cmp(&a.test.loss())))
-}
-
-fn run_of<'a>(results: &'a Results, planner: &PlannerKind, mode: RunMode) -> Option<&'a PlanRun> {
-    results.plans.runs.iter().find(|r| &r.planner == planner && r.mode == mode)
 }
 
 /// Writes `metrics.json`, `report.md` and the figures of experiment 3.
