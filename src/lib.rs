@@ -69,15 +69,14 @@ impl Preset {
     }
 }
 
-/// The stages of an experiment, in order.
+/// Where a run stops. Every stage saves its result and reuses it when run again, so
+/// [`Stage::All`] also continues a run stopped after [`Stage::Datagen`] (or interrupted).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Stage {
-    /// Every stage built so far.
+    /// Data generation (if not done), the models (each reused if saved), and the report.
     All,
     /// Data generation only.
     Datagen,
-    /// The models and the report (data generation first if it is not done).
-    Models,
 }
 
 /// A validated plan: what to run and where.
@@ -111,8 +110,18 @@ impl ExperimentPlan {
     }
 }
 
+/// What a run did: its data generation's summary and the headline figures of its report (none
+/// when it stopped after the data).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunOutcome {
+    /// Data generation's summary (`data/summary.json`).
+    pub data: Summary,
+    /// A few lines of the report's figures, for the run's closing lines.
+    pub headline: Vec<report::Headline>,
+}
+
 /// Runs the plan's stages; a stage whose output exists for the same config is not redone.
-pub fn run(plan: &ExperimentPlan, progress: Progress) -> Result<Summary> {
+pub fn run(plan: &ExperimentPlan, progress: Progress) -> Result<RunOutcome> {
     let dir = RunDir::new(&plan.dir);
     std::fs::create_dir_all(dir.root()).with_context(|| format!("cannot create {}", dir.root().display()))?;
     let config_path = dir.join("config.toml");
@@ -132,14 +141,14 @@ pub fn run(plan: &ExperimentPlan, progress: Progress) -> Result<Summary> {
     let summary = generate(plan.config.routine(), &dir.data(), datagen, &*bar)
         .with_context(|| format!("data generation into {}", dir.data().display()))?;
     if plan.stage == Stage::Datagen {
-        return Ok(summary);
+        return Ok(RunOutcome { data: summary, headline: Vec::new() });
     }
     // A clip of episode 0 for the report (with the `render` feature; a failure only warns).
     render::experiment_clip(&dir, &plan.config);
-    match &plan.config {
+    let headline = match &plan.config {
         ExperimentConfig::One(c) => experiment1::run_models(&dir, c, progress)?,
         ExperimentConfig::Two(c) => experiment2::run_models(&dir, c, progress)?,
         ExperimentConfig::Three(c) => experiment3::run_models(&dir, c, progress)?,
-    }
-    Ok(summary)
+    };
+    Ok(RunOutcome { data: summary, headline })
 }

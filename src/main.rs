@@ -27,7 +27,7 @@ struct ExperimentArgs {
     /// Where run directories go.
     #[arg(long, default_value = "runs")]
     out: PathBuf,
-    /// Which stages to run.
+    /// Where to stop: `all` (data, models, report) or `datagen` (the data only).
     #[arg(long, value_enum, default_value = "all")]
     stage: Stage,
     /// Run this config (TOML, as `--print-config` prints it) instead of a preset's; the run goes
@@ -149,20 +149,28 @@ fn real_main() -> Result<()> {
         })
     };
     let t = std::time::Instant::now();
-    let summary = run(&plan, &progress)?;
+    let outcome = run(&plan, &progress)?;
+    let data = &outcome.data;
     println!(
-        "experiment {n} ({}): {} episodes written ({} dropped), {} steps in {:.1} s",
+        "experiment {n} ({}): run finished in {:.1} s ({} episodes, {} dropped, {} recorded steps)",
         plan.dir.file_name().and_then(|s| s.to_str()).unwrap_or("?"),
-        summary.episodes_written,
-        summary.episodes_dropped,
-        summary.steps,
-        t.elapsed().as_secs_f64()
+        t.elapsed().as_secs_f64(),
+        data.episodes_written,
+        data.episodes_dropped,
+        data.steps,
     );
-    if let Some(r) = summary.pick_success_rate {
-        println!("  picks held: {:.1}% of {}", 100.0 * r, summary.stats.pick_attempts);
+    let mut routine = Vec::new();
+    if let Some(r) = data.pick_success_rate {
+        routine.push(format!("picks held {:.1}% of {}", 100.0 * r, data.stats.pick_attempts));
     }
-    if let Some(r) = summary.place_success_rate {
-        println!("  placements within tolerance: {:.1}%", 100.0 * r);
+    if let Some(r) = data.place_success_rate {
+        routine.push(format!("placements within tolerance {:.1}%", 100.0 * r));
+    }
+    if !routine.is_empty() {
+        println!("  data: {}", routine.join(", "));
+    }
+    for line in &outcome.headline {
+        println!("  {line}");
     }
     println!("data in {}", plan.dir.join("data").display());
     if plan.dir.join("report.md").exists() && args.stage != Stage::Datagen {

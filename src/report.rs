@@ -23,7 +23,7 @@ pub fn thesis_value(key: &str) -> Option<f64> {
 }
 
 /// One reported figure.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Row {
     /// Machine-readable key in `metrics.json` (documented in `docs/metrics.md`).
     pub key: String,
@@ -98,6 +98,69 @@ pub fn table(rows: &[Row]) -> String {
         s.push_str(&format!("| {} | {ours} | {thesis} | {} | {} |\n", r.label, r.unit, r.verdict()));
     }
     s
+}
+
+/// One line of the summary a run prints when it ends: a few of its report's figures under a title
+/// (`FM test MAE: effector position 0.0021 ± 0.0001 m (thesis 0.0020), ...`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Headline {
+    /// What the figures are (`FM test MAE, 5 folds`).
+    pub title: String,
+    /// The figures, each a row of the report under a short label.
+    pub figures: Vec<Row>,
+}
+
+impl Headline {
+    /// A line of `figures` taken from the report's `rows` by key, each as `(key, short label)`; a
+    /// key the report does not have is an error (the headline would otherwise quote nothing).
+    pub fn pick(title: &str, rows: &[Row], figures: &[(&str, &str)]) -> Result<Self> {
+        let figures = figures
+            .iter()
+            .map(|&(key, label)| {
+                let row = rows.iter().find(|r| r.key == key).with_context(|| format!("the report has no `{key}`"))?;
+                Ok(Row { label: label.into(), ..row.clone() })
+            })
+            .collect::<Result<_>>()?;
+        Ok(Headline { title: title.into(), figures })
+    }
+}
+
+/// A figure in a line of text: three significant digits as a plain decimal (0.00210, 0.0123,
+/// 12.3), scientific only below 1e-4 or from 1e5; zero as "0".
+fn short_value(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return if v == 0.0 { "0".into() } else { v.to_string() };
+    }
+    if (1e-4..1e5).contains(&v.abs()) {
+        let decimals = (2 - v.abs().log10().floor() as i32).max(0) as usize;
+        format!("{v:.decimals$}")
+    } else {
+        format!("{v:.2e}")
+    }
+}
+
+impl std::fmt::Display for Headline {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}:", self.title)?;
+        for (i, r) in self.figures.iter().enumerate() {
+            let sep = if i == 0 { " " } else { ", " };
+            if r.unit == "share" {
+                write!(f, "{sep}{} {:.0}%", r.label, 100.0 * r.ours)?;
+                continue;
+            }
+            write!(f, "{sep}{} {}", r.label, short_value(r.ours))?;
+            if let Some(sd) = r.spread {
+                write!(f, " ± {}", short_value(sd))?;
+            }
+            if !r.unit.is_empty() && r.unit != "1" {
+                write!(f, " {}", r.unit)?;
+            }
+            if let Some(t) = r.thesis {
+                write!(f, " (thesis {})", short_value(t))?;
+            }
+        }
+        Ok(())
+    }
 }
 
 /// A markdown report built from parts: headings, paragraphs, tables of rows or of facts, notes
@@ -354,12 +417,58 @@ mod tests {
     use super::*;
 
     #[test]
+    fn a_headline_quotes_the_report_rows_by_key() {
+        let rows = [
+            Row::new(
+                "fm.a.mae_m",
+                "FM a MAE (note 1)",
+                0.0021,
+                Some(1e-4),
+                Some("experiment_1.fm_mae_effector_m"),
+                "m",
+            ),
+            Row::new("plan.x.closed.success", "x", 0.45, None, None, "share"),
+        ];
+        let h = Headline::pick("FM test MAE", &rows, &[("fm.a.mae_m", "a")]).unwrap();
+        assert_eq!(h.figures[0].ours, 0.0021);
+        assert_eq!(h.to_string(), "FM test MAE: a 0.00210 ± 0.000100 m (thesis 0.00200)");
+        let two = Headline::pick("success", &rows, &[("plan.x.closed.success", "x"), ("fm.a.mae_m", "a")]).unwrap();
+        assert_eq!(two.to_string(), "success: x 45%, a 0.00210 ± 0.000100 m (thesis 0.00200)");
+        assert_eq!(
+            [0.0, 0.0123, 12.345, 1234.5, 5e-5, 2e6].map(short_value),
+            ["0", "0.0123", "12.3", "1234", "5.00e-5", "2.00e6"]
+        );
+        let err = Headline::pick("t", &rows, &[("fm.b.mae_m", "b")]).unwrap_err();
+        assert!(err.to_string().contains("fm.b.mae_m"), "{err}");
+    }
+
+    #[test]
     fn thesis_values_are_found_and_compared() {
-        assert_eq!(thesis_value("experiment_1.fm_mae_effector_m"), Some(0.002));
-        assert_eq!(thesis_value("experiment_1.steps"), Some(500_000.0));
-        assert_eq!(thesis_value("experiment_9.nothing"), None);
-        let better = Row::new("k", "FM effector", 0.001, None, Some("experiment_1.fm_mae_effector_m"), "m");
-        let worse = Row::new("k", "FM effector", 0.003, Some(1e-4), Some("experiment_1.fm_mae_effector_m"), "m");
+        // Every number of the reference file is found by its dotted key (integers as floats, in
+        // nested tables too); a key that names no number is None.
+        fn leaves(prefix: &str, table: &toml::Table, out: &mut Vec<(String, f64)>) {
+            for (k, v) in table {
+                let key = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+                match v {
+                    toml::Value::Float(f) => out.push((key, *f)),
+                    toml::Value::Integer(i) => out.push((key, *i as f64)),
+                    toml::Value::Table(t) => leaves(&key, t, out),
+                    _ => {}
+                }
+            }
+        }
+        let mut all = Vec::new();
+        leaves("", &THESIS_RESULTS.parse().unwrap(), &mut all);
+        assert!(all.iter().any(|(k, _)| k.matches('.').count() == 2), "a nested table is among them");
+        for (key, value) in &all {
+            assert_eq!(thesis_value(key), Some(*value), "{key}");
+        }
+        for missing in ["experiment_9.nothing", "experiment_1", "experiment_1.robot", "experiment_3.tm_variants"] {
+            assert_eq!(thesis_value(missing), None, "{missing}");
+        }
+        let t = thesis_value("experiment_1.fm_mae_effector_m").unwrap();
+        let better = Row::new("k", "FM effector", t / 2.0, None, Some("experiment_1.fm_mae_effector_m"), "m");
+        let worse = Row::new("k", "FM effector", t * 1.5, Some(1e-4), Some("experiment_1.fm_mae_effector_m"), "m");
         let t = table(&[better, worse]);
         assert!(t.contains("| yes |") && t.contains("| no |"), "{t}");
         let baseline =

@@ -16,7 +16,7 @@ fn smoke_datagen_of_each_experiment_writes_a_checked_dataset() {
     let root = out("smoke");
     for n in 1..=3 {
         let plan = ExperimentPlan::new(n, Preset::Smoke, 4, Stage::Datagen, &root).unwrap();
-        let summary = run(&plan, &causarm::no_progress).unwrap();
+        let summary = run(&plan, &causarm::no_progress).unwrap().data;
         assert!(summary.steps > 0, "experiment {n}: no steps");
         assert!(plan.dir.join("config.toml").exists());
         let ds = Dataset::open(plan.dir.join("data")).unwrap();
@@ -27,7 +27,8 @@ fn smoke_datagen_of_each_experiment_writes_a_checked_dataset() {
         ds.verify().unwrap();
         // A second run finds everything done and changes nothing.
         let again = run(&plan, &causarm::no_progress).unwrap();
-        assert_eq!(again, summary);
+        assert_eq!(again.data, summary);
+        assert!(again.headline.is_empty(), "a data-only run has no report to quote");
     }
     std::fs::remove_dir_all(&root).unwrap();
 }
@@ -49,7 +50,7 @@ fn a_run_directory_with_another_config_is_refused() {
 fn smoke_experiment_1_writes_report_metrics_and_figure_and_its_fm_beats_no_change() {
     let root = out("exp1");
     let plan = ExperimentPlan::new(1, Preset::Smoke, 0, Stage::All, &root).unwrap();
-    run(&plan, &causarm::no_progress).unwrap();
+    let outcome = run(&plan, &causarm::no_progress).unwrap();
     for f in [
         "report.md",
         "metrics.json",
@@ -91,6 +92,12 @@ fn smoke_experiment_1_writes_report_metrics_and_figure_and_its_fm_beats_no_chang
         assert!(fm < base, "{head}: FM {fm} does not beat no-change {base}");
     }
     assert!(m["metrics"]["mental.effector_position.e10"]["value"].as_f64().is_some());
+    // The closing lines quote the report's own figures: the FM's and the IMs' test errors.
+    let quoted: Vec<&causarm::report::Row> = outcome.headline.iter().flat_map(|h| &h.figures).collect();
+    for key in ["fm.effector_position.mae_m", "fm.joints.mae_rad", "im.monolithic_adam.mae_rad"] {
+        let row = quoted.iter().find(|r| r.key == key).unwrap_or_else(|| panic!("{key} is not in the headline"));
+        assert_eq!((row.ours, row.thesis), (v(key), m["metrics"][key]["thesis"].as_f64()), "{key}");
+    }
     let report = std::fs::read_to_string(plan.dir.join("report.md")).unwrap();
     assert!(report.contains("FM effector position MAE") && report.contains("2.000e-3"), "{report}");
     // Seeing ef(t+1) narrows down a(t): the floors are ordered, and below the spread of a(t).
@@ -137,7 +144,7 @@ fn a_config_file_runs_in_a_directory_named_after_it_and_bad_ones_are_refused() {
     let plan = ExperimentPlan::from_config_file(2, &file, Stage::Datagen, &root).unwrap();
     assert_eq!(plan.config, config);
     assert_eq!(plan.dir, root.join("experiment-2").join("tiny"));
-    let summary = run(&plan, &causarm::no_progress).unwrap();
+    let summary = run(&plan, &causarm::no_progress).unwrap().data;
     assert_eq!(summary.episodes_written, 1);
 
     let refused = |text: &str, expect: &str| {

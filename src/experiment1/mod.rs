@@ -19,17 +19,36 @@ pub use floor::{ImFloor, im_floor};
 use crate::ExperimentConfig;
 use crate::config::Exp1Config;
 use crate::pipeline::{Progress, RunDir, Task, with_stage_context, write_atomic};
+use crate::report::{Headline, Row};
 use anyhow::{Context, Result};
 
-/// Runs the model stages of experiment 1 on the data already in the run's `data/`, and writes the
-/// report. With a [`DataVariant`] in the config, its data are made in `variants/<name>/` first and
-/// go through the same stages there; the run's report then sets both side by side.
-pub fn run_models(run: &RunDir, config: &Exp1Config, progress: Progress) -> Result<()> {
+/// Runs the model stages of experiment 1 on the data already in the run's `data/`, writes the
+/// report, and returns its headline figures (the FM's and the IMs' test errors of Table 5.2). With
+/// a [`DataVariant`] in the config, its data are made in `variants/<name>/` first and go through
+/// the same stages there; the run's report then sets both side by side.
+pub fn run_models(run: &RunDir, config: &Exp1Config, progress: Progress) -> Result<Vec<Headline>> {
     let beside = match &config.models.variant {
         Some(variant) => Some(run_variant(run, config, variant, progress)?),
         None => None,
     };
-    run_data(run, config, progress, report::Part::Run(beside.as_ref())).map(drop)
+    let outcome = run_data(run, config, progress, report::Part::Run(beside.as_ref()))?;
+    headline(&outcome.rows, config.models.folds)
+}
+
+/// The FM's and the IMs' test errors over the folds, from the report's rows.
+fn headline(rows: &[Row], folds: usize) -> Result<Vec<Headline>> {
+    Ok(vec![
+        Headline::pick(
+            &format!("FM test MAE ({folds} folds)"),
+            rows,
+            &[("fm.effector_position.mae_m", "effector position"), ("fm.joints.mae_rad", "joints")],
+        )?,
+        Headline::pick(
+            "IM test MAE, joints",
+            rows,
+            &[("im.monolithic_adam.mae_rad", "monolithic"), ("im.assembly.mae_rad", "assembly")],
+        )?,
+    ])
 }
 
 /// The stages and the report of the data in `run`'s `data/`.

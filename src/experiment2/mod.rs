@@ -18,14 +18,24 @@ pub use stages::{background, inputs, npy_f64};
 
 use crate::config::Exp2Config;
 use crate::pipeline::{Progress, RunDir, with_stage_context};
+use crate::report::Headline;
 use anyhow::Result;
 
-/// Runs the model stages of experiment 2 on the data already in the run's `data/`, and writes the
-/// report.
-pub fn run_models(run: &RunDir, config: &Exp2Config, progress: Progress) -> Result<()> {
-    with_stage_context(run, config.seed, config.models.folds, progress, |stage| {
+/// Runs the model stages of experiment 2 on the data already in the run's `data/`, writes the
+/// report, and returns its headline figures (the FM's and the IM's test errors of Table 5.3).
+pub fn run_models(run: &RunDir, config: &Exp2Config, progress: Progress) -> Result<Vec<Headline>> {
+    let rows = with_stage_context(run, config.seed, config.models.folds, progress, |stage| {
         let cx = stages::Context { stage, config };
         let results = stages::run_stages(&cx)?;
         report::write(run, config, cx.data, &results)
-    })
+    })?;
+    let folds = config.models.folds;
+    Ok(vec![
+        Headline::pick(
+            &format!("FM test MAE ({folds} folds)"),
+            &rows,
+            &[("fm.effector_position.mae_m", "effector position"), ("fm.object_position.mae_m", "cube position")],
+        )?,
+        Headline::pick("IM test MAE", &rows, &[("im.joints.mae_rad", "joints"), ("im.magnet.mae", "magnet")])?,
+    ])
 }

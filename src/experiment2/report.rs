@@ -499,8 +499,9 @@ fn relation_graph(figures: &Path, deep: &HeatMap, sim: &HeatMap, units: &[String
     both(figures, "relations", |p| Ok(write_relation_graph(&graph, p, &style)?))
 }
 
-/// Writes `metrics.json`, `report.md` and the comparison figures of experiment 2.
-pub(super) fn write(run: &RunDir, config: &Exp2Config, data: &Transitions, results: &Results) -> Result<()> {
+/// Writes `metrics.json`, `report.md` and the comparison figures of experiment 2, and returns the
+/// rows of `metrics.json`.
+pub(super) fn write(run: &RunDir, config: &Exp2Config, data: &Transitions, results: &Results) -> Result<Vec<Row>> {
     let (e, iv): (&ExplainResults, &InterventionResults) = (&results.explain, &results.interventions);
     let m = &config.models;
     let mut rows = fm_im_rows(&results.fm.cv, &results.im.cv, &data.layout, THESIS)?;
@@ -644,7 +645,8 @@ pub(super) fn write(run: &RunDir, config: &Exp2Config, data: &Transitions, resul
         .paragraph(&reduction_table);
     // The clips of the run (src/render.rs), when it has any.
     crate::render::add_clips(&mut md, run)?;
-    write_atomic(&run.join("report.md"), md.finish())
+    write_atomic(&run.join("report.md"), md.finish())?;
+    Ok(all)
 }
 
 #[cfg(test)]
