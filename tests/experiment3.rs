@@ -61,31 +61,73 @@ fn smoke_experiment_3_end_to_end() {
         let (fm, base) = (v(&format!("fm.{head}.mae_{suffix}")), v(&format!("baseline.no_change.{head}.mae")));
         assert!(fm < base, "{head}: FM {fm} does not beat no-change {base}");
     }
-    assert_eq!(m["metrics"]["im.joints.mae_rad"]["thesis"].as_f64(), Some(0.0018));
-    assert_eq!(m["metrics"]["im.magnet.mae"]["thesis"].as_f64(), Some(3.15e-5));
-    // Table 5.5 beside the thesis, per variant; the best head beside the thesis's best.
-    assert_eq!(m["metrics"]["tm.v1.loss_physical_mean"]["thesis"].as_f64(), Some(0.0135));
-    assert_eq!(m["metrics"]["tm.v5.loss_physical_sum"]["thesis"].as_f64(), Some(0.0170));
+    // Each row quotes the thesis's figure of its own quantity: the reference file's value under the
+    // matching key (Table 5.4's IM, Table 5.5 per variant, Table 5.6's best head), never a number
+    // the file does not hold.
+    let thesis = |k: &str| m["metrics"][k]["thesis"].as_f64();
+    let reference: toml::Table = causarm::report::THESIS_RESULTS.parse().unwrap();
+    for (key, thesis_key) in [
+        ("im.joints.mae_rad", "experiment_3.im_mae_joints_rad"),
+        ("im.magnet.mae", "experiment_3.im_mae_magnet"),
+        ("fm.object2_rotation.mae_rad", "experiment_3.fm_mae_object2_rotation_rad"),
+        ("tm.best.joints.mae_rad", "experiment_3.tm_best_head_mae.joints_rad"),
+    ] {
+        let want = causarm::report::thesis_value(thesis_key);
+        assert!(want.is_some() && thesis(key) == want, "{key}: {:?}, {thesis_key} = {want:?}", thesis(key));
+    }
+    let variants = reference["experiment_3"]["tm_variants"].as_array().unwrap();
+    for id in [1, 5] {
+        let want = variants.iter().find(|t| t["id"].as_integer() == Some(id)).and_then(|t| t["loss"].as_float());
+        for what in ["loss_physical_mean", "loss_physical_sum"] {
+            let key = format!("tm.v{id}.{what}");
+            assert!(want.is_some() && thesis(&key) == want, "{key}: {:?}, variant {id}: {want:?}", thesis(&key));
+        }
+    }
+    fn numbers(v: &toml::Value, out: &mut Vec<f64>) {
+        match v {
+            toml::Value::Float(f) => out.push(*f),
+            toml::Value::Integer(i) => out.push(*i as f64),
+            toml::Value::Array(a) => a.iter().for_each(|v| numbers(v, out)),
+            toml::Value::Table(t) => t.values().for_each(|v| numbers(v, out)),
+            _ => {}
+        }
+    }
+    let mut known = Vec::new();
+    numbers(&toml::Value::Table(reference), &mut known);
+    for (key, row) in m["metrics"].as_object().unwrap() {
+        if let Some(t) = row["thesis"].as_f64() {
+            assert!(known.contains(&t), "{key}: thesis figure {t} is not in docs/thesis-results.toml");
+        }
+    }
     assert!(v("tm.v1.loss") > 0.0 && v("tm.v5.effector_position.mae_m") > 0.0);
-    assert_eq!(m["metrics"]["tm.best.joints.mae_rad"]["thesis"].as_f64(), Some(0.0075));
     // The executor is right before the models are: the recorded states with exact actions place
-    // every executed cube; every planner and mode has a success rate.
+    // every executed cube. Every planner and mode ran, and its success rate is the share of its
+    // recorded episodes that succeeded.
     assert_eq!(v("plan.recorded_oracle.closed.success"), 1.0);
-    for key in ["plan.tm_v1.open.success", "plan.tm_v5.replan.success", "plan.straight_line.closed.success"] {
-        assert!((0.0..=1.0).contains(&v(key)), "{key}");
+    let plans: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("models/plans.json")).unwrap()).unwrap();
+    let runs = plans["runs"].as_array().unwrap();
+    let name = |p: &serde_json::Value| match p["tm"].as_str() {
+        Some(tm) => format!("tm_{tm}"),
+        None => p.as_str().unwrap().to_owned(),
+    };
+    let ran: Vec<String> =
+        runs.iter().map(|r| format!("{}.{}", name(&r["planner"]), r["mode"].as_str().unwrap())).collect();
+    for job in ["tm_v1.open", "tm_v5.replan", "straight_line.closed", "policy.closed", "policy_fresh.closed"] {
+        assert!(ran.iter().any(|r| r == job), "{job} did not run: {ran:?}");
+    }
+    for (r, job) in runs.iter().zip(&ran) {
+        let episodes = r["episodes"].as_array().unwrap();
+        let successes = episodes.iter().filter(|e| e["success"] == true).count();
+        assert!(!episodes.is_empty(), "{job}: no episodes");
+        assert_eq!(v(&format!("plan.{job}.success")), successes as f64 / episodes.len() as f64, "{job}");
     }
     // The robot-like rows: the learned servo-command model explains the servos' lead better than
     // targets at theta + a; the look-ahead mapping is the upper bound; the policy ran on every
     // executed test episode and on the fresh goals, and its planning time was measured.
     assert!(v("command.mae_rad") < 0.5 * v("command.delta_mae_rad"));
     assert_eq!(v("plan.recorded_oracle_track.closed.success"), 1.0);
-    for key in ["plan.policy.closed.success", "plan.policy_fresh.closed.success"] {
-        assert!(v(key).is_finite(), "{key}");
-    }
     assert!(v("plan.policy.closed.plan_ms_per_step") > 0.0 && v("policy.train_wall_s") > 0.0);
-    let plans: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(d.join("models/plans.json")).unwrap()).unwrap();
-    let runs = plans["runs"].as_array().unwrap();
     let run_of = |name: &str| runs.iter().find(|r| r["planner"] == name).unwrap_or_else(|| panic!("{name} ran"));
     assert_eq!(run_of("policy_fresh")["episodes"].as_array().unwrap().len(), 2);
     assert_eq!(run_of("policy")["mapping"], "learned");
