@@ -637,6 +637,10 @@ fn line_range(lo: f64, hi: f64, from_zero: bool) -> (f64, f64) {
     }
     let (lo, hi) = if from_zero { (lo.min(0.0), hi.max(0.0)) } else { (lo, hi) };
     let span = hi - lo;
+    if from_zero && lo == 0.0 && hi == 0.0 {
+        // Nothing but zeros (no success at all): the axis of a share, not a sliver around 0.
+        return (0.0, 1.0);
+    }
     if span <= f64::EPSILON * hi.abs().max(lo.abs()).max(1.0) {
         let pad = lo.abs().max(1e-3) * 0.1;
         return (lo - pad, hi + pad);
@@ -1000,5 +1004,6 @@ mod tests {
             assert!(lo < 0.4 && 0.4 < hi, "{from_zero}: {lo}..{hi}");
         }
         assert_eq!(line_range(f64::INFINITY, f64::NEG_INFINITY, true), (0.0, 1.0));
+        assert_eq!(line_range(0.0, 0.0, true), (0.0, 1.0));
     }
 }
