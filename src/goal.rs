@@ -75,7 +75,7 @@ pub fn run_goal(run: &RunDir, request: &GoalRequest) -> Result<GoalOutcome> {
         goal: goal.to_string(),
         start_index,
         start_seed,
-        mapping: config.models.plan.mapping.name(),
+        mapping: exec.mapping_name_for(&controller),
         outcome,
         clip,
     };

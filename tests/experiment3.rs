@@ -130,7 +130,9 @@ fn smoke_experiment_3_end_to_end() {
     assert!(v("plan.policy.closed.plan_ms_per_step") > 0.0 && v("policy.train_wall_s") > 0.0);
     let run_of = |name: &str| runs.iter().find(|r| r["planner"] == name).unwrap_or_else(|| panic!("{name} ran"));
     assert_eq!(run_of("policy_fresh")["episodes"].as_array().unwrap().len(), 2);
-    assert_eq!(run_of("policy")["mapping"], "learned");
+    // The smoke policy gives servo commands, sent as they are; the plans go through the learned model.
+    assert_eq!(run_of("policy")["mapping"], "delta");
+    assert_eq!(run_of("recorded")["mapping"], "learned");
     assert_eq!(run_of("recorded_oracle_track")["mapping"], "track_6");
     // A user's goal runs from a fresh start; a goal naming no cube or out of reach is refused.
     let run_dir = causarm::RunDir::new(d.clone());

@@ -179,7 +179,7 @@ impl Exp3Models {
                 train: TrainConfig { epochs: size(5, 300, 300), batch_size: 256, ..TrainConfig::inverse_model() },
                 max_steps: 60,
                 fresh_goals: size(2, 100, 200),
-                output: PolicyOutput::Commands,
+                output: PolicyOutput::Effector,
                 dagger_rounds: size(1, 3, 3),
             },
             plan: PlanSettings {

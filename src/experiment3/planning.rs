@@ -424,7 +424,7 @@ fn execute_fresh(cx: Env, fresh: usize, models: &JobModels, tick: &(dyn Fn() + S
         episodes,
         paths: Vec::new(),
         wall_s: t.elapsed().as_secs_f64(),
-        mapping: exec.mapping_for(&policy).name(),
+        mapping: exec.mapping_name_for(&policy),
         plan_s: timed.spent_s.get(),
         executed_steps,
     })
@@ -527,7 +527,7 @@ fn execute_job(
         paths,
         wall_s: t.elapsed().as_secs_f64(),
         mapping: match &policy {
-            Some(policy) => exec.mapping_for(policy).name(),
+            Some(policy) => exec.mapping_name_for(policy),
             None => mapping.name(),
         },
         plan_s,

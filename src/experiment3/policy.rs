@@ -7,11 +7,11 @@
 use super::stages::Context;
 use super::tm::TmData;
 use crate::pipeline::{Job, Task, cached_json, counter};
-use anyhow::{Context as _, Result};
+use anyhow::{Context as _, Result, ensure};
 use causarm_datagen::PlacementExpert;
 use causarm_dataset::{Dataset, Matrix};
 use causarm_layout::Layout;
-use causarm_layout::groups::{JOINTS, MAGNET};
+use causarm_layout::groups::{EFFECTOR_POSITION, JOINTS, MAGNET, OBJECT1_POSITION, OBJECT2_POSITION};
 use causarm_layout::seed::{SeedStream, derive_seed};
 use causarm_models::{Policy, PolicyData, PolicyOutput, TrainConfig, TrainReport, cpu_threads, run_jobs};
 use causarm_plan::{
@@ -88,6 +88,10 @@ pub(super) struct DaggerRound {
     pub(super) rollouts: usize,
     /// Those that placed their cube.
     pub(super) successes: usize,
+    /// Those that never lifted their cube (1 cm above its start).
+    pub(super) never_lifted: usize,
+    /// Those that lifted it but did not release it within the budget.
+    pub(super) not_released: usize,
     /// States labelled by the routine.
     pub(super) labelled: usize,
     /// States left out: there the routine would command a larger joint offset than any in its
@@ -160,7 +164,7 @@ pub(super) fn policy(cx: &Context, data: &TmData) -> Result<(Policy, PolicyRecor
                 let t = Instant::now();
                 let m = |v: &[f32], w: usize| Matrix::new(n, w, v.to_vec());
                 let (states, goals) = (m(&rows.states, layout.state_dim())?, m(&rows.goals, GOAL_FEATURES.len())?);
-                let targets = m(&rows.targets, layout.action_dim())?;
+                let targets = m(&rows.targets, p.output.columns(layout)?.len())?;
                 let cols: Vec<String> = GOAL_FEATURES.iter().map(|&c| c.to_owned()).collect();
                 let train = PolicyData {
                     layout,
@@ -189,6 +193,8 @@ pub(super) fn policy(cx: &Context, data: &TmData) -> Result<(Policy, PolicyRecor
             round,
             rollouts = last.rollouts,
             successes = last.successes,
+            never_lifted = last.never_lifted,
+            not_released = last.not_released,
             labelled = last.labelled,
             unlabelled = last.unlabelled,
             "DAgger"
@@ -207,9 +213,11 @@ fn demonstrations(cx: &Context, data: &TmData) -> Result<(Vec<Demo>, Rows)> {
     let size = cx.config.routine.scene.cube_size_m;
     let joints = layout.require_action(JOINTS)?.1;
     let magnet = layout.action_range(MAGNET).map(|r| r.start);
-    let commands = cx.config.models.policy.output == PolicyOutput::Commands;
+    let output = cx.config.models.policy.output;
+    let effector = layout.require_state(EFFECTOR_POSITION)?.1;
     let train: HashSet<u64> = data.train.episodes().iter().copied().collect();
     let dataset = Dataset::open(cx.run.data()).context("opening the experiment's data")?;
+    let mut scene = Scene::new(causarm_datagen::Routine::scene_config(&cx.config.routine))?;
     let mut demos = Vec::new();
     let mut rows = Rows { states: Vec::new(), goals: Vec::new(), targets: Vec::new(), largest_joint_label: 0.0 };
     for e in dataset.episodes() {
@@ -220,21 +228,42 @@ fn demonstrations(cx: &Context, data: &TmData) -> Result<(Vec<Demo>, Rows)> {
         let steps = e.actions.len() / ad;
         let goal = Goal::from_states(layout, &e.states[..sd], &e.states[steps * sd..], size)
             .with_context(|| format!("the goal of training episode {}", e.id))?;
+        // The points the routine sent the magnet to, replayed bit for bit from its seed.
+        let mut waypoints = Vec::new();
+        if output == PolicyOutput::Effector {
+            let (routine, seed) = (&cx.config.routine, cx.config.datagen.seed);
+            causarm_datagen::replay_episode(routine, &mut scene, e.id, seed, &mut |_, _, action| {
+                waypoints.push(action.waypoint_m);
+                true
+            })
+            .with_context(|| format!("replaying training episode {}", e.id))?;
+            ensure!(waypoints.len() == steps, "training episode {} replays to another length", e.id);
+        }
         let mut level = -1.0;
         for t in 0..steps {
             let state = &e.states[t * sd..(t + 1) * sd];
             let mut target = e.actions[t * ad..(t + 1) * ad].to_vec();
-            if commands {
-                let n = joints.len();
-                target[joints.clone()].copy_from_slice(&e.commands[t * n..(t + 1) * n]);
-            }
             if let Some(m) = magnet {
                 if target[m] != 0.0 {
                     level = target[m].signum();
                 }
                 target[m] = level;
             }
-            rows.largest_joint_label = rows.largest_joint_label.max(largest_joint_label(&target[joints.clone()]));
+            match output {
+                PolicyOutput::Actions => {}
+                PolicyOutput::Commands => {
+                    let n = joints.len();
+                    target[joints.clone()].copy_from_slice(&e.commands[t * n..(t + 1) * n]);
+                }
+                PolicyOutput::Effector => {
+                    let w = waypoints.get(t).copied().flatten().with_context(|| format!("episode {} step {t} has no waypoint", e.id))?;
+                    let ef = &state[effector.clone()];
+                    target.splice(joints.clone(), (0..3).map(|i| w[i] - ef[i]));
+                }
+            }
+            if output == PolicyOutput::Commands {
+                rows.largest_joint_label = rows.largest_joint_label.max(largest_joint_label(&target[joints.clone()]));
+            }
             rows.push(layout, state, &goal.resolve(layout, state, size)?, &target)?;
         }
         if goal.check(layout, &e.states[..sd], &cx.config.routine.scene).is_ok() {
@@ -273,8 +302,19 @@ fn dagger_round(
         _ => Executor::new(layout.clone(), config)?,
     };
     let seed = cx.config.datagen.seed;
+    let output = p.output;
     let label = |expert: &mut PlacementExpert, scene: &Scene, goal: &ResolvedGoal| -> Vec<f64> {
         let obs = scene.observe();
+        if output == PolicyOutput::Effector {
+            let step = expert.next(scene, &obs, goal.cube, goal.position_m);
+            let ef = obs.effector_position_m;
+            let mut row = vec![0.0; layout.action_dim()];
+            if let Some(m) = magnet {
+                row[m] = if step.magnet == MagnetSwitch::Off { -1.0 } else { 1.0 };
+            }
+            row.splice(joints.clone(), (0..3).map(|i| step.waypoint_m[i] - ef[i]));
+            return row;
+        }
         let a = expert.act(scene, &obs, goal.cube, goal.position_m);
         let mut row = vec![0.0; layout.action_dim()];
         for (k, j) in joints.clone().enumerate() {
@@ -290,7 +330,8 @@ fn dagger_round(
     let chunks: Vec<&[Demo]> = demos.chunks(ROLLOUT_CHUNK).collect();
     let device = cx.device;
     // Each worker loads its own policy: nothing is shared across the worker threads.
-    let runs = run_jobs(chunks.len(), cpu_threads(), |c| -> Result<Vec<(bool, Vec<Labelled>)>> {
+    let cube_z = [OBJECT1_POSITION, OBJECT2_POSITION].map(|g| layout.state_range(g).map_or(0, |r| r.start + 2));
+    let runs = run_jobs(chunks.len(), cpu_threads(), |c| -> Result<Vec<(Fate, Vec<Labelled>)>> {
         let policy = Policy::load_for(checkpoint, layout, device)
             .with_context(|| format!("loading {}", checkpoint.display()))?;
         let controller = GoalPolicy::new(&policy)?;
@@ -307,18 +348,42 @@ fn dagger_round(
                     &mut |s, g| Ok(label(&mut expert, s, g)),
                 )
                 .with_context(|| format!("DAgger rollout of training episode {}", d.id))?;
-            out.push((run.success, labelled));
+            let sd = layout.state_dim();
+            let z = cube_z[run.task.moved_cube];
+            let lifted = run.executed.chunks_exact(sd).any(|s| s[z] > run.executed[z] + 0.01);
+            let fate = match (run.success, lifted, run.judgement.magnet_released) {
+                (true, _, _) => Fate::Placed,
+                (false, false, _) => Fate::NeverLifted,
+                (false, true, false) => Fate::NotReleased,
+                (false, true, true) => Fate::Missed,
+            };
+            out.push((fate, labelled));
         }
         Ok(out)
     })?;
-    let mut round =
-        DaggerRound { train_wall_s: 0.0, wall_s: 0.0, rollouts: demos.len(), successes: 0, labelled: 0, unlabelled: 0 };
-    for (success, labelled) in runs.into_iter().flatten() {
-        round.successes += usize::from(success);
+    let mut round = DaggerRound {
+        train_wall_s: 0.0,
+        wall_s: 0.0,
+        rollouts: demos.len(),
+        successes: 0,
+        never_lifted: 0,
+        not_released: 0,
+        labelled: 0,
+        unlabelled: 0,
+    };
+    for (fate, labelled) in runs.into_iter().flatten() {
+        match fate {
+            Fate::Placed => round.successes += 1,
+            Fate::NeverLifted => round.never_lifted += 1,
+            Fate::NotReleased => round.not_released += 1,
+            Fate::Missed => {}
+        }
         for l in labelled {
             // Where the routine would jump further than it ever does in its own episodes (its
             // IK starting afresh from a pose it never reaches), it is no demonstrator to copy.
-            if largest_joint_label(&l.label[joints.clone()]) > rows.largest_joint_label {
+            if output == PolicyOutput::Commands
+                && largest_joint_label(&l.label[joints.clone()]) > rows.largest_joint_label
+            {
                 round.unlabelled += 1;
                 continue;
             }
@@ -328,6 +393,16 @@ fn dagger_round(
     }
     round.wall_s = t.elapsed().as_secs_f64();
     Ok(round)
+}
+
+/// How a rollout ended.
+#[derive(Debug, Clone, Copy)]
+enum Fate {
+    Placed,
+    NeverLifted,
+    NotReleased,
+    /// Released, but not within tolerance of the goal.
+    Missed,
 }
 
 /// The largest magnitude among a row's joint entries.

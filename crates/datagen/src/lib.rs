@@ -43,7 +43,8 @@ pub use babbling::{
     TargetDistribution,
 };
 pub use magnet_play::MagnetPlay;
-pub use pick_place::{PickAndPlace, PlacementExpert};
+pub use motion::reach;
+pub use pick_place::{ExpertStep, PickAndPlace, PlacementExpert};
 pub use routine::{Action, EpisodeStats, Policy, Routine};
 pub use runner::{
     DatagenError, Recorded, RunConfig, ScenePool, Summary, episode_seed, generate, replay_episode, run_episode,

@@ -1,7 +1,7 @@
 //! Pick-and-place and stacking (experiment 3): pick one cube, carry it to a free spot on the table
 //! or onto the other cube, lower it, release it. One placement per episode.
 
-use crate::motion::{distance, horizontal_distance, toward};
+use crate::motion::{distance, horizontal_distance, reach, waypoint};
 use crate::validate::Fields;
 use crate::{Action, DatagenError, EpisodeStats, Policy, Routine};
 use causarm_layout::Layout;
@@ -108,24 +108,45 @@ pub struct PlacementExpert {
     lowering: bool,
 }
 
+/// What the expert does next: where it moves the magnet and how it switches it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ExpertStep {
+    /// The point the magnet moves to in this step (where it is, for the release) (m).
+    pub waypoint_m: [f64; 3],
+    /// The magnet switch.
+    pub magnet: MagnetSwitch,
+}
+
 impl PlacementExpert {
-    /// The next action toward placing `cube` with its centre at `target_m`, seen from
-    /// `observation`. For a stack, pass the centre one cube above the lower cube's current
-    /// centre, as the routine's own plan follows it.
-    pub fn act(&mut self, scene: &Scene, observation: &Observation, cube: usize, target_m: [f64; 3]) -> Action {
+    /// The next step toward placing `cube` with its centre at `target_m`, seen from
+    /// `observation`: where the magnet goes. For a stack, pass the centre one cube above the
+    /// lower cube's current centre, as the routine's own plan follows it.
+    pub fn next(&mut self, scene: &Scene, observation: &Observation, cube: usize, target_m: [f64; 3]) -> ExpertStep {
         let (obs, cfg) = (observation, &self.cfg);
+        let go = |waypoint_m| ExpertStep { waypoint_m, magnet: MagnetSwitch::Keep };
         if obs.held_cube != Some(cube) {
             self.lowering = false;
-            return Action::absolute(cfg.approach(scene, obs, cube)).with_magnet(MagnetSwitch::On);
+            return ExpertStep { waypoint_m: cfg.approach(scene, obs, cube), magnet: MagnetSwitch::On };
         }
         self.lowering |= cfg.over_target(obs, cube, target_m);
         if !self.lowering {
-            return Action::absolute(cfg.carry(scene, obs, cube, target_m));
+            return go(cfg.carry(obs, cube, target_m));
         }
         if at_target(obs, cube, target_m) {
-            return Action::absolute(obs.joints.clone()).with_magnet(MagnetSwitch::Off);
+            return ExpertStep { waypoint_m: obs.effector_position_m, magnet: MagnetSwitch::Off };
         }
-        Action::absolute(cfg.lower(scene, obs, cube, target_m))
+        go(cfg.lower(obs, cube, target_m))
+    }
+
+    /// [`PlacementExpert::next`] as the joint targets the routine sends: the waypoint by the
+    /// routine's inverse kinematics ([`reach`](crate::reach)); the joints held for the release.
+    pub fn act(&mut self, scene: &Scene, observation: &Observation, cube: usize, target_m: [f64; 3]) -> Action {
+        let step = self.next(scene, observation, cube, target_m);
+        let joints = match step.magnet {
+            MagnetSwitch::Off => observation.joints.clone(),
+            _ => reach(scene, &observation.joints, step.waypoint_m),
+        };
+        Action::absolute(joints).with_magnet(step.magnet).toward(step.waypoint_m)
     }
 }
 
@@ -135,8 +156,8 @@ impl PickAndPlace {
         PlacementExpert { cfg: self.clone(), lowering: false }
     }
 
-    /// Joint targets toward `cube`: above it at the carrying height, then straight down onto it.
-    fn approach(&self, scene: &Scene, obs: &Observation, cube: usize) -> Vec<f64> {
+    /// The waypoint toward `cube`: above it at the carrying height, then straight down onto it.
+    fn approach(&self, scene: &Scene, obs: &Observation, cube: usize) -> [f64; 3] {
         let ef = obs.effector_position_m;
         let p = obs.cubes[cube].position_m;
         let top = p[2] + scene.config().cube_size_m / 2.0;
@@ -146,7 +167,7 @@ impl PickAndPlace {
         } else {
             ([p[0], p[1], top], self.fine_speed_m)
         };
-        toward(scene, &obs.joints, ef, goal, speed)
+        waypoint(ef, goal, speed)
     }
 
     /// Where the held cube's centre waits before its descent: above the target.
@@ -159,28 +180,28 @@ impl PickAndPlace {
         horizontal_distance(obs.cubes[cube].position_m, self.over(target)) < OVER_DISTANCE_M
     }
 
-    /// Joint targets that move the effector so that the held cube (hanging where the weld caught
-    /// it) goes to `cube_goal`, by at most `speed`.
-    fn move_cube(&self, scene: &Scene, obs: &Observation, cube: usize, cube_goal: [f64; 3], speed: f64) -> Vec<f64> {
+    /// The waypoint of the effector that moves the held cube (hanging where the weld caught it)
+    /// to `cube_goal`, by at most `speed`.
+    fn move_cube(&self, obs: &Observation, cube: usize, cube_goal: [f64; 3], speed: f64) -> [f64; 3] {
         let ef = obs.effector_position_m;
         let p = obs.cubes[cube].position_m;
         let goal = [0, 1, 2].map(|i| cube_goal[i] + (ef[i] - p[i]));
-        toward(scene, &obs.joints, ef, goal, speed)
+        waypoint(ef, goal, speed)
     }
 
-    /// Joint targets that carry the held cube over its target, rising to the carrying height
+    /// The waypoint that carries the held cube over its target, rising to the carrying height
     /// before travelling sideways.
-    fn carry(&self, scene: &Scene, obs: &Observation, cube: usize, target: [f64; 3]) -> Vec<f64> {
+    fn carry(&self, obs: &Observation, cube: usize, target: [f64; 3]) -> [f64; 3] {
         let p = obs.cubes[cube].position_m;
         let over = self.over(target);
         let lift = p[2] < over[2] - 0.02 && horizontal_distance(p, over) > 0.05;
         let goal = if lift { [p[0], p[1], over[2]] } else { over };
-        self.move_cube(scene, obs, cube, goal, self.travel_speed_m)
+        self.move_cube(obs, cube, goal, self.travel_speed_m)
     }
 
-    /// Joint targets that lower the held cube onto its target.
-    fn lower(&self, scene: &Scene, obs: &Observation, cube: usize, target: [f64; 3]) -> Vec<f64> {
-        self.move_cube(scene, obs, cube, target, self.fine_speed_m)
+    /// The waypoint that lowers the held cube onto its target.
+    fn lower(&self, obs: &Observation, cube: usize, target: [f64; 3]) -> [f64; 3] {
+        self.move_cube(obs, cube, target, self.fine_speed_m)
     }
 }
 
@@ -293,22 +314,26 @@ impl Policy for Placer {
                 } else {
                     MagnetSwitch::Keep
                 };
-                Some(Action::absolute(self.cfg.approach(scene, obs, plan.cube)).with_magnet(switch))
+                let w = self.cfg.approach(scene, obs, plan.cube);
+                Some(Action::absolute(reach(scene, &obs.joints, w)).with_magnet(switch).toward(w))
             }
             Phase::Carry => {
                 if self.cfg.over_target(obs, plan.cube, target) {
                     self.phase = Phase::Lower;
                     return self.act(scene, obs);
                 }
-                Some(Action::absolute(self.cfg.carry(scene, obs, plan.cube, target)))
+                let w = self.cfg.carry(obs, plan.cube, target);
+                Some(Action::absolute(reach(scene, &obs.joints, w)).toward(w))
             }
             Phase::Lower => {
                 if at_target(obs, plan.cube, target) {
                     self.stats.place_attempts += 1;
                     self.phase = Phase::Settle(self.cfg.settle_steps);
-                    return Some(Action::absolute(obs.joints.clone()).with_magnet(MagnetSwitch::Off));
+                    let hold = Action::absolute(obs.joints.clone()).with_magnet(MagnetSwitch::Off);
+                    return Some(hold.toward(obs.effector_position_m));
                 }
-                Some(Action::absolute(self.cfg.lower(scene, obs, plan.cube, target)))
+                let w = self.cfg.lower(obs, plan.cube, target);
+                Some(Action::absolute(reach(scene, &obs.joints, w)).toward(w))
             }
             Phase::Settle(0) => {
                 self.phase = Phase::Done;
@@ -322,7 +347,8 @@ impl Policy for Placer {
                 // Lift clear of the released cube.
                 let ef = obs.effector_position_m;
                 let up = [ef[0], ef[1], ef[2] + 0.03];
-                Some(Action::absolute(toward(scene, &obs.joints, ef, up, self.cfg.travel_speed_m)))
+                let w = waypoint(ef, up, self.cfg.travel_speed_m);
+                Some(Action::absolute(reach(scene, &obs.joints, w)).toward(w))
             }
             Phase::Done => None,
         }
@@ -369,6 +395,7 @@ mod tests {
                 }
                 let expert = expert.act(&scene, &obs, plan.cube, plan_target(&scene, &obs, plan));
                 assert_eq!(expert.joints, action.joints, "episode {index}, phase {:?}", placer.phase);
+                assert_eq!(expert.waypoint_m, action.waypoint_m, "episode {index}");
                 match action.magnet {
                     MagnetSwitch::Off => {
                         assert_eq!(expert.magnet, MagnetSwitch::Off);

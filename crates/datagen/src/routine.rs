@@ -15,12 +15,20 @@ pub struct Action {
     pub delta: bool,
     /// The magnet switch.
     pub magnet: MagnetSwitch,
+    /// The point the magnet is sent to (m, world frame), for a routine that moves it by inverse
+    /// kinematics; not part of the command.
+    pub waypoint_m: Option<[f64; 3]>,
 }
 
 impl Action {
     /// Absolute joint targets, magnet unchanged.
     pub fn absolute(joints: Vec<f64>) -> Self {
-        Action { joints, delta: false, magnet: MagnetSwitch::Keep }
+        Action { joints, delta: false, magnet: MagnetSwitch::Keep, waypoint_m: None }
+    }
+
+    /// The same action, noted as sending the magnet to `waypoint_m`.
+    pub fn toward(self, waypoint_m: [f64; 3]) -> Self {
+        Action { waypoint_m: Some(waypoint_m), ..self }
     }
 
     /// The same action with a magnet switch.

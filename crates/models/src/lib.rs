@@ -165,7 +165,7 @@ pub use im::{ImAssembly, ImKind, ImSpec, InverseModel, ThetaSource};
 pub use mental::{MentalSimHead, MentalSimReport, mental_simulation};
 pub use metrics::{GroupError, Metrics};
 pub use model::{Model, ModelSpec};
-pub use policy::{Policy, PolicyData, PolicyOutput, PolicySpec};
+pub use policy::{EFFECTOR_OUTPUTS, Policy, PolicyData, PolicyOutput, PolicySpec};
 pub use tm::{TmMetrics, TrajectoryModel, TrajectorySet, edge_pad};
 pub use trainer::TrainReport;
 // Issue 11: fused recurrent layers.

@@ -31,7 +31,14 @@ pub enum PolicyOutput {
     /// The layout's actions with the joint changes replaced by the servo command offsets
     /// `target(t) - theta(t)` (the layout's command columns), sent to the servos as they are.
     Commands,
+    /// The layout's actions with the joint changes replaced by the effector's displacement
+    /// (`ef_dx`, `ef_dy`, `ef_dz`, m, world frame), which inverse kinematics turns into servo
+    /// targets, as an operational-space controller does.
+    Effector,
 }
+
+/// The output columns of [`PolicyOutput::Effector`] in the joints' place.
+pub const EFFECTOR_OUTPUTS: [&str; 3] = ["ef_dx", "ef_dy", "ef_dz"];
 
 impl PolicyOutput {
     /// The names of the output columns in `layout`: its action columns, the joint group's
@@ -41,6 +48,14 @@ impl PolicyOutput {
         let actions = layout.action_columns().into_iter().map(str::to_owned);
         match self {
             PolicyOutput::Actions => Ok(actions.collect()),
+            PolicyOutput::Effector => {
+                let joints = layout
+                    .action_range(causarm_layout::groups::JOINTS)
+                    .ok_or_else(|| crate::error::invalid("output", "effector outputs need a joints action group"))?;
+                let mut columns: Vec<String> = actions.collect();
+                columns.splice(joints, EFFECTOR_OUTPUTS.iter().map(|&c| c.to_owned()));
+                Ok(columns)
+            }
             PolicyOutput::Commands => {
                 let joints = layout
                     .action_range(causarm_layout::groups::JOINTS)
@@ -92,7 +107,7 @@ pub struct PolicyData<'a> {
     pub goal_columns: &'a [String],
     /// What `actions` holds.
     pub output: PolicyOutput,
-    /// `n x action_dim`: the layout's actions, or commands in the joints' place (`output`).
+    /// `n x` the output's columns ([`PolicyOutput::columns`]).
     pub actions: &'a Matrix,
 }
 
@@ -113,7 +128,9 @@ impl Model<PolicySpec> {
         }
         check_matrix("states", data.states, sd)?;
         check_matrix("goals", data.goals, gd)?;
-        check_matrix("actions", data.actions, layout.action_dim())?;
+        let outputs = data.output.columns(&layout)?;
+        let n_out = outputs.len();
+        check_matrix("actions", data.actions, n_out)?;
         for (what, m) in [("goal", data.goals), ("action", data.actions)] {
             if m.rows() != data.states.rows() {
                 return Err(ModelError::Shape {
@@ -126,11 +143,14 @@ impl Model<PolicySpec> {
         let mut inputs: Vec<String> = layout.state_columns().into_iter().map(str::to_owned).collect();
         inputs.extend(data.goal_columns.iter().map(|c| format!("goal_{c}")));
         let spec = RegressorSpec {
-            head_sizes: vec![layout.action_dim()],
+            head_sizes: vec![n_out],
             input_columns: inputs,
-            output_columns: data.output.columns(&layout)?,
-            skip: vec![None; layout.action_dim()],
-            periodic: layout.action.iter().flat_map(|g| std::iter::repeat_n(g.kind.is_periodic(), g.len())).collect(),
+            output_columns: outputs,
+            skip: vec![None; n_out],
+            periodic: match data.output {
+                PolicyOutput::Effector => vec![false; n_out],
+                _ => layout.action.iter().flat_map(|g| std::iter::repeat_n(g.kind.is_periodic(), g.len())).collect(),
+            },
             network: DenseSpec {
                 trunk: config.hidden.clone(),
                 head_hidden: vec![],
@@ -201,6 +221,10 @@ mod tests {
         let joints = layout.action_range(causarm_layout::groups::JOINTS).unwrap();
         assert_eq!(commands[joints.clone()], layout.command_columns()[..]);
         assert_eq!(commands[joints.end..], actions[joints.end..], "the magnet column stays");
+        let effector = PolicyOutput::Effector.columns(&layout).unwrap();
+        assert_eq!(effector.len(), actions.len() - joints.len() + 3);
+        assert_eq!(effector[joints.start..joints.start + 3], EFFECTOR_OUTPUTS.map(String::from));
+        assert_eq!(effector[joints.start + 3..], actions[joints.end..]);
         // A layout without commands cannot have command outputs.
         assert!(PolicyOutput::Commands.columns(&reach_layout()).is_err());
     }

@@ -233,10 +233,10 @@ impl Outcome {
 pub struct Executor {
     pub(crate) layout: Layout,
     pub(crate) config: ExecConfig,
-    joints: Range<usize>,
+    pub(crate) joints: Range<usize>,
     pub(crate) action_joints: Range<usize>,
-    magnet_action: Option<usize>,
-    effector: Range<usize>,
+    pub(crate) magnet_action: Option<usize>,
+    pub(crate) effector: Range<usize>,
     cubes: Vec<Range<usize>>,
     commands: Option<CommandModel>,
 }

@@ -26,13 +26,44 @@ pub struct Labelled {
 type BeforeAct<'a> = dyn FnMut(&Scene, &[f64], &ResolvedGoal) -> Result<()> + 'a;
 
 impl Executor {
-    /// The mapping that `controller`'s rows go through: the executor's own for actions,
-    /// [`CommandMapping::Delta`] (servo targets at `theta(t)` plus the row) for commands.
-    pub fn mapping_for(&self, controller: &dyn Controller) -> CommandMapping {
+    /// How `controller`'s rows become servo targets, by name: the executor's mapping for
+    /// actions ([`CommandMapping::name`]), `delta` for commands (sent as they are), `ik` for
+    /// effector displacements (the routine's inverse kinematics, [`causarm_datagen::reach`],
+    /// from the robot's kinematic model: it never steps the scene).
+    pub fn mapping_name_for(&self, controller: &dyn Controller) -> String {
+        match controller.output() {
+            PolicyOutput::Actions => self.config.mapping.name(),
+            PolicyOutput::Commands => CommandMapping::Delta.name(),
+            PolicyOutput::Effector => "ik".into(),
+        }
+    }
+
+    /// The mapping that `controller`'s rows go through once effector rows are commands.
+    fn mapping_for(&self, controller: &dyn Controller) -> CommandMapping {
         match controller.output() {
             PolicyOutput::Actions => self.config.mapping,
-            PolicyOutput::Commands => CommandMapping::Delta,
+            PolicyOutput::Commands | PolicyOutput::Effector => CommandMapping::Delta,
         }
+    }
+
+    /// An effector row (`[.., ef_dx, ef_dy, ef_dz, ..]` in the joints' place) in `state` as a
+    /// command row: the offsets of the joint targets that put the magnet, facing down, at the
+    /// effector's position plus the displacement; a row that switches the magnet off holds the
+    /// joints where they are (as the routine releases).
+    fn effector_commands(&self, scene: &Scene, state: &[f64], row: &[f64]) -> Vec<f64> {
+        let (j, n) = (self.action_joints.start, self.action_joints.len());
+        let theta = &state[self.joints.clone()];
+        let ef = &state[self.effector.clone()];
+        let goal = [0, 1, 2].map(|i| ef[i] + row[j + i]);
+        let target = causarm_datagen::reach(scene, theta, goal);
+        let mut out = row[..j].to_vec();
+        out.extend(target.iter().zip(theta).map(|(t, q)| t - q));
+        out.extend_from_slice(&row[j + 3..]);
+        debug_assert_eq!(out.len(), row.len() - 3 + n);
+        if self.magnet_action.is_some_and(|m| out[m] < -self.config.magnet_threshold) {
+            out[self.action_joints.clone()].fill(0.0);
+        }
+        out
     }
 
     /// Runs `controller` from `start` toward `goal`: each step's action from the observed state
@@ -42,7 +73,9 @@ impl Executor {
     /// stack's goal follows the lower cube. The outcome has no planned states and no step
     /// errors. A goal the scene cannot reach or naming no cube is an error ([`Goal::check`]).
     /// A controller whose [`Controller::output`] is commands has them sent to the servos as they
-    /// are; its actions go through the executor's mapping otherwise.
+    /// are, one of effector displacements has them turned into servo targets by inverse
+    /// kinematics; its actions go through the executor's mapping otherwise
+    /// ([`Executor::mapping_name_for`]).
     pub fn execute_controller(
         &self,
         scene: &mut Scene,
@@ -116,7 +149,10 @@ impl Executor {
         while t < self.config.max_steps {
             let resolved = goal.resolve(&self.layout, &state, size)?;
             before_act(scene, &state, &resolved)?;
-            let action = controller.act(&state, &resolved)?;
+            let mut action = controller.act(&state, &resolved)?;
+            if controller.output() == PolicyOutput::Effector {
+                action = self.effector_commands(scene, &state, &action);
+            }
             let Some(step) = self.step(scene, mapping, &action, &mut history, &mut out, t)? else { break };
             let was_on = magnet.is_some_and(|m| state[m] >= 0.5);
             observe(scene);

@@ -36,6 +36,9 @@ pub(super) fn policy_paragraph(results: &Results, config: &Exp3Config) -> String
             "the servo commands themselves (offsets from the observed joints, sent as they are: mapping `delta`)"
         }
         PolicyOutput::Actions => "joint changes, through the configured mapping",
+        PolicyOutput::Effector => {
+            "the magnet's displacement, which the routine's own inverse kinematics (the robot's kinematic model, no simulation) turns into servo targets: mapping `ik`"
+        }
     };
     let rounds: Vec<String> = results
         .policy
