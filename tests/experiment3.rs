@@ -130,10 +130,17 @@ fn smoke_experiment_3_end_to_end() {
     assert!(v("plan.policy.closed.plan_ms_per_step") > 0.0 && v("policy.train_wall_s") > 0.0);
     let run_of = |name: &str| runs.iter().find(|r| r["planner"] == name).unwrap_or_else(|| panic!("{name} ran"));
     assert_eq!(run_of("policy_fresh")["episodes"].as_array().unwrap().len(), 2);
-    // The smoke policy gives servo commands, sent as they are; the plans go through the learned model.
-    assert_eq!(run_of("policy")["mapping"], "delta");
+    // The policy moves the magnet by inverse kinematics; the plans go through the learned model.
+    assert_eq!(run_of("policy")["mapping"], "ik");
     assert_eq!(run_of("recorded")["mapping"], "learned");
     assert_eq!(run_of("recorded_oracle_track")["mapping"], "track_6");
+    // The DAgger round's rollouts are reported as the policy's record has them.
+    let record: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("models/jobs/policy.json")).unwrap()).unwrap();
+    let round = &record["rounds"][0];
+    let share = round["successes"].as_f64().unwrap() / round["rollouts"].as_f64().unwrap();
+    assert_eq!(v("policy.dagger1.train_success"), share);
+    assert!(round["labelled"].as_u64().unwrap() > 0 && d.join("models/jobs/policy-r0.ckpt").exists());
     // A user's goal runs from a fresh start; a goal naming no cube or out of reach is refused.
     let run_dir = causarm::RunDir::new(d.clone());
     let ask =

@@ -256,7 +256,11 @@ fn demonstrations(cx: &Context, data: &TmData) -> Result<(Vec<Demo>, Rows)> {
                     target[joints.clone()].copy_from_slice(&e.commands[t * n..(t + 1) * n]);
                 }
                 PolicyOutput::Effector => {
-                    let w = waypoints.get(t).copied().flatten().with_context(|| format!("episode {} step {t} has no waypoint", e.id))?;
+                    let w = waypoints
+                        .get(t)
+                        .copied()
+                        .flatten()
+                        .with_context(|| format!("episode {} step {t} has no waypoint", e.id))?;
                     let ef = &state[effector.clone()];
                     target.splice(joints.clone(), (0..3).map(|i| w[i] - ef[i]));
                 }

@@ -273,6 +273,16 @@ pub(super) fn write(run: &RunDir, config: &Exp3Config, data: &Transitions, resul
             "s",
         ),
     ]);
+    for (k, r) in results.policy.rounds.iter().enumerate() {
+        plan_table.push(higher(Row::new(
+            &format!("policy.dagger{}.train_success", k + 1),
+            &format!("DAgger round {}: the policy rolled out on the training goals, placed", k + 1),
+            r.successes as f64 / r.rollouts.max(1) as f64,
+            None,
+            None,
+            "",
+        )));
+    }
     if let Some(s) = plans.routine_success {
         plan_table.push(higher(Row::new(
             "plan.routine.success",
