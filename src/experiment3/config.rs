@@ -2,8 +2,9 @@
 
 use crate::Preset;
 use crate::config::{ModelsConfig, validate_fm_im};
+use crate::pipeline::ExperimentContext;
 use anyhow::Result;
-use anyhow::{Context, ensure};
+use anyhow::{Context as _, ensure};
 use causarm_models::{FmConfig, ImConfig, PolicyOutput, TmConfig, TrainConfig};
 use causarm_plan::{CommandMapping, ExecConfig};
 use serde::{Deserialize, Serialize};
@@ -32,6 +33,9 @@ pub struct Exp3Models {
     /// The goal-conditioned policy (behaviour cloning, beyond the thesis).
     pub policy: PolicySettings,
 }
+
+/// The stages' inputs: those every experiment has, and experiment 3's config.
+pub(super) type Context<'a> = ExperimentContext<'a, crate::config::Exp3Config>;
 
 /// The goal-conditioned policy `a(t) = pi(s(t), g)`: trained on the trajectory models' training
 /// episodes, executed closed loop toward the held-out recorded goals and toward fresh goals.

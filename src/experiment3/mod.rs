@@ -36,7 +36,7 @@ use planning::{PlanResults, PlanRun, PlannerKind, RunMode};
 /// report, and returns its headline figures (the planners' executed success).
 pub fn run_models(run: &RunDir, config: &Exp3Config, progress: Progress) -> Result<Vec<Headline>> {
     with_stage_context(run, config.seed, config.models.folds, progress, |stage| {
-        let cx = stages::Context { stage, config };
+        let cx = config::Context { stage, config };
         let results = stages::run_stages(&cx)?;
         report::write(run, config, cx.data, &results)?;
         Ok(headline(&results.plans))

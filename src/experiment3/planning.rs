@@ -8,10 +8,10 @@
 //! plan and the IM applied once to `[s(0), s(T)]`. Each (planner, mode) is a job of its own
 //! (`models/jobs/plan-<planner>-<mode>.json`), reused on a rerun.
 
+use super::config::Context;
 use super::policy::{FRESH_FIRST_INDEX, fresh_goal_seed};
-use super::stages::{Context, TmResults};
 use super::timed::Timed;
-use super::tm::{Env, TmData, load_tm};
+use super::tm::{Env, TmData, TmResults, load_tm};
 use crate::pipeline::{Job, Task, counter, load_json, save_json};
 use anyhow::{Context as _, Result};
 use causarm_dataset::Matrix;

@@ -4,7 +4,7 @@
 //! fitted on the trajectory models' training episodes only. Fresh goals, from no recorded
 //! episode, test the policy on what it never saw.
 
-use super::stages::Context;
+use super::config::Context;
 use super::tm::TmData;
 use crate::pipeline::{Job, Task, cached_json, counter};
 use anyhow::{Context as _, Result, ensure};

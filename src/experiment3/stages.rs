@@ -4,20 +4,16 @@
 //! simulator ([`super::planning`]). Each stage's result is saved under `models/` and reused on a
 //! rerun; training jobs are saved under `models/jobs/`.
 
-use super::Exp3Config;
+use super::config::Context;
 use super::planning::{PlanResults, planning_stage};
-use super::tm::{Helpers, TmData, TmRun, aided_jobs, episode_transitions, tm_data, train_tms, variant_jobs};
+use super::tm::{Helpers, TmData, TmResults, aided_jobs, episode_transitions, tm_data, train_tms, variant_jobs};
 use crate::pipeline::{
-    ExperimentContext, FmResults, ImResults, ImVariant, Task, cached_json, counter, fm_stage, im_cv, load_json,
-    load_model, save_json,
+    FmResults, ImResults, ImVariant, Task, cached_json, counter, fm_stage, im_cv, load_json, load_model, save_json,
 };
 use anyhow::Result;
 use causarm_layout::groups::{JOINTS, MAGNET};
 use causarm_models::{ForwardModel, ImKind, InverseModel, Metrics, TrainReport, cpu_threads, run_jobs};
 use serde::{Deserialize, Serialize};
-
-/// The stages' inputs: those every experiment has, and experiment 3's config.
-pub(super) type Context<'a> = ExperimentContext<'a, Exp3Config>;
 
 /// The monolithic IM's name in its jobs' files.
 const IM_NAME: &str = "monolithic_adamw";
@@ -33,22 +29,6 @@ pub(super) struct SplitModels {
     pub(super) im: Metrics,
     pub(super) fm_report: TrainReport,
     pub(super) im_report: TrainReport,
-}
-
-/// The trajectory models' split and every model trained on it.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub(super) struct TmResults {
-    pub(super) train_episodes: usize,
-    pub(super) test_episodes: usize,
-    /// Each test episode's id and steps `T`.
-    pub(super) test_lengths: Vec<(u64, usize)>,
-    /// Episodes left out as longer than `L`: `(id, steps)`.
-    pub(super) too_long: Vec<(u64, usize)>,
-    /// Table 5.5's variants, in the config's order.
-    pub(super) variants: Vec<TmRun>,
-    /// The aided study: for each share, L_TM^(I) then L_TM^(II).
-    pub(super) aided: Vec<TmRun>,
-    pub(super) wall_s: f64,
 }
 
 /// What the stages found, for the report.

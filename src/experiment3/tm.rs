@@ -4,7 +4,7 @@
 //! rerun, so an interrupted stage resumes model by model.
 
 use super::Exp3Config;
-use super::stages::Context;
+use super::config::Context;
 use crate::pipeline::{RunDir, Task, counter, load_json, load_model, save_json};
 use anyhow::{Context as _, Result, ensure};
 use causarm_dataset::{Dataset, Transitions};
@@ -54,6 +54,22 @@ pub(super) fn episode_transitions(data: &Transitions, episodes: &[u64]) -> Trans
     let wanted: std::collections::HashSet<u64> = episodes.iter().copied().collect();
     let rows: Vec<usize> = (0..data.len()).filter(|&r| wanted.contains(&data.episode[r])).collect();
     data.select(&rows)
+}
+
+/// The trajectory models' split and every model trained on it.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(super) struct TmResults {
+    pub(super) train_episodes: usize,
+    pub(super) test_episodes: usize,
+    /// Each test episode's id and steps `T`.
+    pub(super) test_lengths: Vec<(u64, usize)>,
+    /// Episodes left out as longer than `L`: `(id, steps)`.
+    pub(super) too_long: Vec<(u64, usize)>,
+    /// Table 5.5's variants, in the config's order.
+    pub(super) variants: Vec<TmRun>,
+    /// The aided study: for each share, L_TM^(I) then L_TM^(II).
+    pub(super) aided: Vec<TmRun>,
+    pub(super) wall_s: f64,
 }
 
 /// Which loss a trajectory model is trained on.
