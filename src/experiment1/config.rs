@@ -1,12 +1,15 @@
 //! Experiment 1's model settings: the `[models]` table of its `config.toml`.
 
 use crate::Preset;
-use crate::config::ModelsConfig;
+use crate::config::common::{Config, ModelsConfig};
 use anyhow::{Context, Result};
 use causarm_datagen::{MotorBabbling, Routine};
 use causarm_models::{FmConfig, ImConfig, OptimizerConfig, TrainConfig};
 use causarm_sim::Robot;
 use serde::{Deserialize, Serialize};
+
+/// Experiment 1: learning kinematics (Franka Panda, motor babbling).
+pub type Exp1Config = Config<MotorBabbling, Exp1Models>;
 
 /// Experiment 1's model settings (part of the run's `config.toml`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

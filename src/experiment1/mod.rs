@@ -17,10 +17,10 @@ pub use config::{DataVariant, Exp1Models, babbling_for_preset};
 pub use floor::{ImFloor, im_floor};
 
 use crate::ExperimentConfig;
-use crate::config::Exp1Config;
 use crate::pipeline::{Progress, RunDir, Task, with_stage_context, write_atomic};
 use crate::report::{Headline, Row};
 use anyhow::{Context, Result};
+use config::Exp1Config;
 
 /// Runs the model stages of experiment 1 on the data already in the run's `data/`, writes the
 /// report, and returns its headline figures (the FM's and the IMs' test errors of Table 5.2). With

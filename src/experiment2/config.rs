@@ -1,10 +1,14 @@
 //! Experiment 2's model settings: the `[models]` table of its `config.toml`.
 
 use crate::Preset;
-use crate::config::{ModelsConfig, validate_fm_im};
+use crate::config::common::{Config, ModelsConfig, validate_fm_im};
 use anyhow::{Result, ensure};
+use causarm_datagen::MagnetPlay;
 use causarm_models::{FmConfig, ImConfig, TrainConfig};
 use serde::{Deserialize, Serialize};
+
+/// Experiment 2: simple intuitive physics (KUKA iiwa, magnet, one cube).
+pub type Exp2Config = Config<MagnetPlay, Exp2Models>;
 
 /// Experiment 2's model settings (part of the run's `config.toml`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

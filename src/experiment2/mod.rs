@@ -9,17 +9,20 @@
 //! * `report`: `metrics.json`, `report.md`, figures.
 
 pub mod config;
+mod figures;
 pub mod reduce;
+mod relations;
 mod report;
+mod results;
 mod stages;
 
 pub use config::{Exp2Models, ExplainConfig};
 pub use stages::{background, inputs, npy_f64};
 
-use crate::config::Exp2Config;
 use crate::pipeline::{Progress, RunDir, with_stage_context};
 use crate::report::Headline;
 use anyhow::Result;
+use config::Exp2Config;
 
 /// Runs the model stages of experiment 2 on the data already in the run's `data/`, writes the
 /// report, and returns its headline figures (the FM's and the IM's test errors of Table 5.3).

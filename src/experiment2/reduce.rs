@@ -80,8 +80,8 @@ pub fn project_episode(episode: &Episode, from: &Layout, to: &Layout) -> Result<
 /// The thesis's unrelated features (Section 5.2): the object's colour, theta_6 and a_6.
 const THESIS_UNRELATED: [&str; 5] = ["obj_r", "obj_g", "obj_b", "theta_6", "a_6"];
 
-/// The columns to drop, each with why, by the threshold rule ([`super::report::NONE_SHARE`] of a
-/// map's scale in the output's unit, [`super::report::unit_scales`]):
+/// The columns to drop, each with why, by the threshold rule ([`super::relations::NONE_SHARE`] of a
+/// map's scale in the output's unit, [`super::relations::unit_scales`]):
 /// * `both`: an action whose every cell is below it in DeepSHAP's action crop and in the
 ///   interventional map, or a state feature that no action moves in either map and that, as an
 ///   input, informs no other output (its row of DeepSHAP's full map, but for its own next value);
@@ -92,8 +92,8 @@ const THESIS_UNRELATED: [&str; 5] = ["obj_r", "obj_g", "obj_b", "theta_6", "a_6"
 /// A dropped action's command column goes with it.
 pub(super) fn unrelated_columns(
     layout: &Layout,
-    explain: &super::stages::ExplainResults,
-    interventions: &super::stages::InterventionResults,
+    explain: &super::results::ExplainResults,
+    interventions: &super::results::InterventionResults,
 ) -> Result<Vec<(String, String)>> {
     let (states, actions) = (layout.state_columns(), layout.action_columns());
     let (no, na) = (states.len(), actions.len());
@@ -105,10 +105,10 @@ pub(super) fn unrelated_columns(
     );
     let (full, crop, sim) = (&explain.deep[..], &explain.deep[no * no..], &interventions.map[..na * no]);
     // The threshold rule of the report: shares of each map's scale in the output's unit.
-    let units = super::report::output_units(layout);
-    let scales = |map: &[f64], inputs: usize| super::report::unit_scales(map, 0..inputs, &units);
+    let units = super::relations::output_units(layout);
+    let scales = |map: &[f64], inputs: usize| super::relations::unit_scales(map, 0..inputs, &units);
     let (full_scale, crop_scale, sim_scale) = (scales(full, no + na), scales(crop, na), scales(sim, na));
-    let none = |v: f64, of: f64| super::report::share_of(v, of) < super::report::NONE_SHARE;
+    let none = |v: f64, of: f64| super::relations::share_of(v, of) < super::relations::NONE_SHARE;
     let sim_none = |a: usize, o: usize| none(sim[a * no + o], sim_scale[o]);
     let shap_none = |a: usize, o: usize| none(crop[a * no + o], crop_scale[o]);
     let verdict = |name: &str, by_sim: bool, by_shap: bool| match (by_sim, by_shap) {

@@ -3,17 +3,18 @@
 //! maps scored against the simulator's interventional map.
 
 use super::Exp2Config;
-use super::stages::{ExplainResults, InterventionResults, ReductionResults, Results, SwitchResults};
+use super::figures::{both, heat};
+use super::relations::{
+    NONE_SHARE, Relations, STRONG_SHARE, action_inputs, index, names, output_units, share_of, unit_scales,
+};
+use super::results::{ExplainResults, InterventionResults, ReductionResults, Results, SwitchResults};
 use crate::pipeline::{RunDir, write_atomic};
 use crate::report::{
     Check, Markdown, Row, fm_im_rows, mae_suffix, metrics_json_with_checks, no_change_rows, over_folds,
 };
-use anyhow::{Context, Result};
+use anyhow::Result;
 use causarm_dataset::Transitions;
-use causarm_explain::{
-    Attributions, DependenceStyle, FeatureNames, GraphStyle, HeatMap, HeatMapStyle, Matrix, RelationEdge,
-    RelationGraph, heat_map_agreement, write_dependence_grid, write_heat_map, write_relation_graph,
-};
+use causarm_explain::{GraphStyle, HeatMap, RelationEdge, RelationGraph, heat_map_agreement, write_relation_graph};
 use causarm_layout::groups::{JOINTS, MAGNET};
 use causarm_layout::{Group, Layout};
 use causarm_models::CvReport;
@@ -21,78 +22,6 @@ use std::path::Path;
 
 /// The thesis's keys (`docs/thesis-results.toml`, `[experiment_2]`).
 const THESIS: &str = "experiment_2";
-
-/// The threshold rule of every relation verdict, relative to the scale of the map it is read
-/// from in the cell's output unit ([`unit_scales`]: the largest cell of the action rows among the
-/// outputs of that unit, m, rad or 1): a cell below `NONE_SHARE` of it is no relation, a cell at
-/// or above `STRONG_SHARE` of it a strong one. Per unit, because a map mixes units: the magnet's
-/// switch moves `mgt` by 1 where a joint action moves its joint by some 0.05 rad, so one scale
-/// for all would make the verdicts on metres and radians hang on how many switches the sample
-/// happens to hold.
-pub(super) const NONE_SHARE: f64 = 0.01;
-/// See [`NONE_SHARE`].
-pub(super) const STRONG_SHARE: f64 = 0.10;
-
-/// The figure's axis labels: the model's input and output columns.
-pub(super) fn names(inputs: &[String], outputs: &[String]) -> FeatureNames {
-    FeatureNames::new(inputs.iter().cloned(), outputs.iter().cloned())
-}
-
-fn index(columns: &[String], name: &str) -> Result<usize> {
-    columns.iter().position(|c| c == name).with_context(|| format!("the model has no column `{name}`"))
-}
-
-/// The input columns of the actions: those after the state's.
-fn action_inputs(inputs: &[String], outputs: &[String]) -> std::ops::Range<usize> {
-    outputs.len()..inputs.len()
-}
-
-/// The thesis's four value-vs-contribution pairs (Fig. 5.5), by column name.
-const THESIS_PAIRS: [(&str, &str); 4] =
-    [("a_0", "theta_0_next"), ("a_0", "obj_x_next"), ("a_2", "obj_b_next"), ("a_mgt", "obj_z_next")];
-
-fn both(figures: &Path, stem: &str, write: impl Fn(&Path) -> Result<()>) -> Result<()> {
-    for ext in ["png", "svg"] {
-        write(&figures.join(format!("{stem}.{ext}")))?;
-    }
-    Ok(())
-}
-
-fn heat(figures: &Path, stem: &str, map: &HeatMap, title: &str, bar: &str) -> Result<()> {
-    let style = HeatMapStyle { title: title.into(), colour_bar_label: bar.into(), ..HeatMapStyle::default() };
-    both(figures, stem, |p| Ok(write_heat_map(map, p, &style)?))
-}
-
-/// The figures of knowledge extraction: the full heat map (Fig. 5.4), its action crop (Fig. 5.2),
-/// the thesis's four dependence plots (Fig. 5.5) and one grid per action over every output
-/// (Appendix A).
-pub(super) fn explanation_figures(figures: &Path, deep: &Attributions, x: &Matrix, names: &FeatureNames) -> Result<()> {
-    let (inputs, outputs) = (names.inputs(), names.outputs());
-    let full = deep.mean_abs().with_names(names.clone())?;
-    heat(figures, "shap_heat_map", &full, "DeepSHAP: mean |phi| of s(t), a(t) on s(t+1)", "mean |SHAP value|")?;
-    let actions = action_inputs(inputs, outputs);
-    let crop = full.crop_inputs(actions.clone())?;
-    heat(figures, "shap_actions", &crop, "DeepSHAP: actions a(t) on s(t+1)", "mean |SHAP value|")?;
-    let pairs =
-        THESIS_PAIRS.iter().map(|(i, o)| Ok((index(inputs, i)?, index(outputs, o)?))).collect::<Result<Vec<_>>>()?;
-    let style =
-        DependenceStyle { title: "Fig. 5.5: value against contribution".into(), columns: 2, ..Default::default() };
-    both(figures, "shap_dependence_thesis", |p| {
-        Ok(write_dependence_grid(deep, x, &pairs, names, p, &style).map(drop)?)
-    })?;
-    for a in actions {
-        let pairs: Vec<(usize, usize)> = (0..outputs.len()).map(|o| (a, o)).collect();
-        let style = DependenceStyle {
-            title: format!("{}: value against contribution", inputs[a]),
-            columns: 6,
-            ..Default::default()
-        };
-        both(figures, &format!("shap_dependence_{}", inputs[a]), |p| {
-            Ok(write_dependence_grid(deep, x, &pairs, names, p, &style).map(drop)?)
-        })?;
-    }
-    Ok(())
-}
 
 /// The action rows of a `[input][output]` map.
 fn action_rows(map: &[f64], e: &ExplainResults) -> Vec<f64> {
@@ -104,58 +33,6 @@ fn action_rows(map: &[f64], e: &ExplainResults) -> Vec<f64> {
 fn crop_map(values: Vec<f64>, e: &ExplainResults) -> Result<HeatMap> {
     let actions = &e.inputs[action_inputs(&e.inputs, &e.outputs)];
     Ok(HeatMap::new(values, names(actions, &e.outputs))?)
-}
-
-/// The unit of each state column (`m`, `rad`, `1`), in the layout's order: the units of the FM's
-/// outputs.
-pub(super) fn output_units(layout: &Layout) -> Vec<String> {
-    layout.state_groups().flat_map(|(g, r)| std::iter::repeat_n(g.unit.clone(), r.len())).collect()
-}
-
-/// The scale of each output column of a `[input][output]` map (`units.len()` outputs) for the
-/// inputs `rows`: the largest cell of those rows among the outputs of the same unit.
-pub(super) fn unit_scales(map: &[f64], rows: std::ops::Range<usize>, units: &[String]) -> Vec<f64> {
-    let no = units.len();
-    let mut by_unit: std::collections::BTreeMap<&str, f64> = Default::default();
-    for i in rows {
-        for (o, unit) in units.iter().enumerate() {
-            let m = by_unit.entry(unit.as_str()).or_insert(0.0);
-            *m = m.max(map[i * no + o]);
-        }
-    }
-    units.iter().map(|u| by_unit.get(u.as_str()).copied().unwrap_or(0.0)).collect()
-}
-
-/// A cell's share of its scale (0 where the scale is 0).
-pub(super) fn share_of(value: f64, scale: f64) -> f64 {
-    if scale > 0.0 { value / scale } else { 0.0 }
-}
-
-/// A relation map of the actions read by the threshold rule: shares of its scale per unit.
-struct Relations<'a> {
-    map: &'a HeatMap,
-    scale: Vec<f64>,
-}
-
-impl<'a> Relations<'a> {
-    fn new(map: &'a HeatMap, units: &[String]) -> Self {
-        Relations { map, scale: unit_scales(map.as_slice(), 0..map.inputs(), units) }
-    }
-    fn share_at(&self, i: usize, o: usize) -> f64 {
-        share_of(self.map.get(i, o), self.scale[o])
-    }
-    fn share(&self, input: &str, output: &str) -> Result<f64> {
-        let (i, o) = (index(self.map.names().inputs(), input)?, index(self.map.names().outputs(), output)?);
-        Ok(self.share_at(i, o))
-    }
-    /// The largest share of a row (input against every output) or of some outputs.
-    fn row_share(&self, input: &str, outputs: &[&str]) -> Result<f64> {
-        outputs.iter().map(|o| self.share(input, o)).try_fold(0.0, |m, s| Ok(f64::max(m, s?)))
-    }
-    fn present(&self) -> Vec<bool> {
-        let no = self.map.outputs();
-        (0..self.map.inputs() * no).map(|k| self.share_at(k / no, k % no) >= NONE_SHARE).collect()
-    }
 }
 
 /// The thesis's findings checked on one map (`method`: `deep`, `kernel` or `sim`).

@@ -1,13 +1,17 @@
 //! Experiment 3's model settings: the `[models]` table of its `config.toml`.
 
 use crate::Preset;
-use crate::config::{ModelsConfig, validate_fm_im};
+use crate::config::common::{Config, ModelsConfig, validate_fm_im};
 use crate::pipeline::ExperimentContext;
 use anyhow::Result;
 use anyhow::{Context as _, ensure};
+use causarm_datagen::PickAndPlace;
 use causarm_models::{FmConfig, ImConfig, PolicyOutput, TmConfig, TrainConfig};
 use causarm_plan::{CommandMapping, ExecConfig};
 use serde::{Deserialize, Serialize};
+
+/// Experiment 3: planning (KUKA iiwa, magnet, two cubes).
+pub type Exp3Config = Config<PickAndPlace, Exp3Models>;
 
 /// Experiment 3's model settings (part of the run's `config.toml`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -35,7 +39,7 @@ pub struct Exp3Models {
 }
 
 /// The stages' inputs: those every experiment has, and experiment 3's config.
-pub(super) type Context<'a> = ExperimentContext<'a, crate::config::Exp3Config>;
+pub(super) type Context<'a> = ExperimentContext<'a, Exp3Config>;
 
 /// The goal-conditioned policy `a(t) = pi(s(t), g)`: trained on the trajectory models' training
 /// episodes, executed closed loop toward the held-out recorded goals and toward fresh goals.

@@ -26,10 +26,10 @@ pub use config::{AidedSettings, Exp3Models, PlanSettings, PolicySettings, TmSett
 pub use planning::TmPlanner;
 pub use policy::FRESH_FIRST_INDEX;
 
-use crate::config::Exp3Config;
 use crate::pipeline::{Progress, RunDir, with_stage_context};
 use crate::report::{Headline, Row};
 use anyhow::Result;
+use config::Exp3Config;
 use planning::{PlanResults, PlanRun, PlannerKind, RunMode};
 
 /// Runs the model stages of experiment 3 on the data already in the run's `data/`, writes the

@@ -6,69 +6,22 @@
 //! `--config FILE`); [`ExperimentConfig::from_toml`] refuses an unknown key, a wrong experiment or
 //! an impossible value with the field's name.
 
+pub mod common;
+
 use crate::Preset;
 use crate::experiment1::Exp1Models;
 use crate::experiment2::Exp2Models;
 use crate::experiment3::Exp3Models;
-use anyhow::{Context, Result, bail, ensure};
-use causarm_datagen::{MagnetPlay, MotorBabbling, PickAndPlace, Routine, RunConfig};
-use causarm_models::{FmConfig, ImConfig, TrainConfig};
+use anyhow::{Context, Result, bail};
+use causarm_datagen::{MagnetPlay, PickAndPlace, Routine, RunConfig};
 use causarm_sim::SceneConfig;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
-/// What an experiment's models section must do: validate itself, naming the field at fault.
-pub trait ModelsConfig: Serialize + DeserializeOwned + Clone + PartialEq + std::fmt::Debug + Default {
-    /// Checks the settings a config file may get wrong; errors name the field (`models.folds`).
-    fn validate(&self) -> Result<()>;
-}
-
-/// Checks the FM and IM settings experiments 2 and 3 share: folds (2 to 5 of a 5-fold split),
-/// architectures and trainings, each error naming its field under `models.`.
-pub fn validate_fm_im(
-    folds: usize,
-    fm: &FmConfig,
-    fm_train: &TrainConfig,
-    im: &ImConfig,
-    im_train: &TrainConfig,
-) -> Result<()> {
-    ensure!((2..=5).contains(&folds), "models.folds must be 2 to 5 (folds of a 5-fold split), is {folds}");
-    fm.validate().context("in models.fm")?;
-    im.validate().context("in models.im")?;
-    fm_train.validate().context("in models.fm_train")?;
-    im_train.validate().context("in models.im_train")?;
-    Ok(())
-}
-
-/// The settings of one experiment's run: those every experiment has, its routine `R` and its
-/// models `M`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(
-    deny_unknown_fields,
-    bound(serialize = "R: Serialize, M: ModelsConfig", deserialize = "R: Deserialize<'de>, M: ModelsConfig")
-)]
-pub struct Config<R, M> {
-    /// 1, 2 or 3 (checked against the variant).
-    pub experiment: u8,
-    /// The preset it was made from.
-    pub preset: Preset,
-    /// The run seed.
-    pub seed: u64,
-    /// Data generation.
-    pub datagen: RunConfig,
-    /// The routine that explores.
-    pub routine: R,
-    /// The model stages' settings.
-    #[serde(default)]
-    pub models: M,
-}
-
-/// Experiment 1: learning kinematics (Franka Panda, motor babbling).
-pub type Exp1Config = Config<MotorBabbling, Exp1Models>;
-/// Experiment 2: simple intuitive physics (KUKA iiwa, magnet, one cube).
-pub type Exp2Config = Config<MagnetPlay, Exp2Models>;
-/// Experiment 3: planning (KUKA iiwa, magnet, two cubes).
-pub type Exp3Config = Config<PickAndPlace, Exp3Models>;
+pub use crate::experiment1::config::Exp1Config;
+pub use crate::experiment2::config::Exp2Config;
+pub use crate::experiment3::config::Exp3Config;
+pub use common::{Config, ModelsConfig, ValidateRoutine, validate_fm_im};
 
 /// The full config of a run, saved as `config.toml` in its directory.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -227,31 +180,3 @@ impl ExperimentConfig {
         }
     }
 }
-
-impl<R: Routine + ValidateRoutine, M: ModelsConfig> Config<R, M> {
-    fn validate(&self, n: u8) -> Result<()> {
-        if self.experiment != n {
-            bail!("the config is experiment {}'s, not experiment {n}'s", self.experiment);
-        }
-        self.datagen.validate().context("in [datagen]")?;
-        self.routine.validate_routine().context("in [routine]")?;
-        self.models.validate()
-    }
-}
-
-/// A routine config's own validation, whatever its type (each names its fields).
-pub trait ValidateRoutine {
-    /// Checks the routine's settings.
-    fn validate_routine(&self) -> Result<()>;
-}
-
-macro_rules! validate_routine {
-    ($($t:ty),*) => {$(
-        impl ValidateRoutine for $t {
-            fn validate_routine(&self) -> Result<()> {
-                Ok(self.validate()?)
-            }
-        }
-    )*};
-}
-validate_routine!(MotorBabbling, MagnetPlay, PickAndPlace);

@@ -1,0 +1,57 @@
+//! Experiment 2's figures of knowledge extraction, drawn from the attributions.
+
+use super::relations::{action_inputs, index};
+use anyhow::Result;
+use causarm_explain::{
+    Attributions, DependenceStyle, FeatureNames, HeatMap, HeatMapStyle, Matrix, write_dependence_grid, write_heat_map,
+};
+use std::path::Path;
+
+/// The thesis's four value-vs-contribution pairs (Fig. 5.5), by column name.
+const THESIS_PAIRS: [(&str, &str); 4] =
+    [("a_0", "theta_0_next"), ("a_0", "obj_x_next"), ("a_2", "obj_b_next"), ("a_mgt", "obj_z_next")];
+
+/// Writes a figure as PNG and SVG.
+pub(super) fn both(figures: &Path, stem: &str, write: impl Fn(&Path) -> Result<()>) -> Result<()> {
+    for ext in ["png", "svg"] {
+        write(&figures.join(format!("{stem}.{ext}")))?;
+    }
+    Ok(())
+}
+
+/// A heat map, as PNG and SVG.
+pub(super) fn heat(figures: &Path, stem: &str, map: &HeatMap, title: &str, bar: &str) -> Result<()> {
+    let style = HeatMapStyle { title: title.into(), colour_bar_label: bar.into(), ..HeatMapStyle::default() };
+    both(figures, stem, |p| Ok(write_heat_map(map, p, &style)?))
+}
+
+/// The figures of knowledge extraction: the full heat map (Fig. 5.4), its action crop (Fig. 5.2),
+/// the thesis's four dependence plots (Fig. 5.5) and one grid per action over every output
+/// (Appendix A).
+pub(super) fn explanation_figures(figures: &Path, deep: &Attributions, x: &Matrix, names: &FeatureNames) -> Result<()> {
+    let (inputs, outputs) = (names.inputs(), names.outputs());
+    let full = deep.mean_abs().with_names(names.clone())?;
+    heat(figures, "shap_heat_map", &full, "DeepSHAP: mean |phi| of s(t), a(t) on s(t+1)", "mean |SHAP value|")?;
+    let actions = action_inputs(inputs, outputs);
+    let crop = full.crop_inputs(actions.clone())?;
+    heat(figures, "shap_actions", &crop, "DeepSHAP: actions a(t) on s(t+1)", "mean |SHAP value|")?;
+    let pairs =
+        THESIS_PAIRS.iter().map(|(i, o)| Ok((index(inputs, i)?, index(outputs, o)?))).collect::<Result<Vec<_>>>()?;
+    let style =
+        DependenceStyle { title: "Fig. 5.5: value against contribution".into(), columns: 2, ..Default::default() };
+    both(figures, "shap_dependence_thesis", |p| {
+        Ok(write_dependence_grid(deep, x, &pairs, names, p, &style).map(drop)?)
+    })?;
+    for a in actions {
+        let pairs: Vec<(usize, usize)> = (0..outputs.len()).map(|o| (a, o)).collect();
+        let style = DependenceStyle {
+            title: format!("{}: value against contribution", inputs[a]),
+            columns: 6,
+            ..Default::default()
+        };
+        both(figures, &format!("shap_dependence_{}", inputs[a]), |p| {
+            Ok(write_dependence_grid(deep, x, &pairs, names, p, &style).map(drop)?)
+        })?;
+    }
+    Ok(())
+}
