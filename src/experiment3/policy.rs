@@ -307,28 +307,22 @@ fn dagger_round(
     };
     let seed = cx.config.datagen.seed;
     let output = p.output;
+    // A row as `demonstrations` makes them: the magnet as a level, the joints' place as the
+    // output has it (the effector's displacement, or the routine's command offsets).
     let label = |expert: &mut PlacementExpert, scene: &Scene, goal: &ResolvedGoal| -> Vec<f64> {
         let obs = scene.observe();
-        if output == PolicyOutput::Effector {
+        let (moves, switch) = if output == PolicyOutput::Effector {
             let step = expert.next(scene, &obs, goal.cube, goal.position_m);
-            let ef = obs.effector_position_m;
-            let mut row = vec![0.0; layout.action_dim()];
-            if let Some(m) = magnet {
-                row[m] = if step.magnet == MagnetSwitch::Off { -1.0 } else { 1.0 };
-            }
-            row.splice(joints.clone(), (0..3).map(|i| step.waypoint_m[i] - ef[i]));
-            return row;
-        }
-        let a = expert.act(scene, &obs, goal.cube, goal.position_m);
+            ((0..3).map(|i| step.waypoint_m[i] - obs.effector_position_m[i]).collect::<Vec<_>>(), step.magnet)
+        } else {
+            let a = expert.act(scene, &obs, goal.cube, goal.position_m);
+            (a.joints.iter().zip(&obs.joints).map(|(t, q)| t - q).collect(), a.magnet)
+        };
         let mut row = vec![0.0; layout.action_dim()];
-        for (k, j) in joints.clone().enumerate() {
-            // The command offset, or the change the routine asks for (the same for a
-            // servo that arrives; the executor's mapping makes it so).
-            row[j] = a.joints[k] - obs.joints[k];
-        }
         if let Some(m) = magnet {
-            row[m] = if a.magnet == MagnetSwitch::Off { -1.0 } else { 1.0 };
+            row[m] = if switch == MagnetSwitch::Off { -1.0 } else { 1.0 };
         }
+        row.splice(joints.clone(), moves);
         row
     };
     let chunks: Vec<&[Demo]> = demos.chunks(ROLLOUT_CHUNK).collect();

@@ -45,21 +45,19 @@ impl PolicyOutput {
     /// replaced by the command columns for [`PolicyOutput::Commands`]. A layout whose command
     /// group does not match its joint actions cannot have command outputs.
     pub fn columns(self, layout: &Layout) -> Result<Vec<String>> {
-        let actions = layout.action_columns().into_iter().map(str::to_owned);
+        let mut columns: Vec<String> = layout.action_columns().into_iter().map(str::to_owned).collect();
+        if self == PolicyOutput::Actions {
+            return Ok(columns);
+        }
+        let joints = layout.action_range(causarm_layout::groups::JOINTS).ok_or_else(|| {
+            crate::error::invalid("output", "command and effector outputs need a joints action group")
+        })?;
         match self {
-            PolicyOutput::Actions => Ok(actions.collect()),
+            PolicyOutput::Actions => {}
             PolicyOutput::Effector => {
-                let joints = layout
-                    .action_range(causarm_layout::groups::JOINTS)
-                    .ok_or_else(|| crate::error::invalid("output", "effector outputs need a joints action group"))?;
-                let mut columns: Vec<String> = actions.collect();
                 columns.splice(joints, EFFECTOR_OUTPUTS.iter().map(|&c| c.to_owned()));
-                Ok(columns)
             }
             PolicyOutput::Commands => {
-                let joints = layout
-                    .action_range(causarm_layout::groups::JOINTS)
-                    .ok_or_else(|| crate::error::invalid("output", "command outputs need a joints action group"))?;
                 let commands = layout.command_columns();
                 if commands.len() != joints.len() {
                     return Err(crate::error::invalid(
@@ -67,13 +65,10 @@ impl PolicyOutput {
                         format!("{} command columns for {} joint actions", commands.len(), joints.len()),
                     ));
                 }
-                let mut columns: Vec<String> = actions.collect();
-                for (c, name) in columns[joints].iter_mut().zip(commands) {
-                    name.clone_into(c);
-                }
-                Ok(columns)
+                columns.splice(joints, commands.into_iter().map(str::to_owned));
             }
         }
+        Ok(columns)
     }
 }
 

@@ -51,7 +51,7 @@ impl Executor {
     /// effector's position plus the displacement; a row that switches the magnet off holds the
     /// joints where they are (as the routine releases).
     fn effector_commands(&self, scene: &Scene, state: &[f64], row: &[f64]) -> Vec<f64> {
-        let (j, n) = (self.action_joints.start, self.action_joints.len());
+        let j = self.action_joints.start;
         let theta = &state[self.joints.clone()];
         let ef = &state[self.effector.clone()];
         let goal = [0, 1, 2].map(|i| ef[i] + row[j + i]);
@@ -59,7 +59,6 @@ impl Executor {
         let mut out = row[..j].to_vec();
         out.extend(target.iter().zip(theta).map(|(t, q)| t - q));
         out.extend_from_slice(&row[j + 3..]);
-        debug_assert_eq!(out.len(), row.len() - 3 + n);
         if self.magnet_action.is_some_and(|m| out[m] < -self.config.magnet_threshold) {
             out[self.action_joints.clone()].fill(0.0);
         }
