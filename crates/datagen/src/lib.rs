@@ -47,5 +47,6 @@ pub use motion::reach;
 pub use pick_place::{ExpertStep, PickAndPlace, PlacementExpert};
 pub use routine::{Action, EpisodeStats, Policy, Routine};
 pub use runner::{
-    DatagenError, Recorded, RunConfig, ScenePool, Summary, episode_seed, generate, replay_episode, run_episode,
+    DatagenError, Recorded, RunConfig, ScenePool, Summary, episode_seed, generate, generate_shard, merge_shards,
+    replay_episode, run_episode, shard_count,
 };

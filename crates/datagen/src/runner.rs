@@ -2,7 +2,7 @@
 
 use crate::validate::Fields;
 use crate::{EpisodeStats, Routine};
-use causarm_dataset::{DatasetMeta, DatasetWriter, Episode, ShardPlan};
+use causarm_dataset::{DatasetMeta, DatasetWriter, Episode, ShardInfo, ShardPlan, ShardWriter};
 use causarm_layout::atomic::write_atomic;
 use causarm_layout::seed::{SeedStream, derive_seed};
 use causarm_sim::{Scene, SimError};
@@ -195,51 +195,147 @@ pub fn replay_episode(
     Ok(Recorded { episode: Episode { id: index, states, actions, commands }, stats })
 }
 
-/// Generates a run into `dir`: the shards not yet complete are made (episodes in parallel on the
-/// current rayon pool), written atomically and recorded in the manifest; `progress` is called
-/// with the number of episodes finished. Returns the summary of the whole run, also written to
-/// `dir/summary.json`. The routine and run configs are validated first: a bad field is a
-/// [`DatagenError::Config`] before anything is built or written.
+/// Generates a run into `dir`: the shards not yet complete are made ([`generate_shard`], episodes
+/// in parallel on the current rayon pool), then listed in the manifest ([`merge_shards`]);
+/// `progress` is called with the number of episodes finished. Returns the summary of the whole
+/// run, also written to `dir/summary.json`. The routine and run configs are validated first: a bad
+/// field is a [`DatagenError::Config`] before anything is built or written.
+///
+/// The same run made shard by shard, by [`generate_shard`] in separate processes or on separate
+/// machines, then [`merge_shards`], gives the same bytes.
 pub fn generate(
     routine: &dyn Routine,
     dir: &Path,
     run: &RunConfig,
     progress: &(dyn Fn(u64) + Sync),
 ) -> Result<Summary, DatagenError> {
-    run.validate()?;
-    routine.validate()?;
-    let scene_config = routine.scene_config();
+    let plan = Plan::new(routine, run)?;
     // Fails early, on this thread, if the scene cannot be built.
-    let pool = ScenePool::new(scene_config.clone())?;
-    let meta = DatasetMeta {
-        experiment: routine.experiment().into(),
-        robot: scene_config.robot.name().into(),
-        routine: routine.name().into(),
-        seed: run.seed,
-        config: format!(
-            "{{\"run\":{},\"routine\":{}}}",
-            serde_json::to_string(run).expect("serialises"),
-            routine.config_json()
-        ),
-        ..DatasetMeta::new(routine.layout())
-    };
-    let plan = ShardPlan::new(run.episodes, run.episodes_per_shard)?;
-    let mut writer = DatasetWriter::open(dir, meta, plan)?;
-    let stats_dir = dir.join("stats");
-    fs::create_dir_all(&stats_dir).map_err(|e| io(&stats_dir, e))?;
-
-    let done: u64 =
-        (0..plan.num_shards()).filter(|&s| writer.is_complete(s)).map(|s| plan.episodes(s).count() as u64).sum();
+    let pool = ScenePool::new(routine.scene_config())?;
+    let pending: Vec<u64> = (0..plan.shards.num_shards()).filter(|&s| !plan.is_done(dir, s)).collect();
+    let done: u64 = (0..plan.shards.num_shards())
+        .filter(|s| !pending.contains(s))
+        .map(|s| plan.shards.episodes(s).count() as u64)
+        .sum();
     progress(done);
     let finished = std::sync::atomic::AtomicU64::new(done);
-    for shard in writer.pending_shards() {
-        let range = plan.episodes(shard);
+    let tick = || progress(finished.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
+    for shard in pending {
+        plan.write_shard(routine, &pool, dir, shard, &tick)?;
+    }
+    plan.merge(routine, dir)
+}
+
+/// How many shards [`generate`] cuts this run into (`ceil(episodes / episodes_per_shard)`).
+pub fn shard_count(run: &RunConfig) -> Result<u64, DatagenError> {
+    run.validate()?;
+    Ok(ShardPlan::new(run.episodes, run.episodes_per_shard)?.num_shards())
+}
+
+/// Makes shard `shard` of the run alone (for a scheduler that runs shards as separate jobs): its
+/// episodes in parallel on the current rayon pool, the Parquet file written atomically, then its
+/// record `dir/stats/shard-NNNNN.json` (counts, size and SHA-256), which marks it done. A shard
+/// already done is left as it is. Shards of one run may be made at the same time in one
+/// directory; [`merge_shards`] lists them in the manifest once all are done.
+pub fn generate_shard(
+    routine: &dyn Routine,
+    dir: &Path,
+    run: &RunConfig,
+    shard: u64,
+    progress: &(dyn Fn(u64) + Sync),
+) -> Result<(), DatagenError> {
+    let plan = Plan::new(routine, run)?;
+    if shard >= plan.shards.num_shards() {
+        return Err(DatagenError::Config {
+            field: "shard".into(),
+            reason: format!("{shard} is past the run's {} shards", plan.shards.num_shards()),
+        });
+    }
+    if plan.is_done(dir, shard) {
+        return Ok(());
+    }
+    let pool = ScenePool::new(routine.scene_config())?;
+    let finished = std::sync::atomic::AtomicU64::new(0);
+    let tick = || progress(finished.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
+    plan.write_shard(routine, &pool, dir, shard, &tick)
+}
+
+/// Lists every shard of the run in `dir/manifest.json`, after checking each against its record
+/// (size and SHA-256), and writes `dir/summary.json`. A shard not yet made, or changed since, is
+/// an error naming it, and nothing is written.
+pub fn merge_shards(routine: &dyn Routine, dir: &Path, run: &RunConfig) -> Result<Summary, DatagenError> {
+    Plan::new(routine, run)?.merge(routine, dir)
+}
+
+/// A run's metadata and shard plan, from validated configs.
+struct Plan {
+    meta: DatasetMeta,
+    shards: ShardPlan,
+}
+
+impl Plan {
+    fn new(routine: &dyn Routine, run: &RunConfig) -> Result<Self, DatagenError> {
+        run.validate()?;
+        routine.validate()?;
+        let scene_config = routine.scene_config();
+        let meta = DatasetMeta {
+            experiment: routine.experiment().into(),
+            robot: scene_config.robot.name().into(),
+            routine: routine.name().into(),
+            seed: run.seed,
+            config: format!(
+                "{{\"run\":{},\"routine\":{}}}",
+                serde_json::to_string(run).expect("serialises"),
+                routine.config_json()
+            ),
+            ..DatasetMeta::new(routine.layout())
+        };
+        Ok(Plan { meta, shards: ShardPlan::new(run.episodes, run.episodes_per_shard)? })
+    }
+
+    fn record_path(dir: &Path, shard: u64) -> PathBuf {
+        dir.join("stats").join(format!("shard-{shard:05}.json"))
+    }
+
+    /// The shard's record, if it has one that parses.
+    fn record(dir: &Path, shard: u64) -> Result<Option<ShardRecord>, DatagenError> {
+        let path = Self::record_path(dir, shard);
+        let text = match fs::read_to_string(&path) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(e) => return Err(io(&path, e)),
+        };
+        serde_json::from_str(&text).map(Some).map_err(|e| DatagenError::Io {
+            path: path.clone(),
+            reason: format!("not a shard record ({e}); delete it to make the shard again"),
+        })
+    }
+
+    /// Whether the shard's record exists and its file has the recorded size (the hash is checked
+    /// by the merge).
+    fn is_done(&self, dir: &Path, shard: u64) -> bool {
+        match Self::record(dir, shard) {
+            Ok(Some(r)) => fs::metadata(dir.join(&r.shard.file)).is_ok_and(|m| m.len() == r.shard.bytes),
+            _ => false,
+        }
+    }
+
+    fn write_shard(
+        &self,
+        routine: &dyn Routine,
+        pool: &ScenePool,
+        dir: &Path,
+        shard: u64,
+        tick: &(dyn Fn() + Sync),
+    ) -> Result<(), DatagenError> {
+        let range = self.shards.episodes(shard);
+        let seed = self.meta.seed;
         let results: Vec<Result<Recorded, DatagenError>> = range
             .clone()
             .into_par_iter()
             .map(|index| {
-                let r = pool.with(|scene| run_episode(routine, scene, index, run.seed));
-                progress(finished.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
+                let r = pool.with(|scene| run_episode(routine, scene, index, seed));
+                tick();
                 r
             })
             .collect();
@@ -262,37 +358,63 @@ pub fn generate(
         if written.is_empty() {
             return Err(DatagenError::AllUnstable(summary.episodes, shard));
         }
-        // The shard's counts go first: a shard without its counts is redone, never the reverse.
-        write_json(&stats_dir.join(format!("shard-{shard:05}.json")), &summary)?;
-        writer.write_shard(shard, written.iter())?;
-        tracing::debug!(shard, episodes = summary.episodes_written, "shard written");
+        fs::create_dir_all(dir.join("stats")).map_err(|e| io(dir, e))?;
+        let mut w = ShardWriter::create(dir, shard, range, &self.meta)?;
+        for e in &written {
+            w.push(e)?;
+        }
+        // The file goes first, its record (counts, size, hash) last: a shard without its record
+        // is made again, never the reverse.
+        let info = w.finish()?;
+        write_json(&Self::record_path(dir, shard), &ShardRecord { summary, shard: info })?;
+        tracing::debug!(shard, episodes = written.len(), "shard written");
+        Ok(())
     }
 
-    let mut total = ShardSummary::default();
-    for shard in 0..plan.num_shards() {
-        let path = stats_dir.join(format!("shard-{shard:05}.json"));
-        let text = fs::read_to_string(&path).map_err(|e| io(&path, e))?;
-        let s: ShardSummary =
-            serde_json::from_str(&text).map_err(|e| DatagenError::Io { path: path.clone(), reason: e.to_string() })?;
-        total.episodes += s.episodes;
-        total.episodes_written += s.episodes_written;
-        total.episodes_dropped += s.episodes_dropped;
-        total.steps += s.steps;
-        total.stats += s.stats;
+    fn merge(&self, routine: &dyn Routine, dir: &Path) -> Result<Summary, DatagenError> {
+        let mut records = Vec::new();
+        for shard in 0..self.shards.num_shards() {
+            let record = Self::record(dir, shard)?.ok_or_else(|| DatagenError::Io {
+                path: Self::record_path(dir, shard),
+                reason: format!("shard {shard} has not been made (no record); make it before the merge"),
+            })?;
+            record.shard.verify(dir)?;
+            records.push(record);
+        }
+        let mut writer = DatasetWriter::open(dir, self.meta.clone(), self.shards)?;
+        let mut total = ShardSummary::default();
+        for ShardRecord { summary: s, shard } in records {
+            if !writer.manifest().shards.contains(&shard) {
+                writer.commit(shard)?;
+            }
+            total.episodes += s.episodes;
+            total.episodes_written += s.episodes_written;
+            total.episodes_dropped += s.episodes_dropped;
+            total.steps += s.steps;
+            total.stats += s.stats;
+        }
+        let st = total.stats;
+        let summary = Summary {
+            episodes: total.episodes,
+            episodes_written: total.episodes_written,
+            episodes_dropped: total.episodes_dropped,
+            steps: total.steps,
+            stats: st,
+            pick_success_rate: (st.pick_attempts > 0).then(|| st.pick_successes as f64 / st.pick_attempts as f64),
+            place_success_rate: (st.place_attempts > 0 || routine.name() == "pick_and_place")
+                .then(|| st.place_successes as f64 / total.episodes_written.max(1) as f64),
+        };
+        write_json(&dir.join("summary.json"), &summary)?;
+        Ok(summary)
     }
-    let st = total.stats;
-    let summary = Summary {
-        episodes: total.episodes,
-        episodes_written: total.episodes_written,
-        episodes_dropped: total.episodes_dropped,
-        steps: total.steps,
-        stats: st,
-        pick_success_rate: (st.pick_attempts > 0).then(|| st.pick_successes as f64 / st.pick_attempts as f64),
-        place_success_rate: (st.place_attempts > 0 || routine.name() == "pick_and_place")
-            .then(|| st.place_successes as f64 / total.episodes_written.max(1) as f64),
-    };
-    write_json(&dir.join("summary.json"), &summary)?;
-    Ok(summary)
+}
+
+/// A shard's record: its share of the summary and its manifest entry.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct ShardRecord {
+    #[serde(flatten)]
+    summary: ShardSummary,
+    shard: ShardInfo,
 }
 
 fn io(path: &Path, e: std::io::Error) -> DatagenError {

@@ -1,6 +1,9 @@
 //! Determinism, resumption, transition consistency and routine quality.
 
-use causarm_datagen::{MagnetPlay, MotorBabbling, PickAndPlace, Routine, RunConfig, generate, run_episode};
+use causarm_datagen::{
+    MagnetPlay, MotorBabbling, PickAndPlace, Routine, RunConfig, generate, generate_shard, merge_shards, run_episode,
+    shard_count,
+};
 use causarm_dataset::Dataset;
 use causarm_sim::Scene;
 use std::fs;
@@ -45,6 +48,51 @@ fn one_or_two_threads_give_identical_bytes() {
         outputs[0].iter().map(|f| &f.0).collect::<Vec<_>>()
     );
     assert_eq!(outputs[0], outputs[1]);
+}
+
+/// Every file under `dir`, by relative path.
+fn all_bytes(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut files: Vec<_> = shard_bytes(dir);
+    files.extend(shard_bytes(&dir.join("stats")).into_iter().map(|(n, b)| (format!("stats/{n}"), b)));
+    files.sort();
+    files
+}
+
+#[test]
+fn shards_made_apart_and_merged_are_the_bytes_of_one_run() {
+    let routine = small_babbling();
+    let run = RunConfig { episodes: 5, episodes_per_shard: 2, seed: 9 };
+    let whole = tmp("whole");
+    generate(&routine, &whole, &run, &|_| {}).unwrap();
+    let apart = tmp("apart");
+    assert_eq!(shard_count(&run).unwrap(), 3);
+    let e = merge_shards(&routine, &apart, &run).unwrap_err().to_string();
+    assert!(e.contains("shard 0 has not been made"), "{e}");
+    for shard in [2, 0, 1] {
+        generate_shard(&routine, &apart, &run, shard, &|_| {}).unwrap();
+    }
+    assert!(!apart.join("manifest.json").exists(), "a shard job must not touch the manifest");
+    let e = generate_shard(&routine, &apart, &run, 3, &|_| {}).unwrap_err().to_string();
+    assert!(e.contains("shard") && e.contains("3 shards"), "{e}");
+    merge_shards(&routine, &apart, &run).unwrap();
+    assert_eq!(all_bytes(&whole), all_bytes(&apart));
+
+    // A shard changed after it was made is refused by the merge, which then writes nothing.
+    let damaged = tmp("damaged");
+    for shard in 0..3 {
+        generate_shard(&routine, &damaged, &run, shard, &|_| {}).unwrap();
+    }
+    let shard = damaged.join("shard-00001.parquet");
+    let mut bytes = fs::read(&shard).unwrap();
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0xFF;
+    fs::write(&shard, bytes).unwrap();
+    let e = merge_shards(&routine, &damaged, &run).unwrap_err().to_string();
+    assert!(e.contains("shard-00001.parquet") && e.contains("SHA-256"), "{e}");
+    assert!(!damaged.join("manifest.json").exists() && !damaged.join("summary.json").exists());
+    for d in [whole, apart, damaged] {
+        fs::remove_dir_all(d).unwrap();
+    }
 }
 
 #[test]

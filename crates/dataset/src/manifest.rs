@@ -84,6 +84,22 @@ impl ShardInfo {
     pub fn transitions(&self) -> u64 {
         self.rows - self.episodes
     }
+
+    /// Checks that the shard's file in `dir` has this entry's size and SHA-256: what a merge of
+    /// shards written apart does before it lists them in a manifest.
+    pub fn verify(&self, dir: &Path) -> Result<()> {
+        let path = dir.join(&self.file);
+        let mismatch = |reason: String| DatasetError::Mismatch { file: path.clone(), reason };
+        let len = fs::metadata(&path).map_err(|e| DatasetError::io(&path, e))?.len();
+        if len != self.bytes {
+            return Err(mismatch(format!("the shard has {len} bytes, its record says {}", self.bytes)));
+        }
+        let found = sha256_file(&path)?;
+        if found != self.sha256 {
+            return Err(mismatch(format!("the shard's SHA-256 is {found}, its record says {}", self.sha256)));
+        }
+        Ok(())
+    }
 }
 
 /// The manifest: the run's metadata and plan, and every complete shard in index order. It is
