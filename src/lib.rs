@@ -24,6 +24,7 @@ pub mod experiment2;
 pub mod experiment3;
 pub mod goal;
 pub mod intervention;
+pub mod jobs;
 pub mod pipeline;
 pub mod render;
 pub mod report;
@@ -33,7 +34,8 @@ pub use config::ExperimentConfig;
 pub use pipeline::{Progress, RunDir, Task, no_progress};
 
 use anyhow::{Context, Result, bail};
-use causarm_datagen::{Summary, generate};
+use causarm_datagen::{Summary, generate, generate_shard, merge_shards, shard_count};
+use jobs::{Graph, Job, Scope};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -122,6 +124,22 @@ pub struct RunOutcome {
 
 /// Runs the plan's stages; a stage whose output exists for the same config is not redone.
 pub fn run(plan: &ExperimentPlan, progress: Progress) -> Result<RunOutcome> {
+    let dir = prepare(plan)?;
+    let datagen = plan.config.datagen();
+    let bar = progress(&Task::new("datagen", datagen.episodes, "episodes"));
+    let summary = generate(plan.config.routine(), &dir.data(), datagen, &*bar)
+        .with_context(|| format!("data generation into {}", dir.data().display()))?;
+    if plan.stage == Stage::Datagen {
+        return Ok(RunOutcome { data: summary, headline: Vec::new() });
+    }
+    // A clip of episode 0 for the report (with the `render` feature; a failure only warns).
+    render::experiment_clip(&dir, &plan.config);
+    let headline = run_models(&dir, &plan.config, progress, &Scope::all())?;
+    Ok(RunOutcome { data: summary, headline })
+}
+
+/// Creates the run directory and writes its `config.toml`, or checks the one there.
+fn prepare(plan: &ExperimentPlan) -> Result<RunDir> {
     let dir = RunDir::new(&plan.dir);
     std::fs::create_dir_all(dir.root()).with_context(|| format!("cannot create {}", dir.root().display()))?;
     let config_path = dir.join("config.toml");
@@ -136,19 +154,119 @@ pub fn run(plan: &ExperimentPlan, progress: Progress) -> Result<RunOutcome> {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => pipeline::write_atomic(&config_path, &text)?,
         Err(e) => return Err(e).with_context(|| format!("cannot read {}", config_path.display())),
     }
-    let datagen = plan.config.datagen();
-    let bar = progress(&Task::new("datagen", datagen.episodes, "episodes"));
-    let summary = generate(plan.config.routine(), &dir.data(), datagen, &*bar)
-        .with_context(|| format!("data generation into {}", dir.data().display()))?;
-    if plan.stage == Stage::Datagen {
-        return Ok(RunOutcome { data: summary, headline: Vec::new() });
+    Ok(dir)
+}
+
+/// The model stages and the report of the run's experiment, computing what `scope` says.
+fn run_models(
+    dir: &RunDir,
+    config: &ExperimentConfig,
+    progress: Progress,
+    scope: &Scope,
+) -> Result<Vec<report::Headline>> {
+    match config {
+        ExperimentConfig::One(c) => experiment1::run_models(dir, c, progress, scope),
+        ExperimentConfig::Two(c) => experiment2::run_models(dir, c, progress, scope),
+        ExperimentConfig::Three(c) => experiment3::run_models(dir, c, progress, scope),
     }
-    // A clip of episode 0 for the report (with the `render` feature; a failure only warns).
-    render::experiment_clip(&dir, &plan.config);
-    let headline = match &plan.config {
-        ExperimentConfig::One(c) => experiment1::run_models(&dir, c, progress)?,
-        ExperimentConfig::Two(c) => experiment2::run_models(&dir, c, progress)?,
-        ExperimentConfig::Three(c) => experiment3::run_models(&dir, c, progress)?,
-    };
-    Ok(RunOutcome { data: summary, headline })
+}
+
+/// The run's jobs ([`jobs`]): data generation's shards and their merge, the experiment's model
+/// jobs in the order its stages walk them, the report last.
+pub fn graph(config: &ExperimentConfig) -> Result<Graph> {
+    let mut g = Graph::new(config.number());
+    let run = config.datagen();
+    let per_episode = jobs::Cost::REFERENCE.sim(config.routine().max_steps() as u64);
+    let shards = (0..shard_count(run)?)
+        .map(|i| {
+            let episodes = (run.episodes - i * run.episodes_per_shard).min(run.episodes_per_shard);
+            let files =
+                [format!("data/{}", causarm_dataset::shard_file_name(i)), format!("data/stats/shard-{i:05}.json")];
+            Job::new(jobs::shard_job(i), &files, episodes as f64 * per_episode)
+        })
+        .collect();
+    g.layer("datagen", shards);
+    g.layer(
+        "datagen",
+        vec![Job::new(jobs::DATA_MERGE, &["data/manifest.json".into(), "data/summary.json".into()], 0.1)],
+    );
+    match config {
+        ExperimentConfig::One(c) => experiment1::graph(&mut g, c),
+        ExperimentConfig::Two(c) => experiment2::graph(&mut g, c),
+        ExperimentConfig::Three(c) => experiment3::graph(&mut g, c),
+    }
+    g.last("report", vec![Job::new(jobs::REPORT, &["report.md".into(), "metrics.json".into()], 5.0)]);
+    g.validate()?;
+    Ok(g)
+}
+
+/// Writes the plan's run directory for a scheduler: `config.toml` (checked against one there) and
+/// `jobs.json` ([`graph`]); returns the graph.
+pub fn write_graph(plan: &ExperimentPlan) -> Result<Graph> {
+    let dir = prepare(plan)?;
+    let g = graph(&plan.config)?;
+    pipeline::save_json(&dir.join("jobs.json"), g)
+}
+
+/// Runs the one job `id` of the run in `dir` (`causarm job DIR ID`): idempotent (a job done before
+/// is left as it is), atomic (every file it writes is written whole, the job's record last), and
+/// refused with the missing job's name when a job it waits for has not run.
+pub fn run_job(dir: &Path, id: &str, progress: Progress) -> Result<JobRun> {
+    let config_path = dir.join("config.toml");
+    let text = std::fs::read_to_string(&config_path).with_context(|| {
+        format!(
+            "cannot read {}: is {} a run directory (`causarm jobs` makes one)?",
+            config_path.display(),
+            dir.display()
+        )
+    })?;
+    let n = toml::from_str::<toml::Table>(&text)
+        .ok()
+        .and_then(|t| t.get("experiment").and_then(toml::Value::as_integer))
+        .with_context(|| format!("{} names no experiment", config_path.display()))?;
+    let config = ExperimentConfig::from_toml(u8::try_from(n).unwrap_or(0), &text)
+        .with_context(|| format!("in {}", config_path.display()))?;
+    let g = graph(&config)?;
+    let job = g.job(id)?;
+    if job.writes.iter().all(|f| dir.join(f).exists()) {
+        return Ok(JobRun::AlreadyDone);
+    }
+    for before in &job.after {
+        let spec = g.job(before)?;
+        if let Some(file) = spec.writes.iter().find(|f| !dir.join(f).exists()) {
+            bail!(
+                "job {id} needs {file}, which job {before} writes and has not written yet: run `causarm job {} {before}` first",
+                dir.display()
+            );
+        }
+    }
+    let run = RunDir::new(dir);
+    let datagen = config.datagen();
+    if let Some(shard) = id.strip_prefix("data/shard-") {
+        let shard: u64 = shard.parse().with_context(|| format!("`{id}` names no shard"))?;
+        let bar = progress(&Task::new(id, datagen.episodes_per_shard, "episodes"));
+        generate_shard(config.routine(), &run.data(), datagen, shard, &*bar)?;
+        return Ok(JobRun::Ran);
+    }
+    if id == jobs::DATA_MERGE {
+        merge_shards(config.routine(), &run.data(), datagen)?;
+        return Ok(JobRun::Ran);
+    }
+    if id == jobs::REPORT {
+        render::experiment_clip(&run, &config);
+    }
+    match run_models(&run, &config, progress, &Scope::only(id)) {
+        Err(e) if jobs::is_done(&e) => Ok(JobRun::Ran),
+        Err(e) => Err(e.context(format!("job {id} of {}", dir.display()))),
+        Ok(_) => Ok(JobRun::Ran),
+    }
+}
+
+/// What [`run_job`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum JobRun {
+    /// It ran the job.
+    Ran,
+    /// Every file the job writes was there: nothing was done.
+    AlreadyDone,
 }

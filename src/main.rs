@@ -84,10 +84,33 @@ enum Cmd {
     /// Draw an episode of a run: an animated GIF and a contact sheet in its figures/ (needs the
     /// `render` feature: `cargo xtask render RUN` builds with it).
     Render(RenderArgs),
+    /// Write a run's jobs for a scheduler: `jobs experiment-N [--preset P | --config F] --out DIR`
+    /// creates the run directory with its `config.toml` and `jobs.json` (each job's id, stage,
+    /// files read and written, the jobs it waits for, threads and estimated cost).
+    Jobs(JobsArgs),
+    /// Run one job of a run written by `causarm jobs`: `job DIR ID`. A job done before is left as
+    /// it is; a job whose inputs are missing is refused, naming the job that makes them.
+    Job(JobArgs),
     /// Run a goal you give with an experiment-3 run's policy: `plan RUN --goal "obj1 on obj2"` or
     /// `--goal "obj1 at 0.1,0.6"` (metres); writes `RUN/plans/<goal>.json` and, with the `render`
     /// feature (`cargo xtask plan` builds with it), the clip in `RUN/figures/`.
     Plan(PlanArgs),
+}
+
+#[derive(Args)]
+struct JobsArgs {
+    /// `experiment-1`, `experiment-2` or `experiment-3`.
+    experiment: String,
+    #[command(flatten)]
+    args: ExperimentArgs,
+}
+
+#[derive(Args)]
+struct JobArgs {
+    /// The run directory (`OUT/experiment-N/<preset>-seed<S>`, as `causarm jobs` printed it).
+    run: PathBuf,
+    /// The job's id (from the run's `jobs.json`).
+    id: String,
 }
 
 #[derive(Args)]
@@ -123,31 +146,14 @@ fn real_main() -> Result<()> {
         Cmd::Experiment3(a) => (3, a),
         Cmd::Render(a) => return render(a),
         Cmd::Plan(a) => return plan(a),
+        Cmd::Jobs(a) => return jobs(a),
+        Cmd::Job(a) => return job(a),
     };
-    let plan = match &args.config {
-        Some(file) => ExperimentPlan::from_config_file(n, file, args.stage, &args.out)?,
-        None => ExperimentPlan::new(n, args.preset, args.seed, args.stage, &args.out)?,
-    };
+    let plan = experiment_plan(n, &args)?;
     if args.print_config {
         print!("{}", plan.config.to_toml());
         return Ok(());
     }
-    let progress = |task: &Task| -> Box<dyn Fn(u64) + Sync> {
-        let total = task.total;
-        let bar = ProgressBar::new(total).with_style(
-            ProgressStyle::with_template("{prefix:>8} [{bar:40}] {pos}/{len} {msg} {elapsed_precise} eta {eta}")
-                .expect("valid template")
-                .progress_chars("=> "),
-        );
-        bar.set_prefix(task.name.clone());
-        bar.set_message(task.unit);
-        Box::new(move |done| {
-            bar.set_position(done);
-            if done >= total {
-                bar.finish();
-            }
-        })
-    };
     let t = std::time::Instant::now();
     let outcome = run(&plan, &progress)?;
     let data = &outcome.data;
@@ -175,6 +181,67 @@ fn real_main() -> Result<()> {
     println!("data in {}", plan.dir.join("data").display());
     if plan.dir.join("report.md").exists() && args.stage != Stage::Datagen {
         println!("report in {}", plan.dir.join("report.md").display());
+    }
+    Ok(())
+}
+
+fn experiment_plan(n: u8, args: &ExperimentArgs) -> Result<ExperimentPlan> {
+    match &args.config {
+        Some(file) => ExperimentPlan::from_config_file(n, file, args.stage, &args.out),
+        None => ExperimentPlan::new(n, args.preset, args.seed, args.stage, &args.out),
+    }
+}
+
+/// A progress bar per task on the terminal.
+fn progress(task: &Task) -> Box<dyn Fn(u64) + Sync> {
+    let total = task.total;
+    let bar = ProgressBar::new(total).with_style(
+        ProgressStyle::with_template("{prefix:>8} [{bar:40}] {pos}/{len} {msg} {elapsed_precise} eta {eta}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_prefix(task.name.clone());
+    bar.set_message(task.unit);
+    Box::new(move |done| {
+        bar.set_position(done);
+        if done >= total {
+            bar.finish();
+        }
+    })
+}
+
+/// `causarm jobs`: the run's graph, written for a scheduler.
+fn jobs(a: JobsArgs) -> Result<()> {
+    let n = match a.experiment.as_str() {
+        "experiment-1" => 1,
+        "experiment-2" => 2,
+        "experiment-3" => 3,
+        other => anyhow::bail!("`{other}` is not experiment-1, experiment-2 or experiment-3"),
+    };
+    let plan = experiment_plan(n, &a.args)?;
+    let g = causarm::write_graph(&plan)?;
+    let hours = |s: f64| s / 3600.0;
+    println!(
+        "{} jobs in {} (critical path {:.2} h of {:.2} h in all, estimated)",
+        g.jobs.len(),
+        plan.dir.join("jobs.json").display(),
+        hours(g.critical_path_s()),
+        hours(g.total_cost_s())
+    );
+    for nodes in [1, 8, 64] {
+        println!("  on {nodes} nodes of 2 cores: about {:.2} h", hours(g.estimate_s(nodes, 2)));
+    }
+    println!("{}", plan.dir.display());
+    Ok(())
+}
+
+/// `causarm job`: one job of a run.
+fn job(a: JobArgs) -> Result<()> {
+    let t = std::time::Instant::now();
+    let ran = causarm::run_job(&a.run, &a.id, &progress)?;
+    match ran {
+        causarm::JobRun::Ran => println!("job {} done in {:.1} s", a.id, t.elapsed().as_secs_f64()),
+        causarm::JobRun::AlreadyDone => println!("job {} was done before", a.id),
     }
     Ok(())
 }

@@ -6,6 +6,7 @@
 //! directory's `config.toml` (checked by [`crate::run`]) guarantees that every file in it was made
 //! under the same config.
 
+use crate::jobs::{Graph, Job as GraphJob, Scope};
 use anyhow::{Context, Result};
 use causarm_dataset::{Fold, Transitions};
 use causarm_models::{
@@ -15,7 +16,6 @@ use causarm_models::{
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 /// A run directory `runs/<experiment>/<run name>/` and the places of its parts.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -110,6 +110,25 @@ pub fn cached_json<T: Serialize + DeserializeOwned>(path: &Path, make: impl FnOn
         Some(v) => Ok(v),
         None => save_json(path, make()?),
     }
+}
+
+/// A stage result that is the job `id` of the run's graph: loaded from `path` if it was saved
+/// before, else made by `make` (when `scope` computes that job; otherwise a missing input) and
+/// saved there.
+pub fn cached_job<T: Serialize + DeserializeOwned>(
+    scope: &Scope,
+    id: &str,
+    path: &Path,
+    make: impl FnOnce() -> Result<T>,
+) -> Result<T> {
+    if let Some(v) = load_json(path)? {
+        scope.compute(id, true)?;
+        return Ok(v);
+    }
+    scope.compute(id, false)?;
+    let v = save_json(path, make()?)?;
+    scope.finished([id])?;
+    Ok(v)
 }
 
 /// A model saved before at `path`, loaded by `load` (which checks it against the run's layout):
@@ -239,6 +258,8 @@ pub struct StageContext<'a> {
     pub device: &'a Device,
     /// Progress bars.
     pub progress: Progress<'a>,
+    /// Which of the run's jobs this process computes ([`Scope::all`] in a local run).
+    pub scope: &'a Scope,
 }
 
 /// Opens the run's data, splits it 5-fold by episode (seeded by `seed`; the first `folds` folds
@@ -248,13 +269,14 @@ pub fn with_stage_context<T>(
     seed: u64,
     folds: usize,
     progress: Progress,
+    scope: &Scope,
     f: impl FnOnce(StageContext) -> Result<T>,
 ) -> Result<T> {
     let device = causarm_models::default_device();
     let data = causarm_dataset::Dataset::open(run.data()).context("opening the experiment's data")?.transitions()?;
     let all = causarm_models::FoldSplit::five_by_episode(seed).folds(&data)?;
     let folds = &all[..folds.min(all.len())];
-    f(StageContext { run, data: &data, folds, device: &device, progress })
+    f(StageContext { run, data: &data, folds, device: &device, progress, scope })
 }
 
 impl std::fmt::Debug for StageContext<'_> {
@@ -289,7 +311,7 @@ impl<'a, C> std::ops::Deref for ExperimentContext<'a, C> {
 pub struct FmResults {
     /// Test metrics and training reports per fold.
     pub cv: CvReport,
-    /// Wall time of the stage (s).
+    /// Training time of the stage's jobs (the folds' and the all-data FM's), summed (s).
     pub wall_s: f64,
 }
 
@@ -298,69 +320,93 @@ pub fn fold_fm_path(run: &RunDir, index: usize) -> Result<PathBuf> {
     Ok(run.jobs()?.join(format!("fm-fold{index}.ckpt")))
 }
 
-/// The FM stage's jobs: a fold's test metrics, or the model trained on all data.
-enum FmJob {
-    Fold(causarm_models::Metrics, TrainReport),
-    All(Box<ForwardModel>),
+/// The job id of the FM of fold `index`.
+pub fn fm_fold_job(index: usize) -> String {
+    format!("fm/fold{index}")
+}
+
+/// The job id of the FM trained on all data.
+pub const FM_ALL_JOB: &str = "fm/all";
+
+/// The job id of the FM stage's cross-validation record (`models/fm_cv.json`).
+pub const FM_JOB: &str = "fm";
+
+/// The FM stage's jobs and what each writes, for the run's graph: one per fold, the all-data FM,
+/// then the record of the folds.
+pub fn fm_graph(g: &mut Graph, folds: usize, cost_s: f64) {
+    let jobs = (0..folds)
+        .map(|i| {
+            GraphJob::new(
+                fm_fold_job(i),
+                &[format!("models/jobs/fm-fold{i}.ckpt"), format!("models/jobs/fm-fold{i}.json")],
+                cost_s,
+            )
+        })
+        .chain([GraphJob::new(
+            FM_ALL_JOB,
+            &["models/fm.ckpt".into(), "models/fm.safetensors".into(), "models/fm.json".into()],
+            cost_s,
+        )])
+        .collect();
+    g.layer("fm", jobs);
+    g.layer("fm", vec![GraphJob::new(FM_JOB, &["models/fm_cv.json".into()], 0.0)]);
 }
 
 /// The FM over the folds (test metrics, `models/fm_cv.json`; each fold's model is kept as
-/// [`fold_fm_path`]) and the FM trained on all data (`models/fm.ckpt`, `models/fm.safetensors`),
-/// side by side, each reused when saved before.
+/// [`fold_fm_path`] with its record) and the FM trained on all data (`models/fm.ckpt`,
+/// `models/fm.safetensors`, its training report `models/fm.json`), side by side, each reused
+/// when saved before.
 pub fn fm_stage(cx: &StageContext, fm_config: &FmConfig, fm_train: &TrainConfig) -> Result<(ForwardModel, FmResults)> {
     let models = cx.run.models()?;
     let jobs_dir = cx.run.jobs()?;
     let cv_path = models.join("fm_cv.json");
-    let fm_path = models.join("fm.ckpt");
-    let cached_cv: Option<FmResults> = load_json(&cv_path)?;
-    let cached_fm = load_model(&fm_path, |p| ForwardModel::load_for(p, &cx.data.layout, cx.device))?;
-    let fold_jobs = if cached_cv.is_some() { 0 } else { cx.folds.len() };
-    let jobs = fold_jobs + usize::from(cached_fm.is_none());
-    let t = Instant::now();
+    let (fm_path, fm_record) = (models.join("fm.ckpt"), models.join("fm.json"));
+    let cached_cv = cv_path.exists();
+    let record = |i: usize| jobs_dir.join(format!("fm-fold{i}.json"));
+    let n = cx.folds.len();
+    let ids: Vec<String> = cx.folds.iter().map(|f| fm_fold_job(f.index)).chain([FM_ALL_JOB.to_owned()]).collect();
+    let done: Vec<bool> =
+        cx.folds.iter().map(|f| cached_cv || record(f.index).exists()).chain([fm_record.exists()]).collect();
+    let todo = cx.scope.select(&ids, &done)?;
     let epochs = fm_train.epochs;
-    let tick = counter((cx.progress)(&Task::new("FM", (jobs * epochs) as u64, "epochs")));
-    let mut trained = run_jobs(jobs, cpu_threads(), |j| -> Result<FmJob> {
+    let tick = counter((cx.progress)(&Task::new("FM", (todo.len() * epochs) as u64, "epochs")));
+    run_jobs(todo.len(), cpu_threads(), |k| -> Result<()> {
         let on_epoch = |_: usize, _: f64| tick();
-        if j < fold_jobs {
-            let fold = &cx.folds[j];
-            let path = jobs_dir.join(format!("fm-fold{}.json", fold.index));
-            if let Some((metrics, report)) = load_json(&path)? {
-                (0..epochs).for_each(|_| tick());
-                return Ok(FmJob::Fold(metrics, report));
-            }
+        if let Some(fold) = cx.folds.get(todo[k]) {
             let (tr, te) = fold_data(cx.data, fold)?;
             let train = TrainConfig { seed: fold_seed(fm_train.seed, fold.index), ..fm_train.clone() };
             let (fm, report) = ForwardModel::train(&tr, fm_config, &train, cx.device, &on_epoch)?;
             fm.save(fold_fm_path(cx.run, fold.index)?)?;
-            let (metrics, report) = save_json(&path, (fm.evaluate(&te)?, report))?;
-            Ok(FmJob::Fold(metrics, report))
+            save_json(&record(fold.index), (fm.evaluate(&te)?, report))?;
         } else {
-            let (fm, _) = ForwardModel::train(cx.data, fm_config, fm_train, cx.device, &on_epoch)?;
-            Ok(FmJob::All(Box::new(fm)))
-        }
-    })?;
-    let fm = match cached_fm {
-        Some(fm) => fm,
-        None => {
-            let Some(FmJob::All(fm)) = trained.pop() else { unreachable!("the last job trains on all data") };
+            let (fm, report) = ForwardModel::train(cx.data, fm_config, fm_train, cx.device, &on_epoch)?;
             fm.save(&fm_path)?;
             fm.export_safetensors(models.join("fm.safetensors"))?;
-            *fm
+            save_json(&fm_record, report)?;
         }
-    };
-    let cv = match cached_cv {
-        Some(cv) => cv,
-        None => {
-            let (metrics, reports) = trained
-                .into_iter()
-                .map(|job| match job {
-                    FmJob::Fold(m, r) => (m, r),
-                    FmJob::All(_) => unreachable!("fold jobs come first"),
-                })
-                .unzip();
-            save_json(&cv_path, FmResults { cv: CvReport::new(metrics, reports), wall_s: t.elapsed().as_secs_f64() })?
+        Ok(())
+    })?;
+    cx.scope.finished(todo.iter().map(|&j| ids[j].as_str()))?;
+    let fm = load_model(&fm_path, |p| ForwardModel::load_for(p, &cx.data.layout, cx.device))?
+        .with_context(|| format!("{} is missing; {}", fm_path.display(), redo_hint(&fm_record)))?;
+    let cv = cached_job(cx.scope, FM_JOB, &cv_path, || {
+        let mut wall_s = load_json::<TrainReport>(&fm_record)?.map_or(0.0, |r| r.wall_s);
+        let (mut metrics, mut reports) = (Vec::with_capacity(n), Vec::with_capacity(n));
+        for fold in cx.folds {
+            let (m, r): (causarm_models::Metrics, TrainReport) =
+                load_json(&record(fold.index))?.with_context(|| {
+                    format!(
+                        "{} is missing: the job {} has not run",
+                        record(fold.index).display(),
+                        fm_fold_job(fold.index)
+                    )
+                })?;
+            wall_s += r.wall_s;
+            metrics.push(m);
+            reports.push(r);
         }
-    };
+        Ok(FmResults { cv: CvReport::new(metrics, reports), wall_s })
+    })?;
     Ok((fm, cv))
 }
 
@@ -378,37 +424,75 @@ pub struct ImVariant<'a> {
     pub train: &'a TrainConfig,
 }
 
+/// The job id of variant `name`'s IM of fold `index`, among the jobs of `stage`.
+pub fn im_fold_job(stage: &str, name: &str, index: usize) -> String {
+    format!("{stage}/{name}/fold{index}")
+}
+
+/// The jobs of [`im_fold_jobs`] for the run's graph (fold-major), each costing `cost_s(variant)`.
+pub fn im_graph_jobs(stage: &str, folds: usize, names: &[&str], cost_s: impl Fn(usize) -> f64) -> Vec<GraphJob> {
+    (0..folds)
+        .flat_map(|i| names.iter().enumerate().map(move |(v, name)| (i, v, name)))
+        .map(|(i, v, name)| {
+            let stem = format!("models/jobs/im-{name}-fold{i}");
+            GraphJob::new(im_fold_job(stage, name, i), &[format!("{stem}.ckpt"), format!("{stem}.json")], cost_s(v))
+        })
+        .collect()
+}
+
 /// Trains every variant on every fold's training split, side by side (one job per fold and
-/// variant, each saved under `models/jobs/` and reused on a rerun): the models and their training
-/// reports, fold-major (`[fold 0: variants..., fold 1: ...]`).
-pub fn im_fold_jobs(cx: &StageContext, variants: &[ImVariant]) -> Result<Vec<(InverseModel, TrainReport)>> {
+/// variant, [`im_fold_job`] of `stage`, each saved under `models/jobs/` and reused on a rerun):
+/// the models and their training reports, fold-major (`[fold 0: variants..., fold 1: ...]`).
+pub fn im_fold_jobs(
+    cx: &StageContext,
+    stage: &str,
+    variants: &[ImVariant],
+) -> Result<Vec<(InverseModel, TrainReport)>> {
     let n = variants.len();
-    let total: usize = cx.folds.len() * variants.iter().map(|v| v.train.epochs).sum::<usize>();
-    let tick = counter((cx.progress)(&Task::new("IMs", total as u64, "epochs")));
     let jobs_dir = cx.run.jobs()?;
-    run_jobs(cx.folds.len() * n, cpu_threads(), |j| -> Result<_> {
-        let (fold, v) = (&cx.folds[j / n], &variants[j % n]);
-        let ckpt = jobs_dir.join(format!("im-{}-fold{}.ckpt", v.name, fold.index));
-        let report_path = ckpt.with_extension("json");
-        let cached_im = load_model(&ckpt, |p| InverseModel::load_for(p, &cx.data.layout, cx.device))?;
-        if let (Some(im), Some(report)) = (cached_im, load_json::<TrainReport>(&report_path)?) {
-            (0..v.train.epochs).for_each(|_| tick());
-            return Ok((im, report));
-        }
+    let pairs: Vec<(&Fold, &ImVariant)> = cx.folds.iter().flat_map(|f| variants.iter().map(move |v| (f, v))).collect();
+    let ckpt = |(fold, v): (&Fold, &ImVariant)| jobs_dir.join(format!("im-{}-fold{}.ckpt", v.name, fold.index));
+    let ids: Vec<String> = pairs.iter().map(|(f, v)| im_fold_job(stage, v.name, f.index)).collect();
+    let done: Vec<bool> = pairs.iter().map(|&p| ckpt(p).with_extension("json").exists()).collect();
+    let todo = cx.scope.select(&ids, &done)?;
+    let total: usize = todo.iter().map(|&j| pairs[j].1.train.epochs).sum();
+    let tick = counter((cx.progress)(&Task::new("IMs", total as u64, "epochs")));
+    run_jobs(todo.len(), cpu_threads(), |k| -> Result<()> {
+        let (fold, v) = pairs[todo[k]];
         let (tr, _) = fold_data(cx.data, fold)?;
         let train = TrainConfig { seed: fold_seed(v.train.seed, fold.index), ..v.train.clone() };
         let (im, report) = InverseModel::train(v.kind, &tr, v.config, &train, cx.device, &|_, _| tick())?;
-        im.save(&ckpt)?;
-        Ok((im, save_json(&report_path, report)?))
-    })
+        let path = ckpt((fold, v));
+        im.save(&path)?;
+        save_json(&path.with_extension("json"), report)?;
+        Ok(())
+    })?;
+    cx.scope.finished(todo.iter().map(|&j| ids[j].as_str()))?;
+    debug_assert_eq!(pairs.len(), cx.folds.len() * n);
+    pairs
+        .iter()
+        .map(|&p| {
+            let path = ckpt(p);
+            let im =
+                load_model(&path, |q| InverseModel::load_for(q, &cx.data.layout, cx.device))?.with_context(|| {
+                    format!("{} is missing; {}", path.display(), redo_hint(&path.with_extension("json")))
+                })?;
+            let report = load_json::<TrainReport>(&path.with_extension("json"))?
+                .with_context(|| format!("{} is missing", path.with_extension("json").display()))?;
+            Ok((im, report))
+        })
+        .collect()
 }
+
+/// The job id of the IM stage (`models/im_cv.json`), which holds the IMs of the folds.
+pub const IM_JOB: &str = "im";
 
 /// One inverse model's cross-validation (`models/im_cv.json` in experiments 2 and 3).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct ImResults {
     /// Test metrics and training reports per fold.
     pub cv: CvReport,
-    /// Wall time of the stage (s).
+    /// Training time of the folds' IMs, summed (s).
     pub wall_s: f64,
 }
 
@@ -416,8 +500,8 @@ pub struct ImResults {
 /// split; every head in `heads` must be among its outputs (a layout without one is another
 /// experiment's).
 pub fn im_cv(cx: &StageContext, variant: ImVariant, heads: &[&str]) -> Result<ImResults> {
-    let t = Instant::now();
-    let trained = im_fold_jobs(cx, &[variant])?;
+    let trained = im_fold_jobs(cx, IM_JOB, &[variant])?;
+    let wall_s = trained.iter().map(|(_, r)| r.wall_s).sum();
     let mut metrics = Vec::new();
     let mut reports = Vec::new();
     for (fold, (im, report)) in cx.folds.iter().zip(trained) {
@@ -429,7 +513,7 @@ pub fn im_cv(cx: &StageContext, variant: ImVariant, heads: &[&str]) -> Result<Im
     for head in heads {
         cv.group(head).with_context(|| format!("the IM has no `{head}` head"))?;
     }
-    Ok(ImResults { cv, wall_s: t.elapsed().as_secs_f64() })
+    Ok(ImResults { cv, wall_s })
 }
 
 #[cfg(test)]

@@ -17,6 +17,7 @@ pub use config::{DataVariant, Exp1Models, babbling_for_preset};
 pub use floor::{ImFloor, im_floor};
 
 use crate::ExperimentConfig;
+use crate::jobs::{Graph, Job, REPORT, Scope};
 use crate::pipeline::{Progress, RunDir, Task, with_stage_context, write_atomic};
 use crate::report::{Headline, Row};
 use anyhow::{Context, Result};
@@ -26,13 +27,32 @@ use config::Exp1Config;
 /// report, and returns its headline figures (the FM's and the IMs' test errors of Table 5.2). With
 /// a [`DataVariant`] in the config, its data are made in `variants/<name>/` first and go through
 /// the same stages there; the run's report then sets both side by side.
-pub fn run_models(run: &RunDir, config: &Exp1Config, progress: Progress) -> Result<Vec<Headline>> {
+///
+/// As one job of the run's graph ([`Scope::only`]), the data variant is the job `variant` (its
+/// data, stages and report in its folder), needed only by the run's report.
+pub fn run_models(run: &RunDir, config: &Exp1Config, progress: Progress, scope: &Scope) -> Result<Vec<Headline>> {
+    let needs_variant = scope.target().is_none_or(|t| t == VARIANT_JOB || t == REPORT);
     let beside = match &config.models.variant {
-        Some(variant) => Some(run_variant(run, config, variant, progress)?),
-        None => None,
+        Some(variant) if needs_variant => Some(run_variant(run, config, variant, progress)?),
+        _ => None,
     };
-    let outcome = run_data(run, config, progress, report::Part::Run(beside.as_ref()))?;
+    if scope.target() == Some(VARIANT_JOB) {
+        scope.finished([VARIANT_JOB])?;
+    }
+    let outcome = run_data(run, config, progress, scope, report::Part::Run(beside.as_ref()))?;
     headline(&outcome.rows, config.models.folds)
+}
+
+/// The job that makes the data variant's folder whole (data, stages, report).
+const VARIANT_JOB: &str = "variant";
+
+/// Experiment 1's jobs, after the data's (see [`crate::jobs`]).
+pub fn graph(g: &mut Graph, config: &Exp1Config) {
+    stages::graph(g, config);
+    if config.models.variant.is_some() {
+        let cost = g.total_cost_s();
+        g.side("variant", Job::new(VARIANT_JOB, &["variants/".into()], cost));
+    }
 }
 
 /// The FM's and the IMs' test errors over the folds, from the report's rows.
@@ -52,10 +72,17 @@ fn headline(rows: &[Row], folds: usize) -> Result<Vec<Headline>> {
 }
 
 /// The stages and the report of the data in `run`'s `data/`.
-fn run_data(run: &RunDir, config: &Exp1Config, progress: Progress, part: report::Part) -> Result<compare::Outcome> {
-    with_stage_context(run, config.seed, config.models.folds, progress, |stage| {
+fn run_data(
+    run: &RunDir,
+    config: &Exp1Config,
+    progress: Progress,
+    scope: &Scope,
+    part: report::Part,
+) -> Result<compare::Outcome> {
+    with_stage_context(run, config.seed, config.models.folds, progress, scope, |stage| {
         let cx = stages::Context { stage, config };
         let results = stages::run_stages(&cx)?;
+        scope.compute(REPORT, false)?;
         report::write(run, config, cx.data, &results, part)
     })
 }
@@ -79,6 +106,6 @@ fn run_variant(
     let bar = progress(&Task::new(&format!("datagen {}", variant.name), own.datagen.episodes, "episodes"));
     causarm_datagen::generate(&own.routine, &dir.data(), &own.datagen, &*bar)
         .with_context(|| format!("data generation into {}", dir.data().display()))?;
-    let outcome = run_data(&dir, &own, progress, report::Part::Variant(variant))?;
+    let outcome = run_data(&dir, &own, progress, &Scope::all(), report::Part::Variant(variant))?;
     Ok(compare::Beside { variant: variant.clone(), outcome })
 }

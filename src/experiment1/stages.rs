@@ -5,7 +5,10 @@
 
 use super::floor::{SignDecoding, sign_decoding};
 use super::{Exp1Config, ImFloor, im_floor};
-use crate::pipeline::{ExperimentContext, FmResults, ImVariant, Task, cached_json, fm_stage, im_fold_jobs};
+use crate::jobs::{self, Cost, Graph, Job};
+use crate::pipeline::{
+    ExperimentContext, FmResults, IM_JOB, ImVariant, Task, cached_job, fm_graph, fm_stage, im_fold_jobs, im_graph_jobs,
+};
 use anyhow::Result;
 use causarm_datagen::{MotorBabbling, RunConfig, TargetDistribution, generate};
 use causarm_dataset::Dataset;
@@ -14,7 +17,6 @@ use causarm_models::{
     fold_data, mental_simulation,
 };
 use serde::{Deserialize, Serialize};
-use std::time::Instant;
 
 /// The seed of the fresh babbling trajectories of mental simulation, from the run seed.
 const MENTAL_SEED_SALT: u64 = 0x4D45_4E54_414C;
@@ -61,22 +63,62 @@ pub(super) type Context<'a> = ExperimentContext<'a, Exp1Config>;
 pub(super) fn run_stages(cx: &Context) -> Result<Results> {
     let (fm, fm_cv) = fm_stage(cx, &cx.config.models.fm, &cx.config.models.fm_train)?;
     let models = cx.run.models()?;
-    let im = cached_json(&models.join("im_cv.json"), || im_stage(cx))?;
-    let mental = cached_json(&models.join("mental_simulation.json"), || mental_stage(cx, &fm))?;
-    let floor = cached_json(&models.join("im_floor.json"), || im_floor(cx.data, 20_000))?;
+    let s = cx.scope;
+    let im = cached_job(s, IM_JOB, &models.join("im_cv.json"), || im_stage(cx))?;
+    let mental = cached_job(s, MENTAL_JOB, &models.join("mental_simulation.json"), || mental_stage(cx, &fm))?;
+    let floor = cached_job(s, FLOOR_JOB, &models.join("im_floor.json"), || im_floor(cx.data, 20_000))?;
     let routine = &cx.config.routine;
-    let decoding = match &routine.scene.servo {
-        Some(servo) if routine.distribution == TargetDistribution::Uniform => {
-            let cap_rad = servo.max_velocity_rad_s * routine.scene.step_duration_s();
+    let decoding = match sign_decoding_cap(cx.config) {
+        Some(cap_rad) => {
             let bounds: Vec<[f64; 2]> =
                 routine.min_rad.iter().zip(&routine.max_rad).map(|(&lo, &hi)| [lo, hi]).collect();
-            Some(cached_json(&models.join("im_sign_decoding.json"), || {
+            Some(cached_job(s, DECODING_JOB, &models.join("im_sign_decoding.json"), || {
                 sign_decoding(cx.data, cap_rad, &bounds, 20_000)
             })?)
         }
-        _ => None,
+        None => None,
     };
     Ok(Results { fm: fm_cv, im, mental, floor, decoding })
+}
+
+/// The servo's cap per step (rad) when the sign-pattern estimator applies: data of uniform
+/// targets and capped servos.
+fn sign_decoding_cap(config: &super::Exp1Config) -> Option<f64> {
+    let routine = &config.routine;
+    match &routine.scene.servo {
+        Some(servo) if routine.distribution == TargetDistribution::Uniform => {
+            Some(servo.max_velocity_rad_s * routine.scene.step_duration_s())
+        }
+        _ => None,
+    }
+}
+
+const MENTAL_JOB: &str = "mental";
+const FLOOR_JOB: &str = "floor";
+const DECODING_JOB: &str = "sign_decoding";
+
+/// The stages' jobs, in the order [`run_stages`] walks them.
+pub(super) fn graph(g: &mut Graph, config: &super::Exp1Config) {
+    let m = &config.models;
+    let layout = causarm_layout::Layout::experiment_1();
+    let rows = (config.datagen.episodes as usize * config.routine.steps_per_episode) * 4 / 5;
+    let (sd, ad) = (layout.state_dim(), layout.action_dim());
+    let fm_params = jobs::fm_params(&m.fm.trunk, &m.fm.head, sd + ad, sd, layout.state_groups().count());
+    fm_graph(g, m.folds, Cost::REFERENCE.train(m.fm_train.epochs, rows, fm_params));
+    let im_params = jobs::dense_params(sd * 2, &m.im.hidden, ad);
+    let trains = [&m.im_adam_train, &m.im_adamw_train, &m.im_adam_train, &m.base_train, &m.pre_train];
+    let cost = |v: usize| Cost::REFERENCE.train(trains[v].epochs, rows, im_params);
+    g.layer("im", im_graph_jobs(IM_JOB, m.folds, &IM_VARIANTS, cost));
+    g.layer("im", vec![Job::new(IM_JOB, &["models/im_cv.json".into()], 1.0)]);
+    let mental = Cost::REFERENCE.sim(m.mental_trajectories * m.mental_horizon as u64);
+    g.layer(
+        "mental",
+        vec![Job::new(MENTAL_JOB, &["models/mental_simulation.json".into(), "data-mental/".into()], mental)],
+    );
+    g.layer("floor", vec![Job::new(FLOOR_JOB, &["models/im_floor.json".into()], 10.0)]);
+    if sign_decoding_cap(config).is_some() {
+        g.layer("floor", vec![Job::new(DECODING_JOB, &["models/im_sign_decoding.json".into()], 10.0)]);
+    }
 }
 
 /// The inverse models trained on every fold, in this order (the jobs' file names).
@@ -84,7 +126,6 @@ const IM_VARIANTS: [&str; 5] = ["monolithic_adam", "monolithic_adamw", "monolith
 
 fn im_stage(cx: &Context) -> Result<ImResults> {
     let m = &cx.config.models;
-    let t = Instant::now();
     let relu = m.im.clone().relu();
     let variant = |v: usize, kind, config, train| ImVariant { name: IM_VARIANTS[v], kind, config, train };
     let variants = [
@@ -95,7 +136,8 @@ fn im_stage(cx: &Context) -> Result<ImResults> {
         variant(4, ImKind::PreNetwork, &m.im, &m.pre_train),
     ];
     let n = variants.len();
-    let trained = im_fold_jobs(cx, &variants)?;
+    let trained = im_fold_jobs(cx, IM_JOB, &variants)?;
+    let wall_s = trained.iter().map(|(_, r)| r.wall_s).sum();
     let mut scored: [(Vec<Metrics>, Vec<TrainReport>); 4] = Default::default();
     let mut assembly = Vec::new();
     let mut trained = trained.into_iter();
@@ -117,14 +159,7 @@ fn im_stage(cx: &Context) -> Result<ImResults> {
     }
     let [monolithic_adam, monolithic_adamw, monolithic_relu, pre_network] =
         scored.map(|(metrics, reports)| CvReport::new(metrics, reports));
-    Ok(ImResults {
-        monolithic_adam,
-        monolithic_adamw,
-        monolithic_relu,
-        pre_network,
-        assembly,
-        wall_s: t.elapsed().as_secs_f64(),
-    })
+    Ok(ImResults { monolithic_adam, monolithic_adamw, monolithic_relu, pre_network, assembly, wall_s })
 }
 
 /// Mental simulation on fresh babbling trajectories of `mental_horizon` steps.

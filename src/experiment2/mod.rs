@@ -19,17 +19,24 @@ mod stages;
 pub use config::{Exp2Models, ExplainConfig};
 pub use stages::{background, inputs, npy_f64};
 
+use crate::jobs::{Graph, REPORT, Scope};
 use crate::pipeline::{Progress, RunDir, with_stage_context};
 use crate::report::Headline;
 use anyhow::Result;
 use config::Exp2Config;
 
+/// Experiment 2's jobs, after the data's (see [`crate::jobs`]).
+pub fn graph(g: &mut Graph, config: &Exp2Config) {
+    stages::graph(g, config);
+}
+
 /// Runs the model stages of experiment 2 on the data already in the run's `data/`, writes the
 /// report, and returns its headline figures (the FM's and the IM's test errors of Table 5.3).
-pub fn run_models(run: &RunDir, config: &Exp2Config, progress: Progress) -> Result<Vec<Headline>> {
-    let rows = with_stage_context(run, config.seed, config.models.folds, progress, |stage| {
+pub fn run_models(run: &RunDir, config: &Exp2Config, progress: Progress, scope: &Scope) -> Result<Vec<Headline>> {
+    let rows = with_stage_context(run, config.seed, config.models.folds, progress, scope, |stage| {
         let cx = stages::Context { stage, config };
         let results = stages::run_stages(&cx)?;
+        scope.compute(REPORT, false)?;
         report::write(run, config, cx.data, &results)
     })?;
     let folds = config.models.folds;

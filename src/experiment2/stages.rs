@@ -8,9 +8,10 @@ use super::results::{AgreementRecord, ExplainResults, InterventionResults, Reduc
 use crate::intervention::{
     CapturedStep, Intervention, capture_steps, draw_interventions, interventional_map, resimulate_all,
 };
+use crate::jobs::{self, Cost, Graph, Job};
 use crate::pipeline::{
-    ExperimentContext, ImResults, ImVariant, StageContext, Task, cached_json, counter, fm_stage, fold_fm_path, im_cv,
-    im_fold_jobs, load_model, write_atomic,
+    ExperimentContext, IM_JOB, ImResults, ImVariant, StageContext, Task, cached_job, counter, fm_graph, fm_stage,
+    fold_fm_path, im_cv, im_fold_jobs, im_graph_jobs, load_json, load_model, save_json, write_atomic,
 };
 use crate::shap::{deep_shap, kernel_shap};
 use anyhow::{Context as _, Result, bail, ensure};
@@ -18,8 +19,8 @@ use causarm_dataset::{Fold, Transitions};
 use causarm_explain::{Attributions, FeatureNames, KernelOptions, Matrix, heat_map_agreement};
 use causarm_layout::groups::{JOINTS, MAGNET};
 use causarm_models::{
-    CvReport, DenseChainExport, ForwardModel, ImKind, InverseModel, TrainConfig, cpu_threads, fold_data, fold_seed,
-    run_jobs,
+    CvReport, DenseChainExport, ForwardModel, ImKind, InverseModel, Metrics, TrainConfig, TrainReport, cpu_threads,
+    fold_data, fold_seed, run_jobs,
 };
 use causarm_sim::MagnetSwitch;
 use std::time::Instant;
@@ -32,12 +33,62 @@ pub(super) fn run_stages(cx: &Context) -> Result<Results> {
     let m = &cx.config.models;
     let (_fm, fm) = fm_stage(cx, &m.fm, &m.fm_train)?;
     let models = cx.run.models()?;
-    let im = cached_json(&models.join("im_cv.json"), || im_stage(cx))?;
-    let explain = cached_json(&models.join("explain.json"), || explain_stage(cx))?;
-    let interventions = cached_json(&models.join("interventions.json"), || intervention_stage(cx, &explain))?;
-    let switches = cached_json(&models.join("switches.json"), || switch_stage(cx))?;
-    let reduction = cached_json(&models.join("reduction.json"), || reduction_stage(cx, &explain, &interventions))?;
+    let s = cx.scope;
+    let im = cached_job(s, IM_JOB, &models.join("im_cv.json"), || im_stage(cx))?;
+    let explain = cached_job(s, EXPLAIN_JOB, &models.join("explain.json"), || explain_stage(cx))?;
+    let interventions =
+        cached_job(s, INTERVENTIONS_JOB, &models.join("interventions.json"), || intervention_stage(cx, &explain))?;
+    let switches = cached_job(s, SWITCHES_JOB, &models.join("switches.json"), || switch_stage(cx))?;
+    let reduction =
+        cached_job(s, REDUCTION_JOB, &models.join("reduction.json"), || reduction_stage(cx, &explain, &interventions))?;
     Ok(Results { fm, im, explain, interventions, switches, reduction })
+}
+
+const EXPLAIN_JOB: &str = "explain";
+const INTERVENTIONS_JOB: &str = "interventions";
+const SWITCHES_JOB: &str = "switches";
+/// The reduction (`models/reduction.json`), which holds the FMs and IMs of the reduced layout.
+const REDUCTION_JOB: &str = "reduction";
+
+fn reduced_fm_job(fold: usize) -> String {
+    format!("{REDUCTION_JOB}/fm/fold{fold}")
+}
+
+/// The stages' jobs, in the order [`run_stages`] walks them.
+pub(super) fn graph(g: &mut Graph, config: &Exp2Config) {
+    let m = &config.models;
+    let layout = causarm_layout::Layout::experiment_2();
+    let rows = (config.datagen.episodes as usize * config.routine.steps_per_episode) * 4 / 5;
+    let (sd, ad) = (layout.state_dim(), layout.action_dim());
+    let fm_params = jobs::fm_params(&m.fm.trunk, &m.fm.head, sd + ad, sd, layout.state_groups().count());
+    let fm_cost = Cost::REFERENCE.train(m.fm_train.epochs, rows, fm_params);
+    fm_graph(g, m.folds, fm_cost);
+    let im_cost = Cost::REFERENCE.train(m.im_train.epochs, rows, jobs::dense_params(2 * sd, &m.im.hidden, ad));
+    g.layer("im", im_graph_jobs(IM_JOB, m.folds, &[IM_NAME], |_| im_cost));
+    g.layer("im", vec![Job::new(IM_JOB, &["models/im_cv.json".into()], 1.0)]);
+    let e = &m.explain;
+    let shap = Cost::REFERENCE.train(1, e.rows * (e.background_rows + e.kernel_samples.unwrap_or(2048)), fm_params);
+    let explain_files =
+        ["explain.json", "shap_deep.npy", "shap_deep.labels.json", "shap_kernel.npy", "shap_kernel.labels.json"];
+    let explain_files: Vec<String> = explain_files.iter().map(|f| format!("models/{f}")).collect();
+    g.layer("explain", vec![Job::new(EXPLAIN_JOB, &explain_files, shap)]);
+    let steps = (e.rows * config.routine.steps_per_episode) as u64;
+    g.layer(
+        "explain",
+        vec![Job::new(INTERVENTIONS_JOB, &["models/interventions.json".into()], Cost::REFERENCE.sim(steps))],
+    );
+    g.layer("explain", vec![Job::new(SWITCHES_JOB, &["models/switches.json".into()], shap)]);
+    let reduced = format!("reduced_{IM_NAME}");
+    g.layer("reduction", im_graph_jobs(REDUCTION_JOB, m.folds, &[reduced.as_str()], |_| im_cost));
+    let fm_jobs = (0..m.folds)
+        .map(|i| {
+            let stem = format!("models/jobs/fm_reduced-fold{i}");
+            Job::new(reduced_fm_job(i), &[format!("{stem}.ckpt"), format!("{stem}.json")], fm_cost)
+        })
+        .collect();
+    g.layer("reduction", fm_jobs);
+    let files = ["models/reduction.json".to_owned(), "models/reduced_layout.json".to_owned()];
+    g.layer("reduction", vec![Job::new(REDUCTION_JOB, &files, 1.0)]);
 }
 
 /// The monolithic IM's name in its jobs' files (`reduced_` before it for the reduced layout's).
@@ -283,27 +334,40 @@ fn reduction_stage(
     interventions: &InterventionResults,
 ) -> Result<ReductionResults> {
     let m = &cx.config.models;
-    let t = Instant::now();
     let dropped = super::reduce::unrelated_columns(&cx.data.layout, explain, interventions)?;
     let names: Vec<String> = dropped.iter().map(|(c, _)| c.clone()).collect();
     let layout = super::reduce::reduced_layout(&cx.data.layout, &names)?;
-    write_atomic(&cx.run.models()?.join("reduced_layout.json"), layout.to_json())?;
     let data = super::reduce::project(cx.data, &layout)?;
-    let rcx = StageContext { run: cx.run, data: &data, folds: cx.folds, device: cx.device, progress: cx.progress };
+    let rcx = StageContext { data: &data, ..cx.stage };
     let name = format!("reduced_{IM_NAME}");
     let variant = ImVariant { name: &name, kind: ImKind::Monolithic, config: &m.im, train: &m.im_train };
-    let ims = im_fold_jobs(&rcx, &[variant])?;
+    let ims = im_fold_jobs(&rcx, REDUCTION_JOB, &[variant])?;
     let jobs = cx.run.jobs()?;
-    let tick = counter((cx.progress)(&Task::new("reduced FM", (cx.folds.len() * m.fm_train.epochs) as u64, "epochs")));
     let (folds, device) = (cx.folds, cx.device);
-    let fms = run_jobs(folds.len(), cpu_threads(), |j| -> Result<_> {
-        let fold = &folds[j];
+    let record = |i: usize| jobs.join(format!("fm_reduced-fold{i}.json"));
+    let ids: Vec<String> = folds.iter().map(|f| reduced_fm_job(f.index)).collect();
+    let done: Vec<bool> = folds.iter().map(|f| record(f.index).exists()).collect();
+    let todo = cx.scope.select(&ids, &done)?;
+    let tick = counter((cx.progress)(&Task::new("reduced FM", (todo.len() * m.fm_train.epochs) as u64, "epochs")));
+    run_jobs(todo.len(), cpu_threads(), |k| -> Result<()> {
+        let fold = &folds[todo[k]];
         let (tr, te) = fold_data(&data, fold)?;
         let train = TrainConfig { seed: fold_seed(m.fm_train.seed, fold.index), ..m.fm_train.clone() };
         let (fm, report) = ForwardModel::train(&tr, &m.fm, &train, device, &|_, _| tick())?;
         fm.save(jobs.join(format!("fm_reduced-fold{}.ckpt", fold.index)))?;
-        Ok((fm.evaluate(&te)?, report, fm.flat_weights().len()))
+        save_json(&record(fold.index), (fm.evaluate(&te)?, report, fm.flat_weights().len()))?;
+        Ok(())
     })?;
+    cx.scope.finished(todo.iter().map(|&j| ids[j].as_str()))?;
+    write_atomic(&cx.run.models()?.join("reduced_layout.json"), layout.to_json())?;
+    let fms = folds
+        .iter()
+        .map(|f| {
+            load_json::<(Metrics, TrainReport, usize)>(&record(f.index))?
+                .with_context(|| format!("{} is missing: job {} has not run", record(f.index).display(), ids[0]))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let wall_s = fms.iter().map(|f| f.1.wall_s).chain(ims.iter().map(|(_, r)| r.wall_s)).sum();
     let fm_params = fms.first().map_or(0, |f| f.2);
     let (fm_metrics, fm_reports) = fms.into_iter().map(|(m, r, _)| (m, r)).unzip();
     let im_params = ims.first().map_or(0, |(im, _)| im.flat_weights().len());
@@ -325,6 +389,6 @@ fn reduction_stage(
         im_params,
         full_fm_params: fold0_fm(cx)?.flat_weights().len(),
         full_im_params: full_im.flat_weights().len(),
-        wall_s: t.elapsed().as_secs_f64(),
+        wall_s,
     })
 }

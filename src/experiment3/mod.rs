@@ -26,18 +26,25 @@ pub use config::{AidedSettings, Exp3Models, PlanSettings, PolicySettings, TmSett
 pub use planning::TmPlanner;
 pub use policy::FRESH_FIRST_INDEX;
 
+use crate::jobs::{Graph, REPORT, Scope};
 use crate::pipeline::{Progress, RunDir, with_stage_context};
 use crate::report::{Headline, Row};
 use anyhow::Result;
 use config::Exp3Config;
 use planning::{PlanResults, PlanRun, PlannerKind, RunMode};
 
+/// Experiment 3's jobs, after the data's (see [`crate::jobs`]).
+pub fn graph(g: &mut Graph, config: &Exp3Config) {
+    stages::graph(g, config);
+}
+
 /// Runs the model stages of experiment 3 on the data already in the run's `data/`, writes the
 /// report, and returns its headline figures (the planners' executed success).
-pub fn run_models(run: &RunDir, config: &Exp3Config, progress: Progress) -> Result<Vec<Headline>> {
-    with_stage_context(run, config.seed, config.models.folds, progress, |stage| {
+pub fn run_models(run: &RunDir, config: &Exp3Config, progress: Progress, scope: &Scope) -> Result<Vec<Headline>> {
+    with_stage_context(run, config.seed, config.models.folds, progress, scope, |stage| {
         let cx = config::Context { stage, config };
         let results = stages::run_stages(&cx)?;
+        scope.compute(REPORT, false)?;
         report::write(run, config, cx.data, &results)?;
         Ok(headline(&results.plans))
     })

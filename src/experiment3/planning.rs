@@ -8,10 +8,12 @@
 //! plan and the IM applied once to `[s(0), s(T)]`. Each (planner, mode) is a job of its own
 //! (`models/jobs/plan-<planner>-<mode>.json`), reused on a rerun.
 
+use super::Exp3Config;
 use super::config::Context;
 use super::policy::{FRESH_FIRST_INDEX, fresh_goal_seed};
 use super::timed::Timed;
 use super::tm::{Env, TmData, TmResults, load_tm};
+use crate::jobs::{Cost, Graph, Job as GraphJob};
 use crate::pipeline::{Job, Task, counter, load_json, save_json};
 use anyhow::{Context as _, Result};
 use causarm_dataset::Matrix;
@@ -231,15 +233,21 @@ pub(super) struct PlanResults {
 
 /// Every (planner, mode) job of the stage.
 fn plan_jobs(tm: &TmResults) -> Vec<(PlannerKind, RunMode)> {
+    let names = |runs: &[super::tm::TmRun]| runs.iter().map(|r| r.name.clone()).collect::<Vec<_>>();
+    plan_jobs_of(&names(&tm.variants), &names(&tm.aided))
+}
+
+/// The plans executed, given the names of Table 5.5's trajectory models and the aided study's.
+fn plan_jobs_of(variants: &[String], aided: &[String]) -> Vec<(PlannerKind, RunMode)> {
     let mut jobs = Vec::new();
-    for v in &tm.variants {
+    for v in variants {
         for mode in [RunMode::Open, RunMode::Closed, RunMode::Replan] {
-            jobs.push((PlannerKind::Tm(v.name.clone()), mode));
+            jobs.push((PlannerKind::Tm(v.clone()), mode));
         }
     }
-    for a in &tm.aided {
-        if !tm.variants.iter().any(|v| v.name == a.name) {
-            jobs.push((PlannerKind::Tm(a.name.clone()), RunMode::Closed));
+    for a in aided {
+        if !variants.contains(a) {
+            jobs.push((PlannerKind::Tm(a.clone()), RunMode::Closed));
         }
     }
     for mode in [RunMode::Open, RunMode::Closed] {
@@ -274,6 +282,38 @@ pub(super) fn recorded_states(data: &causarm_models::TrajectorySet, i: usize) ->
     states
 }
 
+/// The plans' record (`models/plans.json`), which holds every plan job.
+pub(super) const PLANS_JOB: &str = "plans";
+
+/// The file stem of a plan job under `models/jobs/`.
+fn plan_stem(planner: &PlannerKind, mode: RunMode) -> String {
+    format!("plan-{}-{}", planner.name(), mode.name())
+}
+
+/// The job id of a plan job.
+fn plan_job(planner: &PlannerKind, mode: RunMode) -> String {
+    format!("{PLANS_JOB}/{}-{}", planner.name(), mode.name())
+}
+
+/// The plan jobs and their record, for the run's graph.
+pub(super) fn graph(g: &mut Graph, config: &Exp3Config) {
+    let m = &config.models;
+    let variants: Vec<String> = m.tm.variants.iter().map(|v| format!("v{v}")).collect();
+    let aided: Vec<String> = super::tm::aided_names(config).into_iter().map(|(_, _, n)| n).collect();
+    let steps = (m.plan.episodes * config.routine.max_steps) as u64;
+    let jobs = plan_jobs_of(&variants, &aided)
+        .into_iter()
+        .map(|(p, mode)| {
+            let episodes =
+                if p == PlannerKind::PolicyFresh { m.policy.fresh_goals * config.routine.max_steps } else { 0 };
+            let cost = Cost::REFERENCE.sim(steps + episodes as u64) * if p.is_policy() { 1.0 } else { 2.0 };
+            GraphJob::new(plan_job(&p, mode), &[format!("models/jobs/{}.json", plan_stem(&p, mode))], cost)
+        })
+        .collect();
+    g.layer("plans", jobs);
+    g.layer("plans", vec![GraphJob::new(PLANS_JOB, &["models/plans.json".into()], 5.0)]);
+}
+
 /// Runs the stage: every job side by side, each reused when saved.
 pub(super) fn planning_stage(
     cx: &Context,
@@ -282,7 +322,6 @@ pub(super) fn planning_stage(
     im: &InverseModel,
     commands: &CommandModel,
 ) -> Result<PlanResults> {
-    let t = Instant::now();
     let p = &cx.config.models.plan;
     let layout = cx.data.layout.clone();
     let picked = evenly_spaced(data.test.len(), p.episodes);
@@ -294,13 +333,14 @@ pub(super) fn planning_stage(
     let policy_path = Job::new(&cx.run.jobs()?, "policy").checkpoint;
     let im_path = cx.run.jobs()?.join("im-tm_split.ckpt");
     let env = Env::new(cx);
-    let runs = run_jobs(jobs.len(), cpu_threads(), |j| -> Result<PlanRun> {
-        let (planner, mode) = &jobs[j];
-        let path = env.run.jobs()?.join(format!("plan-{}-{}.json", planner.name(), mode.name()));
-        if let Some(run) = load_json::<PlanRun>(&path)? {
-            (0..run.episodes.len()).for_each(|_| tick());
-            return Ok(run);
-        }
+    let path = |(planner, mode): &(PlannerKind, RunMode)| -> Result<std::path::PathBuf> {
+        Ok(env.run.jobs()?.join(format!("{}.json", plan_stem(planner, *mode))))
+    };
+    let ids: Vec<String> = jobs.iter().map(|(p, m)| plan_job(p, *m)).collect();
+    let done = jobs.iter().map(|j| Ok(path(j)?.exists())).collect::<Result<Vec<bool>>>()?;
+    let todo = cx.scope.select(&ids, &done)?;
+    run_jobs(todo.len(), cpu_threads(), |k| -> Result<()> {
+        let (planner, mode) = &jobs[todo[k]];
         // Each job loads its own models: nothing is shared across the worker threads.
         let im = InverseModel::load_for(&im_path, &layout, env.device)
             .with_context(|| format!("loading {}", im_path.display()))?;
@@ -320,8 +360,19 @@ pub(super) fn planning_stage(
             PlannerKind::PolicyFresh => execute_fresh(env, fresh, &models, &tick)?,
             _ => execute_job(env, data, &picked, planner, *mode, &models, &tick)?,
         };
-        save_json(&path, run)
+        save_json(&path(&jobs[todo[k]])?, run)?;
+        Ok(())
     })?;
+    cx.scope.finished(todo.iter().map(|&j| ids[j].as_str()))?;
+    let runs = jobs
+        .iter()
+        .map(|j| {
+            let p = path(j)?;
+            load_json::<PlanRun>(&p)?.with_context(|| format!("{} is missing", p.display()))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let runs_wall_s: f64 = runs.iter().map(|r| r.wall_s).sum();
+    let t = Instant::now();
     let mut padding = Vec::new();
     for v in &tm.variants {
         padding.push(padding_record(env, data, &v.name, im)?);
@@ -339,7 +390,7 @@ pub(super) fn planning_stage(
         padding,
         data_joint_norm,
         routine_success: summary.and_then(|s| s.place_success_rate),
-        wall_s: t.elapsed().as_secs_f64(),
+        wall_s: runs_wall_s + t.elapsed().as_secs_f64(),
     })
 }
 

@@ -6,7 +6,8 @@
 
 use super::config::Context;
 use super::tm::TmData;
-use crate::pipeline::{Job, Task, cached_json, counter};
+use crate::jobs::{Cost, Graph};
+use crate::pipeline::{Job, Task, cached_job, counter};
 use anyhow::{Context as _, Result, ensure};
 use causarm_datagen::PlacementExpert;
 use causarm_dataset::{Dataset, Matrix};
@@ -36,7 +37,7 @@ pub(super) fn fresh_goal_seed(run_seed: u64, k: u64) -> u64 {
 
 /// The servo-command model of the training episodes (`models/jobs/command_model.json`).
 pub(super) fn command_model(cx: &Context, data: &TmData) -> Result<CommandModel> {
-    cached_json(&cx.run.jobs()?.join("command_model.json"), || {
+    cached_job(cx.scope, COMMANDS_JOB, &cx.run.jobs()?.join("command_model.json"), || {
         let dataset = Dataset::open(cx.run.data()).context("opening the experiment's data")?;
         let train: HashSet<u64> = data.train.episodes().iter().copied().collect();
         let mut episodes = Vec::new();
@@ -135,14 +136,21 @@ pub(super) fn policy(cx: &Context, data: &TmData) -> Result<(Policy, PolicyRecor
     let p = &cx.config.models.policy;
     let (layout, device) = (&cx.data.layout, cx.device);
     let rounds = p.dagger_rounds;
+    let load = |path: &std::path::Path| Policy::load_for(path, layout, device);
+    let last = Job::new(&cx.run.jobs()?, &policy_job(rounds, rounds));
+    if last.is_done() {
+        // Done before: no round needs its demonstrations or rollouts again.
+        cx.scope.compute(&last.name, true)?;
+        return last.run(load, || unreachable!("the job is done"), |_, _| unreachable!("the job is done"));
+    }
     let total = (rounds as u64 + 1) * p.train.epochs as u64;
     let tick = counter((cx.progress)(&Task::new("policy", total, "epochs")));
     let (demos, mut rows) = demonstrations(cx, data)?;
     let demo_rows = rows.len(layout.state_dim());
     let mut history = Vec::new();
     for round in 0..=rounds {
-        let name = if round == rounds { "policy".to_owned() } else { format!("policy-r{round}") };
-        let job = Job::new(&cx.run.jobs()?, &name);
+        let job = Job::new(&cx.run.jobs()?, &policy_job(round, rounds));
+        cx.scope.compute(&job.name, job.is_done())?;
         // Every round takes as many optimiser steps as behaviour cloning did.
         let n = rows.len(layout.state_dim());
         let epochs = (p.train.epochs * demo_rows).div_ceil(n.max(1)).max(1);
@@ -158,8 +166,9 @@ pub(super) fn policy(cx: &Context, data: &TmData) -> Result<(Policy, PolicyRecor
         if job.is_done() {
             (0..base).for_each(|_| tick());
         }
+        let trained = !job.is_done();
         let (policy, record) = job.run(
-            |path| Policy::load_for(path, layout, device),
+            load,
             || {
                 let t = Instant::now();
                 let m = |v: &[f32], w: usize| Matrix::new(n, w, v.to_vec());
@@ -180,6 +189,9 @@ pub(super) fn policy(cx: &Context, data: &TmData) -> Result<(Policy, PolicyRecor
             },
             |policy, path| Ok(policy.save(path)?),
         )?;
+        if trained {
+            cx.scope.finished([job.name.as_str()])?;
+        }
         if round == rounds {
             return Ok((policy, record));
         }
@@ -201,6 +213,31 @@ pub(super) fn policy(cx: &Context, data: &TmData) -> Result<(Policy, PolicyRecor
         );
     }
     unreachable!("the last round returns")
+}
+
+/// The job (and file stem) of DAgger round `round` of `rounds`: `policy-r<k>`, the last `policy`.
+pub(super) fn policy_job(round: usize, rounds: usize) -> String {
+    if round == rounds { "policy".to_owned() } else { format!("policy-r{round}") }
+}
+
+/// The servo-command model's job (`models/jobs/command_model.json`).
+const COMMANDS_JOB: &str = "commands";
+
+/// The command model's job and the policy's rounds, for the run's graph.
+pub(super) fn graph(g: &mut Graph, config: &super::Exp3Config, rows: usize) {
+    g.layer("policy", vec![crate::jobs::Job::new(COMMANDS_JOB, &["models/jobs/command_model.json".into()], 5.0)]);
+    let p = &config.models.policy;
+    let layout = causarm_layout::Layout::experiment_3();
+    let params =
+        crate::jobs::dense_params(layout.state_dim() + GOAL_FEATURES.len(), &p.net.hidden, layout.action_dim());
+    let rollouts = Cost::REFERENCE.sim((rows / 35 * config.routine.max_steps) as u64);
+    for round in 0..=p.dagger_rounds {
+        let name = policy_job(round, p.dagger_rounds);
+        let files = ["ckpt", "json"].map(|e| format!("models/jobs/{name}.{e}")).to_vec();
+        let cost =
+            Cost::REFERENCE.train(p.train.epochs, rows, params) + if round > 0 { rollouts * round as f64 } else { 0.0 };
+        g.layer("policy", vec![crate::jobs::Job::new(&name, &files, cost)]);
+    }
 }
 
 /// The training episodes whose goals a run may be asked for, and every training episode's

@@ -5,12 +5,16 @@
 //! rerun; training jobs are saved under `models/jobs/`.
 
 use super::config::Context;
-use super::planning::{PlanResults, planning_stage};
-use super::tm::{Helpers, TmData, TmResults, aided_jobs, episode_transitions, tm_data, train_tms, variant_jobs};
-use crate::pipeline::{
-    FmResults, ImResults, ImVariant, Task, cached_json, counter, fm_stage, im_cv, load_json, load_model, save_json,
+use super::planning::{PLANS_JOB, PlanResults, planning_stage};
+use super::tm::{
+    Helpers, TM_JOB, TmData, TmResults, aided_jobs, episode_transitions, tm_data, train_tms, variant_jobs,
 };
-use anyhow::Result;
+use crate::jobs::{self, Cost, Graph, Job};
+use crate::pipeline::{
+    FmResults, IM_JOB, ImResults, ImVariant, Task, cached_job, counter, fm_graph, fm_stage, im_cv, im_graph_jobs,
+    load_json, load_model, save_json,
+};
+use anyhow::{Context as _, Result};
 use causarm_layout::groups::{JOINTS, MAGNET};
 use causarm_models::{ForwardModel, ImKind, InverseModel, Metrics, TrainReport, cpu_threads, run_jobs};
 use serde::{Deserialize, Serialize};
@@ -46,19 +50,19 @@ pub(super) struct Results {
 pub(super) fn run_stages(cx: &Context) -> Result<Results> {
     let m = &cx.config.models;
     let models = cx.run.models()?;
+    let scope = cx.scope;
     let (_fm, fm) = fm_stage(cx, &m.fm, &m.fm_train)?;
-    let im = cached_json(&models.join("im_cv.json"), || {
+    let im = cached_job(scope, IM_JOB, &models.join("im_cv.json"), || {
         let variant = ImVariant { name: IM_NAME, kind: ImKind::Monolithic, config: &m.im, train: &m.im_train };
         im_cv(cx, variant, &[JOINTS, MAGNET])
     })?;
     let data = tm_data(cx)?;
     let (split, split_fm, split_im) = split_models(cx, &data)?;
-    save_json(&models.join("split_models.json"), &split)?;
     let helpers = Helpers { fm: &split_fm, im: &split_im };
-    let tm = cached_json(&models.join("tm.json"), || {
-        let t = std::time::Instant::now();
+    let tm = cached_job(scope, TM_JOB, &models.join("tm.json"), || {
         let variants = train_tms(cx, "TMs", &data, &variant_jobs(cx, &data)?, &helpers)?;
         let aided = train_tms(cx, "aided TMs", &data, &aided_jobs(cx, &data)?, &helpers)?;
+        let wall_s = variants.iter().chain(&aided).map(|r| r.report.wall_s).sum();
         Ok(TmResults {
             train_episodes: data.train.len(),
             test_episodes: data.test.len(),
@@ -66,67 +70,94 @@ pub(super) fn run_stages(cx: &Context) -> Result<Results> {
             too_long: data.too_long.clone(),
             variants,
             aided,
-            wall_s: t.elapsed().as_secs_f64(),
+            wall_s,
         })
     })?;
     let commands = super::policy::command_model(cx, &data)?;
     let (_policy, policy) = super::policy::policy(cx, &data)?;
-    let plans = cached_json(&models.join("plans.json"), || planning_stage(cx, &data, &tm, &split_im, &commands))?;
+    let plans = cached_job(scope, PLANS_JOB, &models.join("plans.json"), || {
+        planning_stage(cx, &data, &tm, &split_im, &commands)
+    })?;
     Ok(Results { fm, im, split, tm, plans, policy, command_fit: commands.fit_report() })
 }
 
+/// The FM and IM of the split (`models/split_models.json`), which hold their two jobs.
+const SPLIT_JOB: &str = "split";
+const SPLIT_JOBS: [&str; 2] = ["split/fm", "split/im"];
+
+/// The stages' jobs, in the order [`run_stages`] walks them.
+pub(super) fn graph(g: &mut Graph, config: &super::Exp3Config) {
+    let m = &config.models;
+    let layout = causarm_layout::Layout::experiment_3();
+    let rows = config.datagen.episodes as usize * 35 * 4 / 5;
+    let (sd, ad) = (layout.state_dim(), layout.action_dim());
+    let fm_params = jobs::fm_params(&m.fm.trunk, &m.fm.head, sd + ad, sd, layout.state_groups().count());
+    let fm_cost = Cost::REFERENCE.train(m.fm_train.epochs, rows, fm_params);
+    fm_graph(g, m.folds, fm_cost);
+    let im_cost = Cost::REFERENCE.train(m.im_train.epochs, rows, jobs::dense_params(2 * sd, &m.im.hidden, ad));
+    g.layer("im", im_graph_jobs(IM_JOB, m.folds, &[IM_NAME], |_| im_cost));
+    g.layer("im", vec![Job::new(IM_JOB, &["models/im_cv.json".into()], 1.0)]);
+    let split_files =
+        |kind: &str| [format!("models/jobs/{kind}-tm_split.ckpt"), format!("models/jobs/{kind}-tm_split.json")];
+    g.layer(
+        "split",
+        vec![
+            Job::new(SPLIT_JOBS[0], &split_files("fm"), fm_cost),
+            Job::new(SPLIT_JOBS[1], &split_files("im"), im_cost),
+        ],
+    );
+    g.layer("split", vec![Job::new(SPLIT_JOB, &["models/split_models.json".into()], 1.0)]);
+    super::tm::graph(g, config, rows / 35);
+    super::policy::graph(g, config, rows);
+    super::planning::graph(g, config);
+}
+
 /// The FM and IM of the trajectory models' training split, side by side, each reused when saved
-/// (checkpoint and training report under `models/jobs/`).
+/// (checkpoint and training report under `models/jobs/`), and their test errors
+/// (`models/split_models.json`).
 fn split_models(cx: &Context, data: &TmData) -> Result<(SplitModels, ForwardModel, InverseModel)> {
     let m = &cx.config.models;
     let jobs = cx.run.jobs()?;
     let (fm_path, im_path) = (jobs.join("fm-tm_split.ckpt"), jobs.join("im-tm_split.ckpt"));
     let train = episode_transitions(cx.data, data.train.episodes());
-    let test = episode_transitions(cx.data, data.test.episodes());
-    let epochs = m.fm_train.epochs + m.im_train.epochs;
+    let ids = SPLIT_JOBS.map(str::to_owned);
+    let done = [&fm_path, &im_path].map(|p| p.with_extension("json").exists());
+    let todo = cx.scope.select(&ids, &done)?;
+    let epochs: usize = todo.iter().map(|&j| if j == 0 { m.fm_train.epochs } else { m.im_train.epochs }).sum();
     let tick = counter((cx.progress)(&Task::new("split FM, IM", epochs as u64, "epochs")));
     let on_epoch = |_: usize, _: f64| tick();
     let (device, layout) = (cx.device, &cx.data.layout);
-    enum Trained {
-        Fm(Box<ForwardModel>),
-        Im(Box<InverseModel>),
-    }
-    let trained = run_jobs(2, cpu_threads(), |j| -> Result<(Trained, TrainReport)> {
-        let (ckpt, epochs) = if j == 0 { (&fm_path, m.fm_train.epochs) } else { (&im_path, m.im_train.epochs) };
-        let record = ckpt.with_extension("json");
-        if let Some(report) = load_json::<TrainReport>(&record)? {
-            (0..epochs).for_each(|_| tick());
-            let model = if j == 0 {
-                load_model(ckpt, |p| ForwardModel::load_for(p, layout, device))?.map(|fm| Trained::Fm(Box::new(fm)))
-            } else {
-                load_model(ckpt, |p| InverseModel::load_for(p, layout, device))?.map(|im| Trained::Im(Box::new(im)))
-            };
-            if let Some(model) = model {
-                return Ok((model, report));
-            }
-        }
-        let (model, report) = if j == 0 {
+    run_jobs(todo.len(), cpu_threads(), |k| -> Result<()> {
+        if todo[k] == 0 {
             let (fm, r) = ForwardModel::train(&train, &m.fm, &m.fm_train, device, &on_epoch)?;
-            fm.save(ckpt)?;
-            (Trained::Fm(Box::new(fm)), r)
+            fm.save(&fm_path)?;
+            save_json(&fm_path.with_extension("json"), r)?;
         } else {
             let (im, r) = InverseModel::train(ImKind::Monolithic, &train, &m.im, &m.im_train, device, &on_epoch)?;
-            im.save(ckpt)?;
-            (Trained::Im(Box::new(im)), r)
-        };
-        Ok((model, save_json(&record, report)?))
+            im.save(&im_path)?;
+            save_json(&im_path.with_extension("json"), r)?;
+        }
+        Ok(())
     })?;
-    let mut it = trained.into_iter();
-    let (Some((Trained::Fm(fm), fm_report)), Some((Trained::Im(im), im_report))) = (it.next(), it.next()) else {
-        unreachable!("job 0 trains the FM, job 1 the IM")
+    cx.scope.finished(todo.iter().map(|&j| ids[j].as_str()))?;
+    let missing = |p: &std::path::Path| {
+        format!("{} is missing; delete {} to retrain it", p.display(), p.with_extension("json").display())
     };
-    let split = SplitModels {
-        train_transitions: train.len(),
-        test_transitions: test.len(),
-        fm: fm.evaluate(&test)?,
-        im: im.evaluate(&test)?,
-        fm_report,
-        im_report,
-    };
-    Ok((split, *fm, *im))
+    let fm = load_model(&fm_path, |p| ForwardModel::load_for(p, layout, device))?.with_context(|| missing(&fm_path))?;
+    let im = load_model(&im_path, |p| InverseModel::load_for(p, layout, device))?.with_context(|| missing(&im_path))?;
+    let split = cached_job(cx.scope, SPLIT_JOB, &cx.run.models()?.join("split_models.json"), || {
+        let report = |p: &std::path::Path| -> Result<TrainReport> {
+            load_json(&p.with_extension("json"))?.with_context(|| missing(p))
+        };
+        let test = episode_transitions(cx.data, data.test.episodes());
+        Ok(SplitModels {
+            train_transitions: train.len(),
+            test_transitions: test.len(),
+            fm: fm.evaluate(&test)?,
+            im: im.evaluate(&test)?,
+            fm_report: report(&fm_path)?,
+            im_report: report(&im_path)?,
+        })
+    })?;
+    Ok((split, fm, im))
 }

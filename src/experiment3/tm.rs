@@ -5,6 +5,7 @@
 
 use super::Exp3Config;
 use super::config::Context;
+use crate::jobs::{Cost, Graph, Job};
 use crate::pipeline::{RunDir, Task, counter, load_json, load_model, save_json};
 use anyhow::{Context as _, Result, ensure};
 use causarm_dataset::{Dataset, Transitions};
@@ -165,24 +166,19 @@ pub(super) fn train_tms(
     jobs: &[TmJob],
     helpers: &Helpers,
 ) -> Result<Vec<TmRun>> {
-    let total: usize = jobs.iter().map(|j| j.train.epochs).sum();
+    let env = Env::new(cx);
+    let record = |job: &TmJob| -> Result<PathBuf> { Ok(tm_path(env, &job.name)?.with_extension("json")) };
+    let ids: Vec<String> = jobs.iter().map(|j| tm_job(&j.name)).collect();
+    let done = jobs.iter().map(|j| Ok(record(j)?.exists())).collect::<Result<Vec<bool>>>()?;
+    let mut todo = cx.scope.select(&ids, &done)?;
+    let total: usize = todo.iter().map(|&j| jobs[j].train.epochs).sum();
     let tick = counter((cx.progress)(&Task::new(task, total as u64, "epochs")));
     // The costliest first, so that the last job to start is a short one.
-    let mut order: Vec<usize> = (0..jobs.len()).collect();
     let cost = |j: &TmJob| j.config.layers * j.config.units * j.episodes * j.train.epochs;
-    order.sort_by_key(|&i| std::cmp::Reverse(cost(&jobs[i])));
-    let env = Env::new(cx);
-    let runs = run_jobs(jobs.len(), cpu_threads(), |k| -> Result<TmRun> {
-        let job = &jobs[order[k]];
+    todo.sort_by_key(|&i| std::cmp::Reverse(cost(&jobs[i])));
+    run_jobs(todo.len(), cpu_threads(), |k| -> Result<()> {
+        let job = &jobs[todo[k]];
         let ckpt = tm_path(env, &job.name)?;
-        let record = ckpt.with_extension("json");
-        if ckpt.exists()
-            && let Some(run) = load_json::<TmRun>(&record)?
-        {
-            load_tm(env, &job.name)?;
-            (0..job.train.epochs).for_each(|_| tick());
-            return Ok(run);
-        }
         let subset = data.train.select(&(0..job.episodes.min(data.train.len())).collect::<Vec<_>>())?;
         let on_epoch = |_: usize, _: f64| tick();
         let (tm, report) = match job.loss {
@@ -210,13 +206,17 @@ pub(super) fn train_tms(
             test_aided_loss: tm.aided_loss(&data.test, helpers.fm, helpers.im)?,
             params: tm.flat_weights().len(),
         };
-        save_json(&record, run)
+        save_json(&ckpt.with_extension("json"), run)?;
+        Ok(())
     })?;
-    let mut out: Vec<Option<TmRun>> = vec![None; jobs.len()];
-    for (k, run) in runs.into_iter().enumerate() {
-        out[order[k]] = Some(run);
-    }
-    Ok(out.into_iter().map(|r| r.expect("every job ran")).collect())
+    cx.scope.finished(todo.iter().map(|&j| ids[j].as_str()))?;
+    jobs.iter()
+        .map(|job| {
+            load_tm(env, &job.name)?;
+            let path = record(job)?;
+            load_json::<TmRun>(&path)?.with_context(|| format!("{} is missing", path.display()))
+        })
+        .collect()
 }
 
 /// The jobs of Table 5.5: every configured variant on the whole training split, L_TM^(I).
@@ -243,29 +243,74 @@ pub(super) fn variant_jobs(cx: &Context, data: &TmData) -> Result<Vec<TmJob>> {
 pub(super) fn aided_jobs(cx: &Context, data: &TmData) -> Result<Vec<TmJob>> {
     let (s, a) = (&cx.config.models.tm, &cx.config.models.aided);
     let config = s.variant(a.variant)?;
-    let mut jobs = Vec::new();
+    Ok(aided_names(cx.config)
+        .into_iter()
+        .map(|(f, loss, name)| TmJob {
+            name,
+            variant: a.variant,
+            config: config.clone(),
+            train: a.train.clone(),
+            loss,
+            episodes: ((f * data.train.len() as f64).round() as usize).max(1),
+        })
+        .collect())
+}
+
+/// The aided study's jobs by share of the training split, loss and name: a job identical to one of
+/// Table 5.5's (L_TM^(I) on the whole split, the same training) is named as that one (`v<n>`).
+pub(super) fn aided_names(config: &Exp3Config) -> Vec<(f64, TmLoss, String)> {
+    let (s, a) = (&config.models.tm, &config.models.aided);
+    let mut names = Vec::new();
     for &f in &a.fractions {
-        let episodes = ((f * data.train.len() as f64).round() as usize).max(1);
         for loss in [TmLoss::Elementwise, TmLoss::Aided] {
-            let same_as_table = loss == TmLoss::Elementwise
-                && episodes == data.train.len()
-                && a.train == s.train
-                && s.variants.contains(&a.variant);
+            let same_as_table =
+                loss == TmLoss::Elementwise && f >= 1.0 && a.train == s.train && s.variants.contains(&a.variant);
             let name = if same_as_table {
                 format!("v{}", a.variant)
             } else {
                 let tag = if loss == TmLoss::Aided { "aided" } else { "elementwise" };
                 format!("v{}-{tag}-{f}", a.variant)
             };
-            jobs.push(TmJob {
-                name,
-                variant: a.variant,
-                config: config.clone(),
-                train: a.train.clone(),
-                loss,
-                episodes,
-            });
+            names.push((f, loss, name));
         }
     }
-    Ok(jobs)
+    names
+}
+
+/// The job id of the trajectory model `name`.
+pub(super) fn tm_job(name: &str) -> String {
+    format!("{TM_JOB}/{name}")
+}
+
+/// The trajectory models' record (`models/tm.json`), which holds every trajectory model's job.
+pub(super) const TM_JOB: &str = "tm";
+
+/// The trajectory models' jobs (Table 5.5's variants, then the aided study's others) and their
+/// record, for the run's graph; `train_episodes` estimates the training split.
+pub(super) fn graph(g: &mut Graph, config: &Exp3Config, train_episodes: usize) {
+    let (s, a) = (&config.models.tm, &config.models.aided);
+    let inputs = 2 * causarm_layout::Layout::experiment_3().state_dim();
+    let cost = |v: usize, epochs: usize, share: f64| {
+        let Ok(c) = s.variant(v) else { return 0.0 };
+        let params = c.layers * 4 * c.units * (c.units + inputs);
+        let rows = (share * train_episodes as f64) as usize * c.steps;
+        Cost::REFERENCE.train(epochs, rows, params)
+    };
+    let files = |name: &str| ["ckpt", "safetensors", "json"].map(|e| format!("models/jobs/tm-{name}.{e}")).to_vec();
+    let table: Vec<String> = s.variants.iter().map(|v| format!("v{v}")).collect();
+    let jobs = s
+        .variants
+        .iter()
+        .map(|&v| Job::new(tm_job(&format!("v{v}")), &files(&format!("v{v}")), cost(v, s.train.epochs, 1.0)));
+    g.layer("tm", jobs.collect());
+    let aided = aided_names(config)
+        .into_iter()
+        .filter(|(_, _, name)| !table.contains(name))
+        .map(|(f, loss, name)| {
+            let factor = if loss == TmLoss::Aided { 3.0 } else { 1.0 };
+            Job::new(tm_job(&name), &files(&name), factor * cost(a.variant, a.train.epochs, f))
+        })
+        .collect();
+    g.layer("tm", aided);
+    g.layer("tm", vec![Job::new(TM_JOB, &["models/tm.json".into()], 1.0)]);
 }

@@ -186,6 +186,9 @@ fn write_figure<F: Figure>(fig: &F, path: &Path) -> Result<()> {
 
 /// Width in pixels of `text` rendered at `size` pixels.
 fn text_width(text: &str, size: f64) -> u32 {
+    // Measured with the embedded font, registered first: a figure laid out before any was drawn
+    // must get the size it gets later in the process.
+    let _ = ensure_font();
     FontDesc::new(FontFamily::Name(FAMILY), size, FontStyle::Normal).box_size(text).map_or(
         // Fallback estimate if the font cannot measure: 0.6 em per character.
         (text.chars().count() as f64 * size * 0.6) as u32,

@@ -1,0 +1,19 @@
+//! A figure's layout does not depend on what the process drew before it.
+
+/// The first figure a process lays out is measured with the embedded font like every later one:
+/// a heat map drawn first has the bytes of the same heat map drawn again. (This file is its own
+/// process, with this one test, so that nothing draws before it.)
+#[test]
+fn a_heat_map_drawn_first_is_the_one_drawn_again() {
+    use causarm_explain::{FeatureNames, HeatMap, HeatMapStyle, write_heat_map};
+    let dir = std::env::temp_dir().join(format!("causarm-explain-first-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let names = FeatureNames::new(["a_0", "a_mgt"], ["theta_0", "obj_x"]);
+    let map = HeatMap::new(vec![0.5, 0.1, 0.0, 0.9], names).unwrap();
+    let style = HeatMapStyle { title: "first of the process".into(), ..HeatMapStyle::default() };
+    let (first, again) = (dir.join("first.png"), dir.join("again.png"));
+    write_heat_map(&map, &first, &style).unwrap();
+    write_heat_map(&map, &again, &style).unwrap();
+    assert_eq!(std::fs::read(&first).unwrap(), std::fs::read(&again).unwrap());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
