@@ -195,7 +195,13 @@ pub fn graph(config: &ExperimentConfig) -> Result<Graph> {
         ExperimentConfig::Two(c) => experiment2::graph(&mut g, c),
         ExperimentConfig::Three(c) => experiment3::graph(&mut g, c),
     }
-    g.last("report", vec![Job::new(jobs::REPORT, &["report.md".into(), "metrics.json".into()], 5.0)]);
+    // The report draws the figures, then writes its text; experiment 2 also its relations.
+    let mut report = vec!["figures/".to_owned()];
+    if config.number() == 2 {
+        report.push("relations.json".into());
+    }
+    report.extend(["report.md".into(), "metrics.json".into()]);
+    g.last("report", vec![Job::new(jobs::REPORT, &report, 5.0)]);
     g.validate()?;
     Ok(g)
 }

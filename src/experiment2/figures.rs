@@ -1,7 +1,9 @@
 //! Experiment 2's figures of knowledge extraction, drawn from the attributions.
 
 use super::relations::{action_inputs, index};
-use anyhow::Result;
+use super::stages::{SHAP_INPUTS, read_npy_f64};
+use crate::pipeline::RunDir;
+use anyhow::{Context as _, Result, bail, ensure};
 use causarm_explain::{
     Attributions, DependenceStyle, FeatureNames, HeatMap, HeatMapStyle, Matrix, write_dependence_grid, write_heat_map,
 };
@@ -25,10 +27,40 @@ pub(super) fn heat(figures: &Path, stem: &str, map: &HeatMap, title: &str, bar: 
     both(figures, stem, |p| Ok(write_heat_map(map, p, &style)?))
 }
 
+/// The figures of knowledge extraction, drawn from the files the explanation stage saved
+/// (`models/shap_deep.npy`, its labels, `models/shap_inputs.npy`).
+pub(super) fn explanation_figures_of(run: &RunDir) -> Result<()> {
+    let models = run.models()?;
+    let (shape, values) = read_npy_f64(&models.join("shap_deep.npy"))?;
+    let labels_path = models.join("shap_deep.labels.json");
+    let labels: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(&labels_path).with_context(|| format!("cannot read {}", labels_path.display()))?,
+    )
+    .with_context(|| format!("{} is not JSON", labels_path.display()))?;
+    let floats = |key: &str| -> Result<Vec<f64>> {
+        labels[key].as_array().and_then(|a| a.iter().map(serde_json::Value::as_f64).collect()).with_context(|| {
+            format!("{} has no `{key}` numbers; delete models/explain.json to redo it", labels_path.display())
+        })
+    };
+    let strings = |key: &str| -> Result<Vec<String>> {
+        labels[key]
+            .as_array()
+            .and_then(|a| a.iter().map(|v| v.as_str().map(str::to_owned)).collect())
+            .with_context(|| format!("{} has no `{key}` names", labels_path.display()))
+    };
+    let [rows, inputs, outputs] = shape[..] else { bail!("models/shap_deep.npy is not [rows, inputs, outputs]") };
+    let deep = Attributions::new(rows, inputs, outputs, values, floats("base_values")?, floats("predictions")?)?;
+    let (xshape, xvalues) = read_npy_f64(&models.join(SHAP_INPUTS))?;
+    ensure!(xshape == [rows, inputs], "models/{SHAP_INPUTS} does not match models/shap_deep.npy");
+    let x = Matrix::new(rows, inputs, xvalues)?;
+    let names = FeatureNames::new(strings("inputs")?, strings("outputs")?);
+    explanation_figures(&run.figures()?, &deep, &x, &names)
+}
+
 /// The figures of knowledge extraction: the full heat map (Fig. 5.4), its action crop (Fig. 5.2),
 /// the thesis's four dependence plots (Fig. 5.5) and one grid per action over every output
 /// (Appendix A).
-pub(super) fn explanation_figures(figures: &Path, deep: &Attributions, x: &Matrix, names: &FeatureNames) -> Result<()> {
+fn explanation_figures(figures: &Path, deep: &Attributions, x: &Matrix, names: &FeatureNames) -> Result<()> {
     let (inputs, outputs) = (names.inputs(), names.outputs());
     let full = deep.mean_abs().with_names(names.clone())?;
     heat(figures, "shap_heat_map", &full, "DeepSHAP: mean |phi| of s(t), a(t) on s(t+1)", "mean |SHAP value|")?;

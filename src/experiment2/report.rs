@@ -392,6 +392,7 @@ pub(super) fn write(run: &RunDir, config: &Exp2Config, data: &Transitions, resul
     let sim_names = names(&iv.labels[..n_actions], &e.outputs);
     let sim = HeatMap::new(iv.map[..n_actions * no].to_vec(), sim_names.clone())?;
     let sim_k = HeatMap::new(iv.map_kernel_rows[..n_actions * no].to_vec(), sim_names)?;
+    super::figures::explanation_figures_of(run)?;
     let figures = run.figures()?;
     heat(&figures, "kernel_actions", &kernel, "KernelSHAP: actions a(t) on s(t+1)", "mean |SHAP value|")?;
     let full_sim = HeatMap::new(iv.map.clone(), names(&iv.labels, &e.outputs))?;

@@ -68,8 +68,14 @@ pub(super) fn graph(g: &mut Graph, config: &Exp2Config) {
     g.layer("im", vec![Job::new(IM_JOB, &["models/im_cv.json".into()], 1.0)]);
     let e = &m.explain;
     let shap = Cost::REFERENCE.train(1, e.rows * (e.background_rows + e.kernel_samples.unwrap_or(2048)), fm_params);
-    let explain_files =
-        ["explain.json", "shap_deep.npy", "shap_deep.labels.json", "shap_kernel.npy", "shap_kernel.labels.json"];
+    let explain_files = [
+        "explain.json",
+        "shap_inputs.npy",
+        "shap_deep.npy",
+        "shap_deep.labels.json",
+        "shap_kernel.npy",
+        "shap_kernel.labels.json",
+    ];
     let explain_files: Vec<String> = explain_files.iter().map(|f| format!("models/{f}")).collect();
     g.layer("explain", vec![Job::new(EXPLAIN_JOB, &explain_files, shap)]);
     let steps = (e.rows * config.routine.steps_per_episode) as u64;
@@ -193,8 +199,8 @@ fn explain_stage(cx: &Context) -> Result<ExplainResults> {
     let a = heat_map_agreement(&deep_k.mean_abs(), &kernel.mean_abs())?;
 
     let names = super::relations::names(&export.input_columns, &export.output_columns);
-    let figures = cx.run.figures()?;
-    super::figures::explanation_figures(&figures, &deep, &x, &names)?;
+    // The report draws the figures from these files.
+    write_atomic(&cx.run.models()?.join(SHAP_INPUTS), npy_f64(&[x.rows(), x.cols()], x.as_slice()))?;
     save_tensor(cx, "shap_deep", &deep, &rows, &names)?;
     save_tensor(cx, "shap_kernel", &kernel, &rows[..k], &names)?;
     let episode_step = |i: &usize| (cx.data.episode[*i], cx.data.step[*i]);
@@ -234,8 +240,34 @@ fn save_tensor(cx: &Context, name: &str, phi: &Attributions, rows: &[usize], nam
         "episode": rows.iter().map(|&i| cx.data.episode[i]).collect::<Vec<_>>(),
         "step": rows.iter().map(|&i| cx.data.step[i]).collect::<Vec<_>>(),
         "base_values": phi.base_values(),
+        "predictions": phi.predictions(),
     });
     write_atomic(&models.join(format!("{name}.labels.json")), serde_json::to_string_pretty(&labels)?)
+}
+
+/// The explained rows' inputs `[s(t), a(t)]` (`models/shap_inputs.npy`, `[rows, inputs]`).
+pub(super) const SHAP_INPUTS: &str = "shap_inputs.npy";
+
+/// The shape and values of a NumPy `.npy` file of little-endian f64 in C order, as [`npy_f64`]
+/// writes it; anything else is an error naming the file.
+pub fn read_npy_f64(path: &std::path::Path) -> Result<(Vec<usize>, Vec<f64>)> {
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let bad = |why: &str| anyhow::anyhow!("{} is not a little-endian f64 .npy file ({why})", path.display());
+    ensure!(bytes.len() >= 10 && bytes.starts_with(b"\x93NUMPY\x01\x00"), bad("no .npy 1.0 header"));
+    let len = u16::from_le_bytes([bytes[8], bytes[9]]) as usize;
+    let header = std::str::from_utf8(bytes.get(10..10 + len).ok_or_else(|| bad("truncated header"))?)
+        .map_err(|_| bad("header is not text"))?;
+    ensure!(header.contains("'descr': '<f8'") && header.contains("'fortran_order': False"), bad("not <f8, C order"));
+    let dims = header.split("'shape': (").nth(1).and_then(|r| r.split(')').next()).ok_or_else(|| bad("no shape"))?;
+    let shape = dims
+        .split(',')
+        .map(str::trim)
+        .filter(|d| !d.is_empty())
+        .map(|d| d.parse::<usize>().map_err(|_| bad("shape")))
+        .collect::<Result<Vec<_>>>()?;
+    let data = &bytes[10 + len..];
+    ensure!(data.len() == 8 * shape.iter().product::<usize>(), bad("the data do not fill the shape"));
+    Ok((shape, data.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes"))).collect()))
 }
 
 /// A NumPy `.npy` file (format 1.0) of little-endian f64 values in C order.
