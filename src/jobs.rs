@@ -257,6 +257,46 @@ impl Graph {
         }
     }
 
+    /// The job that writes the file `rel` (relative to the run directory; a write ending in `/`
+    /// is a folder the job writes into).
+    pub fn writer_of(&self, rel: &str) -> Option<&JobSpec> {
+        self.jobs
+            .iter()
+            .find(|j| j.writes.iter().any(|w| w == rel || (w.ends_with('/') && rel.starts_with(w.as_str()))))
+    }
+
+    /// What in the finished run directory `dir` disagrees with the graph: a file that no job
+    /// declares (beside `config.toml` and `jobs.json`), a declared file that is missing. Empty
+    /// when the graph tells a scheduler the truth about the run.
+    pub fn audit(&self, dir: &std::path::Path) -> Vec<String> {
+        let mut found = Vec::new();
+        let mut stack = vec![dir.to_path_buf()];
+        while let Some(d) = stack.pop() {
+            for entry in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+                let path = entry.path();
+                if path.is_dir() {
+                    stack.push(path);
+                } else if let Ok(rel) = path.strip_prefix(dir) {
+                    found.push(rel.to_string_lossy().replace('\\', "/"));
+                }
+            }
+        }
+        found.sort();
+        let mut out: Vec<String> = found
+            .iter()
+            .filter(|f| !matches!(f.as_str(), "config.toml" | "jobs.json") && self.writer_of(f).is_none())
+            .map(|f| format!("{f}: written, but no job declares it"))
+            .collect();
+        for j in &self.jobs {
+            for w in &j.writes {
+                if !dir.join(w).exists() {
+                    out.push(format!("{w}: declared by job {}, but missing", j.id));
+                }
+            }
+        }
+        out
+    }
+
     /// Checks that ids are unique and that every job waits only for jobs listed before it.
     pub fn validate(&self) -> Result<()> {
         let mut seen = std::collections::HashSet::new();

@@ -365,8 +365,12 @@ pub fn fm_stage(cx: &StageContext, fm_config: &FmConfig, fm_train: &TrainConfig)
     let record = |i: usize| jobs_dir.join(format!("fm-fold{i}.json"));
     let n = cx.folds.len();
     let ids: Vec<String> = cx.folds.iter().map(|f| fm_fold_job(f.index)).chain([FM_ALL_JOB.to_owned()]).collect();
-    let done: Vec<bool> =
-        cx.folds.iter().map(|f| cached_cv || record(f.index).exists()).chain([fm_record.exists()]).collect();
+    let done: Vec<bool> = cx
+        .folds
+        .iter()
+        .map(|f| cached_cv || (record(f.index).exists() && record(f.index).with_extension("ckpt").exists()))
+        .chain([fm_record.exists() && fm_path.exists()])
+        .collect();
     let todo = cx.scope.select(&ids, &done)?;
     let epochs = fm_train.epochs;
     let tick = counter((cx.progress)(&Task::new("FM", (todo.len() * epochs) as u64, "epochs")));
@@ -453,7 +457,8 @@ pub fn im_fold_jobs(
     let pairs: Vec<(&Fold, &ImVariant)> = cx.folds.iter().flat_map(|f| variants.iter().map(move |v| (f, v))).collect();
     let ckpt = |(fold, v): (&Fold, &ImVariant)| jobs_dir.join(format!("im-{}-fold{}.ckpt", v.name, fold.index));
     let ids: Vec<String> = pairs.iter().map(|(f, v)| im_fold_job(stage, v.name, f.index)).collect();
-    let done: Vec<bool> = pairs.iter().map(|&p| ckpt(p).with_extension("json").exists()).collect();
+    // Done: the record and the model are both there (a lost model is trained again).
+    let done: Vec<bool> = pairs.iter().map(|&p| ckpt(p).exists() && ckpt(p).with_extension("json").exists()).collect();
     let todo = cx.scope.select(&ids, &done)?;
     let total: usize = todo.iter().map(|&j| pairs[j].1.train.epochs).sum();
     let tick = counter((cx.progress)(&Task::new("IMs", total as u64, "epochs")));

@@ -23,6 +23,8 @@ fn smoke_experiment_3_end_to_end() {
     run(&plan, &causarm::no_progress).unwrap();
     eprintln!("smoke experiment 3: {:.1} s", t.elapsed().as_secs_f64());
     let d = &plan.dir;
+    // Every file of the run is one its job graph declares, and every declared one is there.
+    assert_eq!(causarm::graph(&plan.config).unwrap().audit(d), Vec::<String>::new());
     for f in [
         "report.md",
         "metrics.json",

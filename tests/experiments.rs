@@ -51,6 +51,8 @@ fn smoke_experiment_1_writes_report_metrics_and_figure_and_its_fm_beats_no_chang
     let root = out("exp1");
     let plan = ExperimentPlan::new(1, Preset::Smoke, 0, Stage::All, &root).unwrap();
     let outcome = run(&plan, &causarm::no_progress).unwrap();
+    // Every file of the run is one its job graph declares, and every declared one is there.
+    assert_eq!(causarm::graph(&plan.config).unwrap().audit(&plan.dir), Vec::<String>::new());
     for f in [
         "report.md",
         "metrics.json",

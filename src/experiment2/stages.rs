@@ -378,7 +378,8 @@ fn reduction_stage(
     let (folds, device) = (cx.folds, cx.device);
     let record = |i: usize| jobs.join(format!("fm_reduced-fold{i}.json"));
     let ids: Vec<String> = folds.iter().map(|f| reduced_fm_job(f.index)).collect();
-    let done: Vec<bool> = folds.iter().map(|f| record(f.index).exists()).collect();
+    let done: Vec<bool> =
+        folds.iter().map(|f| record(f.index).exists() && record(f.index).with_extension("ckpt").exists()).collect();
     let todo = cx.scope.select(&ids, &done)?;
     let tick = counter((cx.progress)(&Task::new("reduced FM", (todo.len() * m.fm_train.epochs) as u64, "epochs")));
     run_jobs(todo.len(), cpu_threads(), |k| -> Result<()> {

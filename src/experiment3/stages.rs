@@ -121,7 +121,7 @@ fn split_models(cx: &Context, data: &TmData) -> Result<(SplitModels, ForwardMode
     let (fm_path, im_path) = (jobs.join("fm-tm_split.ckpt"), jobs.join("im-tm_split.ckpt"));
     let train = episode_transitions(cx.data, data.train.episodes());
     let ids = SPLIT_JOBS.map(str::to_owned);
-    let done = [&fm_path, &im_path].map(|p| p.with_extension("json").exists());
+    let done = [&fm_path, &im_path].map(|p| p.exists() && p.with_extension("json").exists());
     let todo = cx.scope.select(&ids, &done)?;
     let epochs: usize = todo.iter().map(|&j| if j == 0 { m.fm_train.epochs } else { m.im_train.epochs }).sum();
     let tick = counter((cx.progress)(&Task::new("split FM, IM", epochs as u64, "epochs")));

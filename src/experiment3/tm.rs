@@ -169,7 +169,10 @@ pub(super) fn train_tms(
     let env = Env::new(cx);
     let record = |job: &TmJob| -> Result<PathBuf> { Ok(tm_path(env, &job.name)?.with_extension("json")) };
     let ids: Vec<String> = jobs.iter().map(|j| tm_job(&j.name)).collect();
-    let done = jobs.iter().map(|j| Ok(record(j)?.exists())).collect::<Result<Vec<bool>>>()?;
+    let done = jobs
+        .iter()
+        .map(|j| Ok(record(j)?.exists() && tm_path(env, &j.name)?.exists()))
+        .collect::<Result<Vec<bool>>>()?;
     let mut todo = cx.scope.select(&ids, &done)?;
     let total: usize = todo.iter().map(|&j| jobs[j].train.epochs).sum();
     let tick = counter((cx.progress)(&Task::new(task, total as u64, "epochs")));

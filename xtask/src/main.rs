@@ -62,6 +62,10 @@ enum Task {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<String>,
     },
+    /// The Ray driver's tests (python/tests): a virtual environment with Ray in target/ray-venv,
+    /// then experiment 2's smoke preset through a local Ray cluster against the local run.
+    #[command(name = "test-ray")]
+    TestRay,
     /// Benchmarks: `sim`, `datagen`, `train`, `explain` (all of them when none is named).
     Bench {
         /// Which benchmarks to run.
@@ -118,6 +122,7 @@ fn run() -> Result<()> {
             let head = ["test", "--workspace", "--features", "causarm/render"];
             cargo_with_env(&root, head.into_iter().map(String::from).chain(args), &[("LD_LIBRARY_PATH", path)])
         }
+        Task::TestRay => test_ray(&root),
         Task::Experiment1 { args } => experiment(&root, 1, args),
         Task::Experiment2 { args } => experiment(&root, 2, args),
         Task::Experiment3 { args } => experiment(&root, 3, args),
@@ -162,9 +167,103 @@ fn run() -> Result<()> {
 
 fn experiment(root: &Path, n: u8, args: Vec<String>) -> Result<()> {
     mujoco::ensure_installed(root)?;
+    let (ray, args) = ray_address(args)?;
+    if let Some(address) = ray {
+        return experiment_on_ray(root, n, &address, args);
+    }
     // Not `--quiet`: the first release build takes minutes and cargo's progress shows it (on
     // stderr, so `--print-config > file` stays clean).
     cargo(root, RELEASE_RUN.map(String::from).into_iter().chain([format!("experiment-{n}")]).chain(args))
+}
+
+/// Takes `--ray ADDRESS` (or `--ray=ADDRESS`) out of an experiment's arguments.
+fn ray_address(args: Vec<String>) -> Result<(Option<String>, Vec<String>)> {
+    let mut rest = Vec::new();
+    let mut address = None;
+    let mut it = args.into_iter();
+    while let Some(a) = it.next() {
+        if a == "--ray" {
+            address = Some(it.next().context("--ray needs an address: `local`, `auto` or ray://HOST:PORT")?);
+        } else if let Some(v) = a.strip_prefix("--ray=") {
+            address = Some(v.to_owned());
+        } else {
+            rest.push(a);
+        }
+    }
+    Ok((address, rest))
+}
+
+/// `cargo xtask experiment-N --ray ADDRESS [args]`: the run's job graph (`causarm jobs`), then the
+/// Ray driver of `python/` on it (`local`: a Ray cluster of this machine started by the driver).
+/// The Python that runs the driver is `$CAUSARM_PYTHON` or `python3`; it needs `pip install
+/// ./python` (which installs Ray).
+fn experiment_on_ray(root: &Path, n: u8, address: &str, args: Vec<String>) -> Result<()> {
+    cargo(root, ["build", "--release", "-p", "causarm", "--features", "render"].map(String::from))?;
+    let bin = root.join("target/release/causarm");
+    let out = Command::new(&bin)
+        .arg("jobs")
+        .arg(format!("experiment-{n}"))
+        .args(&args)
+        .output()
+        .with_context(|| format!("could not start {}", bin.display()))?;
+    let text = String::from_utf8_lossy(&out.stdout);
+    print!("{text}");
+    if !out.status.success() {
+        bail!("`causarm jobs` failed: {}", String::from_utf8_lossy(&out.stderr).trim());
+    }
+    let run_dir = text.lines().last().context("`causarm jobs` printed no run directory")?.trim().to_owned();
+    let python = std::env::var("CAUSARM_PYTHON").unwrap_or_else(|_| "python3".into());
+    let mut driver = Command::new(&python);
+    driver.args(["-m", "causarm_ray", &run_dir, "--causarm"]).arg(&bin).env("PYTHONPATH", python_path(root));
+    if address != "local" {
+        driver.args(["--address", address]);
+    }
+    let status = driver.status().with_context(|| format!("could not start `{python}`"))?;
+    if !status.success() {
+        bail!("the Ray driver failed ({status}); `pip install ./python` installs it and Ray");
+    }
+    Ok(())
+}
+
+/// `python/` before any `PYTHONPATH` already set, so the driver runs from the checkout.
+fn python_path(root: &Path) -> std::ffi::OsString {
+    let mut p = root.join("python").into_os_string();
+    if let Some(old) = std::env::var_os("PYTHONPATH").filter(|o| !o.is_empty()) {
+        p.push(":");
+        p.push(old);
+    }
+    p
+}
+
+/// `cargo xtask test-ray`: Ray in `target/ray-venv` (made once), the causarm binary, then the
+/// driver's tests with that binary.
+fn test_ray(root: &Path) -> Result<()> {
+    mujoco::ensure_installed(root)?;
+    let venv = root.join("target/ray-venv");
+    let python = venv.join("bin/python");
+    let run = |cmd: &mut Command, what: &str| -> Result<()> {
+        let status = cmd.status().with_context(|| format!("could not start {what}"))?;
+        if !status.success() {
+            bail!("{what} failed ({status})");
+        }
+        Ok(())
+    };
+    if !python.exists() {
+        run(Command::new("python3").args(["-m", "venv"]).arg(&venv), "python3 -m venv")?;
+    }
+    run(
+        Command::new(&python).args(["-m", "pip", "install", "--quiet"]).arg(root.join("python")),
+        "pip install ./python",
+    )?;
+    cargo(root, ["build", "-p", "causarm", "--features", "render"].map(String::from))?;
+    let mut tests = Command::new(&python);
+    tests
+        .args(["-m", "unittest", "discover", "-v", "-s"])
+        .arg(root.join("python/tests"))
+        .env("CAUSARM_BIN", root.join("target/debug/causarm"))
+        .env("PYTHONPATH", python_path(root))
+        .current_dir(root);
+    run(&mut tests, "the Ray driver's tests")
 }
 
 /// `cargo run` of the causarm binary for experiments and clips: release mode, with the `render`
