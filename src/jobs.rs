@@ -16,6 +16,7 @@
 
 use anyhow::{Result, bail, ensure};
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeSet;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 /// The job that writes the run's report (`metrics.json`, `report.md`, figures): the graph's last.
@@ -33,6 +34,8 @@ pub fn shard_job(i: u64) -> String {
 #[derive(Debug, Default)]
 pub struct Scope {
     only: Option<String>,
+    /// The jobs the target waits for, directly or not: the stages the walk must load.
+    needs: BTreeSet<String>,
     /// Whether the walk has passed the target already done (a rerun of a finished job).
     passed: AtomicBool,
 }
@@ -55,9 +58,24 @@ impl Scope {
         Scope::default()
     }
 
-    /// The point `id` (and the points inside it) only.
-    pub fn only(id: &str) -> Self {
-        Scope { only: Some(id.to_owned()), passed: AtomicBool::new(false) }
+    /// The point `id` (and the points inside it) only, from the saved results of the jobs it
+    /// `needs` ([`Graph::needs`]); the walk skips every other stage ([`Scope::wants`]).
+    pub fn only(id: &str, needs: BTreeSet<String>) -> Self {
+        Scope { only: Some(id.to_owned()), needs, passed: AtomicBool::new(false) }
+    }
+
+    /// Whether the walk enters the stage whose job is `id`: always in a local run; for one job,
+    /// when the stage holds it or is one it needs.
+    pub fn wants(&self, id: &str) -> bool {
+        match &self.only {
+            None => true,
+            Some(target) => Self::holds(id, target) || self.needs.contains(id),
+        }
+    }
+
+    /// Whether the walk enters a stage of sibling jobs `ids` (one of them [`Scope::wants`]).
+    pub fn wants_any(&self, ids: &[String]) -> bool {
+        ids.iter().any(|id| self.wants(id))
     }
 
     /// The job this scope runs alone, if any.
@@ -122,6 +140,12 @@ fn missing(target: &str, id: &str) -> String {
     format!("job {target} needs job {id}, which has not run yet: run `causarm job DIR {id}` first")
 }
 
+/// The result of a stage the walk entered: an error when it skipped it, which means the graph
+/// does not list that stage among the inputs of the job being run (a bug of the graph).
+pub fn entered<T>(stage: Option<T>, id: &str) -> Result<T> {
+    stage.ok_or_else(|| anyhow::anyhow!("stage {id} was skipped, but this job reads it: the run's graph must list it"))
+}
+
 /// Whether an error is the walk's normal end ([`Done`]).
 pub fn is_done(e: &anyhow::Error) -> bool {
     e.downcast_ref::<Done>().is_some()
@@ -172,55 +196,70 @@ pub struct Graph {
     pub experiment: u8,
     /// Every job, each after the jobs it waits for.
     pub jobs: Vec<JobSpec>,
+    /// The ids of the last [`Graph::layer`].
+    #[serde(skip)]
+    last: Vec<String>,
 }
 
 impl Graph {
     /// An empty graph of experiment `n`.
     pub fn new(experiment: u8) -> Self {
-        Graph { experiment, jobs: Vec::new() }
+        Graph { experiment, jobs: Vec::new(), last: Vec::new() }
     }
 
-    /// Adds a layer of sibling jobs of stage `stage`, each waiting for the whole layer before
-    /// (none when empty: an optional stage).
-    pub fn layer(&mut self, stage: &str, jobs: Vec<Job>) {
-        if jobs.is_empty() {
-            return;
+    /// Adds jobs of stage `stage` that wait for the jobs `after`; returns their ids.
+    pub fn add(&mut self, stage: &str, jobs: Vec<Job>, after: &[String]) -> Vec<String> {
+        let mut reads = vec!["config.toml".to_owned()];
+        if stage != "datagen" {
+            reads.push("data/manifest.json".to_owned());
         }
-        let before = self.last_layer();
-        let reads: Vec<String> = {
-            let mut r = vec!["config.toml".to_owned()];
-            if stage != "datagen" {
-                r.push("data/manifest.json".to_owned());
-            }
-            r.extend(self.jobs.iter().filter(|j| before.contains(&j.id)).flat_map(|j| j.writes.iter().cloned()));
-            r
-        };
-        let layer_id = self.jobs.last().map_or(0, |j| layer_of(j) + 1);
+        reads.extend(self.jobs.iter().filter(|j| after.contains(&j.id)).flat_map(|j| j.writes.iter().cloned()));
+        let ids: Vec<String> = jobs.iter().map(|j| j.id.clone()).collect();
         for j in jobs {
-            self.jobs.push(JobSpec {
+            let spec = JobSpec {
                 id: j.id,
-                stage: format!("{stage}#{layer_id}"),
+                stage: stage.to_owned(),
                 reads: reads.clone(),
                 writes: j.writes,
-                after: before.clone(),
+                after: after.to_vec(),
                 threads: 1,
                 cost_s: j.cost_s,
-            });
+            };
+            self.jobs.push(spec);
         }
+        ids
     }
 
-    /// Adds a job that waits for nothing (work only the last layer needs), first in the list.
-    pub fn side(&mut self, stage: &str, job: Job) {
-        let spec = JobSpec {
-            id: job.id,
-            stage: format!("{stage}#side"),
-            reads: vec!["config.toml".to_owned()],
-            writes: job.writes,
-            after: Vec::new(),
-            threads: 1,
-            cost_s: job.cost_s,
-        };
-        self.jobs.insert(0, spec);
+    /// Adds jobs of stage `stage` that wait for the jobs of the last [`Graph::layer`] (none when
+    /// `jobs` is empty: an optional stage); returns their ids.
+    pub fn layer(&mut self, stage: &str, jobs: Vec<Job>) -> Vec<String> {
+        if jobs.is_empty() {
+            return Vec::new();
+        }
+        let after = std::mem::take(&mut self.last);
+        self.last = self.add(stage, jobs, &after);
+        self.last.clone()
+    }
+
+    /// The ids of the jobs whose id starts with `prefix`.
+    pub fn ids(&self, prefix: &str) -> Vec<String> {
+        self.jobs.iter().filter(|j| j.id.starts_with(prefix)).map(|j| j.id.clone()).collect()
+    }
+
+    /// Every job `id` waits for, directly or not.
+    pub fn needs(&self, id: &str) -> std::collections::BTreeSet<String> {
+        let mut out = std::collections::BTreeSet::new();
+        let mut stack = vec![id.to_owned()];
+        while let Some(j) = stack.pop() {
+            if let Some(spec) = self.jobs.iter().find(|s| s.id == j) {
+                for a in &spec.after {
+                    if out.insert(a.clone()) {
+                        stack.push(a.clone());
+                    }
+                }
+            }
+        }
+        out
     }
 
     /// Adds the last layer: jobs that wait for every job no other job waits for.
@@ -229,21 +268,7 @@ impl Graph {
             self.jobs.iter().flat_map(|j| j.after.iter().map(String::as_str)).collect();
         let sinks: Vec<String> =
             self.jobs.iter().filter(|j| !waited.contains(j.id.as_str())).map(|j| j.id.clone()).collect();
-        let before = self.jobs.len();
-        self.layer(stage, jobs);
-        let reads: Vec<String> = std::iter::once("config.toml".to_owned())
-            .chain(self.jobs.iter().filter(|j| sinks.contains(&j.id)).flat_map(|j| j.writes.iter().cloned()))
-            .collect();
-        for j in &mut self.jobs[before..] {
-            j.after = sinks.clone();
-            j.reads = reads.clone();
-        }
-    }
-
-    /// The ids of the last layer.
-    fn last_layer(&self) -> Vec<String> {
-        let Some(last) = self.jobs.last() else { return Vec::new() };
-        self.jobs.iter().filter(|j| j.stage == last.stage).map(|j| j.id.clone()).collect()
+        self.last = self.add(stage, jobs, &sinks);
     }
 
     /// The job `id`, or an error listing how to see them all.
@@ -341,24 +366,23 @@ impl Graph {
     }
 }
 
-fn layer_of(j: &JobSpec) -> usize {
-    j.stage.rsplit_once('#').and_then(|(_, n)| n.parse().ok()).unwrap_or(0)
-}
-
-/// The cost model behind [`JobSpec::cost_s`]: core-seconds per unit of work, measured on this
-/// project's reference machine (2 cores, AVX2) by `docs/scale-out.md`'s command. Only ratios
-/// between jobs and the order of magnitude matter to a scheduler.
+/// The cost model behind [`JobSpec::cost_s`]: core-seconds per unit of work on the project's
+/// reference machine (2 cores, AVX2 and FMA, no AVX-512), fitted to the job records of a quick
+/// run there (`docs/scale-out.md` says how). Only the ratios between jobs and the order of
+/// magnitude matter to a scheduler; a job's own record says what it took.
 #[derive(Debug, Clone, Copy)]
 pub struct Cost {
-    /// One simulated environment step of data generation.
+    /// One simulated environment step of data generation or of an executed plan.
     pub sim_step_s: f64,
-    /// One multiply-add of training (forward and backward counted).
+    /// One multiply-add of training a dense network (forward and backward counted).
     pub train_madd_s: f64,
+    /// How many times slower a multiply-add of the recurrent cells trains than a dense one.
+    pub recurrent_factor: f64,
 }
 
 impl Cost {
     /// The reference machine's rates.
-    pub const REFERENCE: Cost = Cost { sim_step_s: 2.0e-4, train_madd_s: 1.0e-9 };
+    pub const REFERENCE: Cost = Cost { sim_step_s: 1.5e-4, train_madd_s: 1.2e-10, recurrent_factor: 2.5 };
 
     /// Training `epochs` epochs over `rows` rows of a network of `params` weights (about three
     /// multiply-adds per weight per row: forward, and twice backward).
@@ -404,7 +428,7 @@ mod tests {
 
     #[test]
     fn one_job_computes_its_point_alone_and_refuses_a_missing_input() {
-        let s = Scope::only("tm/v5");
+        let s = Scope::only("tm/v5", BTreeSet::new());
         assert!(!s.compute("fm", true).unwrap());
         let e = s.compute("im", false).unwrap_err().to_string();
         assert!(e.contains("needs job im") && e.contains("causarm job DIR im"), "{e}");
@@ -414,18 +438,18 @@ mod tests {
         assert!(s.finished(["tm/v1"]).is_ok());
         assert!(is_done(&s.finished(["tm/v5"]).unwrap_err()));
         // Siblings of a target elsewhere must all be saved.
-        let e = Scope::only("plans").select(&ids(&["tm/v1", "tm/v5"]), &[true, false]).unwrap_err();
+        let e = Scope::only("plans", BTreeSet::new()).select(&ids(&["tm/v1", "tm/v5"]), &[true, false]).unwrap_err();
         assert!(e.to_string().contains("needs job tm/v5"), "{e}");
     }
 
     #[test]
     fn a_finished_job_run_again_ends_at_the_next_unsaved_point() {
-        let s = Scope::only("fm/fold1");
+        let s = Scope::only("fm/fold1", BTreeSet::new());
         assert_eq!(
             s.select(&ids(&["fm/fold0", "fm/fold1"]), &[false, true]).map_err(|e| is_done(&e)).unwrap_err(),
             true
         );
-        let s = Scope::only("fm/fold1");
+        let s = Scope::only("fm/fold1", BTreeSet::new());
         assert!(s.select(&ids(&["fm/fold0", "fm/fold1"]), &[true, true]).unwrap().is_empty());
         assert!(is_done(&s.compute("fm", false).unwrap_err()), "a rerun is a no-op");
     }
@@ -449,5 +473,13 @@ mod tests {
         assert_eq!(g.estimate_s(1, 1), 13.0);
         assert_eq!(g.estimate_s(1, 2), 8.0);
         assert_eq!(g.estimate_s(8, 2), 8.0);
+        g.add("side", vec![Job::new("s", &w("s"), 1.0)], &[]);
+        g.last("report", vec![Job::new("r", &w("r"), 1.0)]);
+        assert_eq!(g.job("r").unwrap().after, ["f0", "f1", "s"]);
+        let needs = g.needs("r");
+        assert_eq!(needs.len(), 6, "{needs:?}");
+        let s = Scope::only("f0", g.needs("f0"));
+        assert!(s.wants("merge") && s.wants("f0") && !s.wants("f1") && !s.wants("s"));
+        assert!(s.wants_any(&["f1".into(), "d0".into()]) && Scope::all().wants("anything"));
     }
 }

@@ -261,7 +261,7 @@ pub fn run_job(dir: &Path, id: &str, progress: Progress) -> Result<JobRun> {
     if id == jobs::REPORT {
         render::experiment_clip(&run, &config);
     }
-    match run_models(&run, &config, progress, &Scope::only(id)) {
+    match run_models(&run, &config, progress, &Scope::only(id, g.needs(id))) {
         Err(e) if jobs::is_done(&e) => Ok(JobRun::Ran),
         Err(e) => Err(e.context(format!("job {id} of {}", dir.display()))),
         Ok(_) => Ok(JobRun::Ran),

@@ -131,6 +131,16 @@ pub fn cached_job<T: Serialize + DeserializeOwned>(
     Ok(v)
 }
 
+/// [`cached_job`] when the walk enters the stage `id` ([`Scope::wants`]), else `None`.
+pub fn wanted_job<T: Serialize + DeserializeOwned>(
+    scope: &Scope,
+    id: &str,
+    path: &Path,
+    make: impl FnOnce() -> Result<T>,
+) -> Result<Option<T>> {
+    scope.wants(id).then(|| cached_job(scope, id, path, make)).transpose()
+}
+
 /// A model saved before at `path`, loaded by `load` (which checks it against the run's layout):
 /// `None` if absent; an error naming the file if present but unusable.
 pub fn load_model<M, E>(path: &Path, load: impl FnOnce(&Path) -> Result<M, E>) -> Result<Option<M>>
@@ -331,16 +341,13 @@ pub const FM_ALL_JOB: &str = "fm/all";
 /// The job id of the FM stage's cross-validation record (`models/fm_cv.json`).
 pub const FM_JOB: &str = "fm";
 
-/// The FM stage's jobs and what each writes, for the run's graph: one per fold, the all-data FM,
-/// then the record of the folds.
-pub fn fm_graph(g: &mut Graph, folds: usize, cost_s: f64) {
+/// The FM stage's jobs for the run's graph, each after the jobs `after`: one per fold and the
+/// all-data FM, then the record of the folds ([`FM_JOB`]) after those.
+pub fn fm_graph(g: &mut Graph, folds: usize, cost_s: f64, after: &[String]) {
     let jobs = (0..folds)
         .map(|i| {
-            GraphJob::new(
-                fm_fold_job(i),
-                &[format!("models/jobs/fm-fold{i}.ckpt"), format!("models/jobs/fm-fold{i}.json")],
-                cost_s,
-            )
+            let files = [format!("models/jobs/fm-fold{i}.ckpt"), format!("models/jobs/fm-fold{i}.json")];
+            GraphJob::new(fm_fold_job(i), &files, cost_s)
         })
         .chain([GraphJob::new(
             FM_ALL_JOB,
@@ -348,8 +355,15 @@ pub fn fm_graph(g: &mut Graph, folds: usize, cost_s: f64) {
             cost_s,
         )])
         .collect();
-    g.layer("fm", jobs);
-    g.layer("fm", vec![GraphJob::new(FM_JOB, &["models/fm_cv.json".into()], 0.0)]);
+    let ids = g.add("fm", jobs, after);
+    g.add("fm", vec![GraphJob::new(FM_JOB, &["models/fm_cv.json".into()], 0.0)], &ids);
+}
+
+/// The IM stage's jobs for the run's graph ([`im_graph_jobs`] of [`IM_JOB`], after `after`),
+/// then its record (`models/im_cv.json`) after them.
+pub fn im_graph(g: &mut Graph, folds: usize, names: &[&str], cost_s: impl Fn(usize) -> f64, after: &[String]) {
+    let ids = g.add("im", im_graph_jobs(IM_JOB, folds, names, cost_s), after);
+    g.add("im", vec![GraphJob::new(IM_JOB, &["models/im_cv.json".into()], 1.0)], &ids);
 }
 
 /// The FM over the folds (test metrics, `models/fm_cv.json`; each fold's model is kept as
@@ -457,6 +471,10 @@ pub fn im_fold_jobs(
     let pairs: Vec<(&Fold, &ImVariant)> = cx.folds.iter().flat_map(|f| variants.iter().map(move |v| (f, v))).collect();
     let ckpt = |(fold, v): (&Fold, &ImVariant)| jobs_dir.join(format!("im-{}-fold{}.ckpt", v.name, fold.index));
     let ids: Vec<String> = pairs.iter().map(|(f, v)| im_fold_job(stage, v.name, f.index)).collect();
+    if !cx.scope.wants_any(&ids) {
+        // One job of the run, which needs none of these.
+        return Ok(Vec::new());
+    }
     // Done: the record and the model are both there (a lost model is trained again).
     let done: Vec<bool> = pairs.iter().map(|&p| ckpt(p).exists() && ckpt(p).with_extension("json").exists()).collect();
     let todo = cx.scope.select(&ids, &done)?;

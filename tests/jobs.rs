@@ -64,7 +64,16 @@ fn experiment_2_job_by_job_is_the_local_run_and_each_job_writes_what_it_declares
     let graph = write_graph(&plan).unwrap();
     assert_eq!(graph.jobs.iter().filter(|j| j.id.starts_with("data/shard-")).count(), 3);
     assert_eq!(graph.jobs.last().unwrap().id, "report");
-    for job in &graph.jobs {
+    // Each job as soon as the jobs it declares are done, the latest listed first: a job that
+    // reads anything it does not declare fails here.
+    let mut order: Vec<&causarm::jobs::JobSpec> = Vec::new();
+    while order.len() < graph.jobs.len() {
+        let done = |id: &String| order.iter().any(|j| &j.id == id);
+        let next = graph.jobs.iter().rev().find(|j| !done(&j.id) && j.after.iter().all(done)).unwrap();
+        order.push(next);
+    }
+    assert_ne!(order.iter().map(|j| &j.id).collect::<Vec<_>>(), graph.jobs.iter().map(|j| &j.id).collect::<Vec<_>>());
+    for job in order {
         let before = files(&plan.dir);
         assert_eq!(run_job(&plan.dir, &job.id, &no_progress).unwrap(), JobRun::Ran, "{}", job.id);
         for new in files(&plan.dir).difference(&before) {

@@ -31,9 +31,8 @@ use config::Exp1Config;
 /// As one job of the run's graph ([`Scope::only`]), the data variant is the job `variant` (its
 /// data, stages and report in its folder), needed only by the run's report.
 pub fn run_models(run: &RunDir, config: &Exp1Config, progress: Progress, scope: &Scope) -> Result<Vec<Headline>> {
-    let needs_variant = scope.target().is_none_or(|t| t == VARIANT_JOB || t == REPORT);
     let beside = match &config.models.variant {
-        Some(variant) if needs_variant => Some(run_variant(run, config, variant, progress)?),
+        Some(variant) if scope.wants(VARIANT_JOB) => Some(run_variant(run, config, variant, progress)?),
         _ => None,
     };
     if scope.target() == Some(VARIANT_JOB) {
@@ -49,9 +48,11 @@ const VARIANT_JOB: &str = "variant";
 /// Experiment 1's jobs, after the data's (see [`crate::jobs`]).
 pub fn graph(g: &mut Graph, config: &Exp1Config) {
     stages::graph(g, config);
-    if config.models.variant.is_some() {
+    if let Some(variant) = &config.models.variant {
+        // Its data, stages and report (written last) in its folder, as long as the run's own.
         let cost = g.total_cost_s();
-        g.side("variant", Job::new(VARIANT_JOB, &["variants/".into()], cost));
+        let files = ["variants/".to_owned(), format!("variants/{}/report.md", variant.name)];
+        g.add("variant", vec![Job::new(VARIANT_JOB, &files, cost)], &[]);
     }
 }
 

@@ -5,11 +5,12 @@
 
 use super::floor::{SignDecoding, sign_decoding};
 use super::{Exp1Config, ImFloor, im_floor};
-use crate::jobs::{self, Cost, Graph, Job};
+use crate::jobs::{self, Cost, Graph, Job, entered};
 use crate::pipeline::{
-    ExperimentContext, FmResults, IM_JOB, ImVariant, Task, cached_job, fm_graph, fm_stage, im_fold_jobs, im_graph_jobs,
+    ExperimentContext, FM_ALL_JOB, FM_JOB, FmResults, IM_JOB, ImVariant, Task, cached_job, fm_graph, fm_stage,
+    im_fold_jobs, im_graph, load_model, wanted_job,
 };
-use anyhow::Result;
+use anyhow::{Context as _, Result};
 use causarm_datagen::{MotorBabbling, RunConfig, TargetDistribution, generate};
 use causarm_dataset::Dataset;
 use causarm_models::{
@@ -61,24 +62,31 @@ pub(super) type Context<'a> = ExperimentContext<'a, Exp1Config>;
 
 /// Runs every stage (each reused when done before).
 pub(super) fn run_stages(cx: &Context) -> Result<Results> {
-    let (fm, fm_cv) = fm_stage(cx, &cx.config.models.fm, &cx.config.models.fm_train)?;
     let models = cx.run.models()?;
     let s = cx.scope;
-    let im = cached_job(s, IM_JOB, &models.join("im_cv.json"), || im_stage(cx))?;
-    let mental = cached_job(s, MENTAL_JOB, &models.join("mental_simulation.json"), || mental_stage(cx, &fm))?;
-    let floor = cached_job(s, FLOOR_JOB, &models.join("im_floor.json"), || im_floor(cx.data, 20_000))?;
+    // As one job of the run, the walk enters only the stages that job is or needs.
+    let fm = s.wants(FM_JOB).then(|| fm_stage(cx, &cx.config.models.fm, &cx.config.models.fm_train)).transpose()?;
+    let im = wanted_job(s, IM_JOB, &models.join("im_cv.json"), || im_stage(cx))?;
+    let mental = wanted_job(s, MENTAL_JOB, &models.join("mental_simulation.json"), || mental_stage(cx))?;
+    let floor = wanted_job(s, FLOOR_JOB, &models.join("im_floor.json"), || im_floor(cx.data, 20_000))?;
     let routine = &cx.config.routine;
     let decoding = match sign_decoding_cap(cx.config) {
-        Some(cap_rad) => {
+        Some(cap_rad) if s.wants(DECODING_JOB) => {
             let bounds: Vec<[f64; 2]> =
                 routine.min_rad.iter().zip(&routine.max_rad).map(|(&lo, &hi)| [lo, hi]).collect();
             Some(cached_job(s, DECODING_JOB, &models.join("im_sign_decoding.json"), || {
                 sign_decoding(cx.data, cap_rad, &bounds, 20_000)
             })?)
         }
-        None => None,
+        _ => None,
     };
-    Ok(Results { fm: fm_cv, im, mental, floor, decoding })
+    Ok(Results {
+        fm: entered(fm, FM_JOB)?.1,
+        im: entered(im, IM_JOB)?,
+        mental: entered(mental, MENTAL_JOB)?,
+        floor: entered(floor, FLOOR_JOB)?,
+        decoding,
+    })
 }
 
 /// The servo's cap per step (rad) when the sign-pattern estimator applies: data of uniform
@@ -97,27 +105,24 @@ const MENTAL_JOB: &str = "mental";
 const FLOOR_JOB: &str = "floor";
 const DECODING_JOB: &str = "sign_decoding";
 
-/// The stages' jobs, in the order [`run_stages`] walks them.
+/// The stages' jobs and what each waits for.
 pub(super) fn graph(g: &mut Graph, config: &super::Exp1Config) {
     let m = &config.models;
     let layout = causarm_layout::Layout::experiment_1();
     let rows = (config.datagen.episodes as usize * config.routine.steps_per_episode) * 4 / 5;
     let (sd, ad) = (layout.state_dim(), layout.action_dim());
+    let data = [jobs::DATA_MERGE.to_owned()];
     let fm_params = jobs::fm_params(&m.fm.trunk, &m.fm.head, sd + ad, sd, layout.state_groups().count());
-    fm_graph(g, m.folds, Cost::REFERENCE.train(m.fm_train.epochs, rows, fm_params));
+    fm_graph(g, m.folds, Cost::REFERENCE.train(m.fm_train.epochs, rows, fm_params), &data);
     let im_params = jobs::dense_params(sd * 2, &m.im.hidden, ad);
     let trains = [&m.im_adam_train, &m.im_adamw_train, &m.im_adam_train, &m.base_train, &m.pre_train];
-    let cost = |v: usize| Cost::REFERENCE.train(trains[v].epochs, rows, im_params);
-    g.layer("im", im_graph_jobs(IM_JOB, m.folds, &IM_VARIANTS, cost));
-    g.layer("im", vec![Job::new(IM_JOB, &["models/im_cv.json".into()], 1.0)]);
+    im_graph(g, m.folds, &IM_VARIANTS, |v| Cost::REFERENCE.train(trains[v].epochs, rows, im_params), &data);
     let mental = Cost::REFERENCE.sim(m.mental_trajectories * m.mental_horizon as u64);
-    g.layer(
-        "mental",
-        vec![Job::new(MENTAL_JOB, &["models/mental_simulation.json".into(), "data-mental/".into()], mental)],
-    );
-    g.layer("floor", vec![Job::new(FLOOR_JOB, &["models/im_floor.json".into()], 10.0)]);
+    let files = ["models/mental_simulation.json".into(), "data-mental/".into()];
+    g.add("mental", vec![Job::new(MENTAL_JOB, &files, mental)], &[FM_ALL_JOB.to_owned()]);
+    g.add("floor", vec![Job::new(FLOOR_JOB, &["models/im_floor.json".into()], 10.0)], &data);
     if sign_decoding_cap(config).is_some() {
-        g.layer("floor", vec![Job::new(DECODING_JOB, &["models/im_sign_decoding.json".into()], 10.0)]);
+        g.add("floor", vec![Job::new(DECODING_JOB, &["models/im_sign_decoding.json".into()], 10.0)], &data);
     }
 }
 
@@ -163,8 +168,11 @@ fn im_stage(cx: &Context) -> Result<ImResults> {
 }
 
 /// Mental simulation on fresh babbling trajectories of `mental_horizon` steps.
-fn mental_stage(cx: &Context, fm: &ForwardModel) -> Result<MentalSimReport> {
+fn mental_stage(cx: &Context) -> Result<MentalSimReport> {
     let m = &cx.config.models;
+    let path = cx.run.models()?.join("fm.ckpt");
+    let fm = load_model(&path, |p| ForwardModel::load_for(p, &cx.data.layout, cx.device))?
+        .with_context(|| format!("{} is missing: the job {FM_ALL_JOB} makes it", path.display()))?;
     // The run's own babbling, in short episodes (the same config as before for the default one).
     let routine = MotorBabbling { steps_per_episode: m.mental_horizon, ..cx.config.routine.clone() };
     let run = RunConfig {
@@ -176,5 +184,5 @@ fn mental_stage(cx: &Context, fm: &ForwardModel) -> Result<MentalSimReport> {
     let bar = (cx.progress)(&Task::new("mental", run.episodes, "episodes"));
     generate(&routine, &dir, &run, &*bar)?;
     let trajectories = Dataset::open(&dir)?.trajectories()?;
-    Ok(mental_simulation(fm, &trajectories, m.mental_horizon, 1)?)
+    Ok(mental_simulation(&fm, &trajectories, m.mental_horizon, 1)?)
 }

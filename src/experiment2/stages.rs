@@ -8,10 +8,11 @@ use super::results::{AgreementRecord, ExplainResults, InterventionResults, Reduc
 use crate::intervention::{
     CapturedStep, Intervention, capture_steps, draw_interventions, interventional_map, resimulate_all,
 };
-use crate::jobs::{self, Cost, Graph, Job};
+use crate::jobs::{self, Cost, Graph, Job, entered};
 use crate::pipeline::{
-    ExperimentContext, IM_JOB, ImResults, ImVariant, StageContext, Task, cached_job, counter, fm_graph, fm_stage,
-    fold_fm_path, im_cv, im_fold_jobs, im_graph_jobs, load_json, load_model, save_json, write_atomic,
+    ExperimentContext, FM_JOB, IM_JOB, ImResults, ImVariant, StageContext, Task, counter, fm_fold_job, fm_graph,
+    fm_stage, fold_fm_path, im_cv, im_fold_job, im_fold_jobs, im_graph, im_graph_jobs, load_json, load_model,
+    save_json, wanted_job, write_atomic,
 };
 use crate::shap::{deep_shap, kernel_shap};
 use anyhow::{Context as _, Result, bail, ensure};
@@ -31,17 +32,31 @@ pub(super) type Context<'a> = ExperimentContext<'a, Exp2Config>;
 /// Runs every stage (each reused when done before).
 pub(super) fn run_stages(cx: &Context) -> Result<Results> {
     let m = &cx.config.models;
-    let (_fm, fm) = fm_stage(cx, &m.fm, &m.fm_train)?;
     let models = cx.run.models()?;
     let s = cx.scope;
-    let im = cached_job(s, IM_JOB, &models.join("im_cv.json"), || im_stage(cx))?;
-    let explain = cached_job(s, EXPLAIN_JOB, &models.join("explain.json"), || explain_stage(cx))?;
-    let interventions =
-        cached_job(s, INTERVENTIONS_JOB, &models.join("interventions.json"), || intervention_stage(cx, &explain))?;
-    let switches = cached_job(s, SWITCHES_JOB, &models.join("switches.json"), || switch_stage(cx))?;
-    let reduction =
-        cached_job(s, REDUCTION_JOB, &models.join("reduction.json"), || reduction_stage(cx, &explain, &interventions))?;
-    Ok(Results { fm, im, explain, interventions, switches, reduction })
+    // As one job of the run, the walk enters only the stages that job is or needs.
+    let fm = s.wants(FM_JOB).then(|| fm_stage(cx, &m.fm, &m.fm_train)).transpose()?;
+    let im = wanted_job(s, IM_JOB, &models.join("im_cv.json"), || im_stage(cx))?;
+    let explain: Option<ExplainResults> =
+        wanted_job(s, EXPLAIN_JOB, &models.join("explain.json"), || explain_stage(cx))?;
+    let interventions: Option<InterventionResults> =
+        wanted_job(s, INTERVENTIONS_JOB, &models.join("interventions.json"), || {
+            intervention_stage(cx, entered(explain.as_ref(), EXPLAIN_JOB)?)
+        })?;
+    let switches: Option<SwitchResults> =
+        wanted_job(s, SWITCHES_JOB, &models.join("switches.json"), || switch_stage(cx))?;
+    let reduction: Option<ReductionResults> = wanted_job(s, REDUCTION_JOB, &models.join("reduction.json"), || {
+        let explain = entered(explain.as_ref(), EXPLAIN_JOB)?;
+        reduction_stage(cx, explain, entered(interventions.as_ref(), INTERVENTIONS_JOB)?)
+    })?;
+    Ok(Results {
+        fm: entered(fm, FM_JOB)?.1,
+        im: entered(im, IM_JOB)?,
+        explain: entered(explain, EXPLAIN_JOB)?,
+        interventions: entered(interventions, INTERVENTIONS_JOB)?,
+        switches: entered(switches, SWITCHES_JOB)?,
+        reduction: entered(reduction, REDUCTION_JOB)?,
+    })
 }
 
 const EXPLAIN_JOB: &str = "explain";
@@ -54,47 +69,45 @@ fn reduced_fm_job(fold: usize) -> String {
     format!("{REDUCTION_JOB}/fm/fold{fold}")
 }
 
-/// The stages' jobs, in the order [`run_stages`] walks them.
+/// The stages' jobs and what each waits for.
 pub(super) fn graph(g: &mut Graph, config: &Exp2Config) {
     let m = &config.models;
     let layout = causarm_layout::Layout::experiment_2();
     let rows = (config.datagen.episodes as usize * config.routine.steps_per_episode) * 4 / 5;
     let (sd, ad) = (layout.state_dim(), layout.action_dim());
+    let data = [jobs::DATA_MERGE.to_owned()];
     let fm_params = jobs::fm_params(&m.fm.trunk, &m.fm.head, sd + ad, sd, layout.state_groups().count());
     let fm_cost = Cost::REFERENCE.train(m.fm_train.epochs, rows, fm_params);
-    fm_graph(g, m.folds, fm_cost);
+    fm_graph(g, m.folds, fm_cost, &data);
     let im_cost = Cost::REFERENCE.train(m.im_train.epochs, rows, jobs::dense_params(2 * sd, &m.im.hidden, ad));
-    g.layer("im", im_graph_jobs(IM_JOB, m.folds, &[IM_NAME], |_| im_cost));
-    g.layer("im", vec![Job::new(IM_JOB, &["models/im_cv.json".into()], 1.0)]);
+    im_graph(g, m.folds, &[IM_NAME], |_| im_cost, &data);
+    // Knowledge extraction explains fold 0's FM.
+    let fold0_fm = [fm_fold_job(0)];
     let e = &m.explain;
     let shap = Cost::REFERENCE.train(1, e.rows * (e.background_rows + e.kernel_samples.unwrap_or(2048)), fm_params);
-    let explain_files = [
-        "explain.json",
-        "shap_inputs.npy",
-        "shap_deep.npy",
-        "shap_deep.labels.json",
-        "shap_kernel.npy",
-        "shap_kernel.labels.json",
-    ];
-    let explain_files: Vec<String> = explain_files.iter().map(|f| format!("models/{f}")).collect();
-    g.layer("explain", vec![Job::new(EXPLAIN_JOB, &explain_files, shap)]);
+    let files = ["explain.json", "shap_inputs.npy", "shap_deep.npy", "shap_deep.labels.json"];
+    let files = files.iter().chain(&["shap_kernel.npy", "shap_kernel.labels.json"]).map(|f| format!("models/{f}"));
+    g.add("explain", vec![Job::new(EXPLAIN_JOB, &files.collect::<Vec<_>>(), shap)], &fold0_fm);
     let steps = (e.rows * config.routine.steps_per_episode) as u64;
-    g.layer(
-        "explain",
-        vec![Job::new(INTERVENTIONS_JOB, &["models/interventions.json".into()], Cost::REFERENCE.sim(steps))],
-    );
-    g.layer("explain", vec![Job::new(SWITCHES_JOB, &["models/switches.json".into()], shap)]);
+    let interventions = Job::new(INTERVENTIONS_JOB, &["models/interventions.json".into()], Cost::REFERENCE.sim(steps));
+    g.add("explain", vec![interventions], &[EXPLAIN_JOB.to_owned()]);
+    g.add("explain", vec![Job::new(SWITCHES_JOB, &["models/switches.json".into()], shap)], &fold0_fm);
+    // The reduced layout comes from both explanations.
+    let basis = [EXPLAIN_JOB.to_owned(), INTERVENTIONS_JOB.to_owned()];
     let reduced = format!("reduced_{IM_NAME}");
-    g.layer("reduction", im_graph_jobs(REDUCTION_JOB, m.folds, &[reduced.as_str()], |_| im_cost));
+    let mut children =
+        g.add("reduction", im_graph_jobs(REDUCTION_JOB, m.folds, &[reduced.as_str()], |_| im_cost), &basis);
     let fm_jobs = (0..m.folds)
         .map(|i| {
             let stem = format!("models/jobs/fm_reduced-fold{i}");
             Job::new(reduced_fm_job(i), &[format!("{stem}.ckpt"), format!("{stem}.json")], fm_cost)
         })
         .collect();
-    g.layer("reduction", fm_jobs);
+    children.extend(g.add("reduction", fm_jobs, &basis));
+    // Beside its own models, the reduction reads the full FM's and IM's of fold 0 (their sizes).
+    children.extend([fm_fold_job(0), im_fold_job(IM_JOB, IM_NAME, 0)]);
     let files = ["models/reduction.json".to_owned(), "models/reduced_layout.json".to_owned()];
-    g.layer("reduction", vec![Job::new(REDUCTION_JOB, &files, 1.0)]);
+    g.add("reduction", vec![Job::new(REDUCTION_JOB, &files, 1.0)], &children);
 }
 
 /// The monolithic IM's name in its jobs' files (`reduced_` before it for the reduced layout's).

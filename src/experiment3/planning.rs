@@ -296,7 +296,7 @@ fn plan_job(planner: &PlannerKind, mode: RunMode) -> String {
 }
 
 /// The plan jobs and their record, for the run's graph.
-pub(super) fn graph(g: &mut Graph, config: &Exp3Config) {
+pub(super) fn graph(g: &mut Graph, config: &Exp3Config, after: &[String]) {
     let m = &config.models;
     let variants: Vec<String> = m.tm.variants.iter().map(|v| format!("v{v}")).collect();
     let aided: Vec<String> = super::tm::aided_names(config).into_iter().map(|(_, _, n)| n).collect();
@@ -306,12 +306,20 @@ pub(super) fn graph(g: &mut Graph, config: &Exp3Config) {
         .map(|(p, mode)| {
             let episodes =
                 if p == PlannerKind::PolicyFresh { m.policy.fresh_goals * config.routine.max_steps } else { 0 };
-            let cost = Cost::REFERENCE.sim(steps + episodes as u64) * if p.is_policy() { 1.0 } else { 2.0 };
+            // Looking ahead on snapshots costs about six steps a step.
+            let factor = match p {
+                PlannerKind::RecordedOracleTrack => 6.0,
+                _ if p.is_policy() => 1.0,
+                _ => 2.0,
+            };
+            let cost = Cost::REFERENCE.sim(steps + episodes as u64) * factor;
             GraphJob::new(plan_job(&p, mode), &[format!("models/jobs/{}.json", plan_stem(&p, mode))], cost)
         })
         .collect();
-    g.layer("plans", jobs);
-    g.layer("plans", vec![GraphJob::new(PLANS_JOB, &["models/plans.json".into()], 5.0)]);
+    let ids = g.add("plans", jobs, after);
+    // The record also reads the trajectory models' padding and the test data.
+    let after: Vec<String> = ids.into_iter().chain(after.iter().cloned()).collect();
+    g.add("plans", vec![GraphJob::new(PLANS_JOB, &["models/plans.json".into()], 5.0)], &after);
 }
 
 /// Runs the stage: every job side by side, each reused when saved.

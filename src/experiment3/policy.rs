@@ -221,11 +221,16 @@ pub(super) fn policy_job(round: usize, rounds: usize) -> String {
 }
 
 /// The servo-command model's job (`models/jobs/command_model.json`).
-const COMMANDS_JOB: &str = "commands";
+pub(super) const COMMANDS_JOB: &str = "commands";
 
-/// The command model's job and the policy's rounds, for the run's graph.
-pub(super) fn graph(g: &mut Graph, config: &super::Exp3Config, rows: usize) {
-    g.layer("policy", vec![crate::jobs::Job::new(COMMANDS_JOB, &["models/jobs/command_model.json".into()], 5.0)]);
+/// The jobs of the policy's rounds, in order (the last is `policy`).
+pub(super) fn job_ids(config: &super::Exp3Config) -> Vec<String> {
+    let rounds = config.models.policy.dagger_rounds;
+    (0..=rounds).map(|r| policy_job(r, rounds)).collect()
+}
+
+/// The policy's rounds for the run's graph, a chain after `after`; returns the last one's id.
+pub(super) fn graph(g: &mut Graph, config: &super::Exp3Config, rows: usize, after: &[String]) -> String {
     let p = &config.models.policy;
     let layout = causarm_layout::Layout::experiment_3();
     let params =
@@ -236,8 +241,10 @@ pub(super) fn graph(g: &mut Graph, config: &super::Exp3Config, rows: usize) {
         let files = ["ckpt", "json"].map(|e| format!("models/jobs/{name}.{e}")).to_vec();
         let cost =
             Cost::REFERENCE.train(p.train.epochs, rows, params) + if round > 0 { rollouts * round as f64 } else { 0.0 };
-        g.layer("policy", vec![crate::jobs::Job::new(&name, &files, cost)]);
+        let before = if round == 0 { after.to_vec() } else { vec![policy_job(round - 1, p.dagger_rounds)] };
+        g.add("policy", vec![crate::jobs::Job::new(&name, &files, cost)], &before);
     }
+    policy_job(p.dagger_rounds, p.dagger_rounds)
 }
 
 /// The training episodes whose goals a run may be asked for, and every training episode's

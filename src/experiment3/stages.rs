@@ -6,13 +6,14 @@
 
 use super::config::Context;
 use super::planning::{PLANS_JOB, PlanResults, planning_stage};
+use super::policy::COMMANDS_JOB;
 use super::tm::{
     Helpers, TM_JOB, TmData, TmResults, aided_jobs, episode_transitions, tm_data, train_tms, variant_jobs,
 };
-use crate::jobs::{self, Cost, Graph, Job};
+use crate::jobs::{self, Cost, Graph, Job, entered};
 use crate::pipeline::{
-    FmResults, IM_JOB, ImResults, ImVariant, Task, cached_job, counter, fm_graph, fm_stage, im_cv, im_graph_jobs,
-    load_json, load_model, save_json,
+    FM_JOB, FmResults, IM_JOB, ImResults, ImVariant, Task, cached_job, counter, fm_graph, fm_stage, im_cv, im_graph,
+    load_json, load_model, save_json, wanted_job,
 };
 use anyhow::{Context as _, Result};
 use causarm_layout::groups::{JOINTS, MAGNET};
@@ -50,16 +51,19 @@ pub(super) struct Results {
 pub(super) fn run_stages(cx: &Context) -> Result<Results> {
     let m = &cx.config.models;
     let models = cx.run.models()?;
-    let scope = cx.scope;
-    let (_fm, fm) = fm_stage(cx, &m.fm, &m.fm_train)?;
-    let im = cached_job(scope, IM_JOB, &models.join("im_cv.json"), || {
+    let s = cx.scope;
+    // As one job of the run, the walk enters only the stages that job is or needs.
+    let fm = s.wants(FM_JOB).then(|| fm_stage(cx, &m.fm, &m.fm_train)).transpose()?;
+    let im = wanted_job(s, IM_JOB, &models.join("im_cv.json"), || {
         let variant = ImVariant { name: IM_NAME, kind: ImKind::Monolithic, config: &m.im, train: &m.im_train };
         im_cv(cx, variant, &[JOINTS, MAGNET])
     })?;
     let data = tm_data(cx)?;
-    let (split, split_fm, split_im) = split_models(cx, &data)?;
-    let helpers = Helpers { fm: &split_fm, im: &split_im };
-    let tm = cached_job(scope, TM_JOB, &models.join("tm.json"), || {
+    let split_ids = [SPLIT_JOB, SPLIT_JOBS[0], SPLIT_JOBS[1]].map(str::to_owned);
+    let split = s.wants_any(&split_ids).then(|| split_models(cx, &data)).transpose()?;
+    let tm = wanted_job(s, TM_JOB, &models.join("tm.json"), || {
+        let (_, split_fm, split_im) = entered(split.as_ref(), SPLIT_JOB)?;
+        let helpers = Helpers { fm: split_fm, im: split_im };
         let variants = train_tms(cx, "TMs", &data, &variant_jobs(cx, &data)?, &helpers)?;
         let aided = train_tms(cx, "aided TMs", &data, &aided_jobs(cx, &data)?, &helpers)?;
         let wall_s = variants.iter().chain(&aided).map(|r| r.report.wall_s).sum();
@@ -73,43 +77,56 @@ pub(super) fn run_stages(cx: &Context) -> Result<Results> {
             wall_s,
         })
     })?;
-    let commands = super::policy::command_model(cx, &data)?;
-    let (_policy, policy) = super::policy::policy(cx, &data)?;
-    let plans = cached_job(scope, PLANS_JOB, &models.join("plans.json"), || {
-        planning_stage(cx, &data, &tm, &split_im, &commands)
+    let commands = s.wants(COMMANDS_JOB).then(|| super::policy::command_model(cx, &data)).transpose()?;
+    let policy_ids = super::policy::job_ids(cx.config);
+    let policy = s.wants_any(&policy_ids).then(|| super::policy::policy(cx, &data)).transpose()?;
+    let plans = wanted_job(s, PLANS_JOB, &models.join("plans.json"), || {
+        let tm = entered(tm.as_ref(), TM_JOB)?;
+        let split_im = &entered(split.as_ref(), SPLIT_JOB)?.2;
+        planning_stage(cx, &data, tm, split_im, entered(commands.as_ref(), COMMANDS_JOB)?)
     })?;
-    Ok(Results { fm, im, split, tm, plans, policy, command_fit: commands.fit_report() })
+    let commands = entered(commands, COMMANDS_JOB)?;
+    Ok(Results {
+        fm: entered(fm, FM_JOB)?.1,
+        im: entered(im, IM_JOB)?,
+        split: entered(split, SPLIT_JOB)?.0,
+        tm: entered(tm, TM_JOB)?,
+        plans: entered(plans, PLANS_JOB)?,
+        policy: entered(policy, "policy")?.1,
+        command_fit: commands.fit_report(),
+    })
 }
 
 /// The FM and IM of the split (`models/split_models.json`), which hold their two jobs.
 const SPLIT_JOB: &str = "split";
 const SPLIT_JOBS: [&str; 2] = ["split/fm", "split/im"];
 
-/// The stages' jobs, in the order [`run_stages`] walks them.
+/// The stages' jobs and what each waits for.
 pub(super) fn graph(g: &mut Graph, config: &super::Exp3Config) {
     let m = &config.models;
     let layout = causarm_layout::Layout::experiment_3();
     let rows = config.datagen.episodes as usize * 35 * 4 / 5;
     let (sd, ad) = (layout.state_dim(), layout.action_dim());
+    let data = [jobs::DATA_MERGE.to_owned()];
     let fm_params = jobs::fm_params(&m.fm.trunk, &m.fm.head, sd + ad, sd, layout.state_groups().count());
     let fm_cost = Cost::REFERENCE.train(m.fm_train.epochs, rows, fm_params);
-    fm_graph(g, m.folds, fm_cost);
+    fm_graph(g, m.folds, fm_cost, &data);
     let im_cost = Cost::REFERENCE.train(m.im_train.epochs, rows, jobs::dense_params(2 * sd, &m.im.hidden, ad));
-    g.layer("im", im_graph_jobs(IM_JOB, m.folds, &[IM_NAME], |_| im_cost));
-    g.layer("im", vec![Job::new(IM_JOB, &["models/im_cv.json".into()], 1.0)]);
+    im_graph(g, m.folds, &[IM_NAME], |_| im_cost, &data);
     let split_files =
         |kind: &str| [format!("models/jobs/{kind}-tm_split.ckpt"), format!("models/jobs/{kind}-tm_split.json")];
-    g.layer(
-        "split",
-        vec![
-            Job::new(SPLIT_JOBS[0], &split_files("fm"), fm_cost),
-            Job::new(SPLIT_JOBS[1], &split_files("im"), im_cost),
-        ],
-    );
-    g.layer("split", vec![Job::new(SPLIT_JOB, &["models/split_models.json".into()], 1.0)]);
-    super::tm::graph(g, config, rows / 35);
-    super::policy::graph(g, config, rows);
-    super::planning::graph(g, config);
+    let jobs = vec![
+        Job::new(SPLIT_JOBS[0], &split_files("fm"), fm_cost),
+        Job::new(SPLIT_JOBS[1], &split_files("im"), im_cost),
+    ];
+    let split = g.add("split", jobs, &data);
+    g.add("split", vec![Job::new(SPLIT_JOB, &["models/split_models.json".into()], 1.0)], &split);
+    let tm = super::tm::graph(g, config, rows / 35, &[SPLIT_JOB.to_owned()]);
+    let commands = [COMMANDS_JOB.to_owned()];
+    g.add("policy", vec![Job::new(COMMANDS_JOB, &["models/jobs/command_model.json".into()], 5.0)], &data);
+    let policy = super::policy::graph(g, config, rows, &data);
+    let before_plans = [tm, SPLIT_JOB.to_owned(), policy].into_iter().chain(commands).collect::<Vec<_>>();
+    super::planning::graph(g, config, &before_plans);
 }
 
 /// The FM and IM of the trajectory models' training split, side by side, each reused when saved

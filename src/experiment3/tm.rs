@@ -169,6 +169,10 @@ pub(super) fn train_tms(
     let env = Env::new(cx);
     let record = |job: &TmJob| -> Result<PathBuf> { Ok(tm_path(env, &job.name)?.with_extension("json")) };
     let ids: Vec<String> = jobs.iter().map(|j| tm_job(&j.name)).collect();
+    if !cx.scope.wants_any(&ids) {
+        // One job of the run, which needs none of these.
+        return Ok(Vec::new());
+    }
     let done = jobs
         .iter()
         .map(|j| Ok(record(j)?.exists() && tm_path(env, &j.name)?.exists()))
@@ -290,14 +294,14 @@ pub(super) const TM_JOB: &str = "tm";
 
 /// The trajectory models' jobs (Table 5.5's variants, then the aided study's others) and their
 /// record, for the run's graph; `train_episodes` estimates the training split.
-pub(super) fn graph(g: &mut Graph, config: &Exp3Config, train_episodes: usize) {
+pub(super) fn graph(g: &mut Graph, config: &Exp3Config, train_episodes: usize, after: &[String]) -> String {
     let (s, a) = (&config.models.tm, &config.models.aided);
     let inputs = 2 * causarm_layout::Layout::experiment_3().state_dim();
     let cost = |v: usize, epochs: usize, share: f64| {
         let Ok(c) = s.variant(v) else { return 0.0 };
         let params = c.layers * 4 * c.units * (c.units + inputs);
         let rows = (share * train_episodes as f64) as usize * c.steps;
-        Cost::REFERENCE.train(epochs, rows, params)
+        Cost::REFERENCE.recurrent_factor * Cost::REFERENCE.train(epochs, rows, params)
     };
     let files = |name: &str| ["ckpt", "safetensors", "json"].map(|e| format!("models/jobs/tm-{name}.{e}")).to_vec();
     let table: Vec<String> = s.variants.iter().map(|v| format!("v{v}")).collect();
@@ -305,7 +309,7 @@ pub(super) fn graph(g: &mut Graph, config: &Exp3Config, train_episodes: usize) {
         .variants
         .iter()
         .map(|&v| Job::new(tm_job(&format!("v{v}")), &files(&format!("v{v}")), cost(v, s.train.epochs, 1.0)));
-    g.layer("tm", jobs.collect());
+    let mut ids = g.add("tm", jobs.collect(), after);
     let aided = aided_names(config)
         .into_iter()
         .filter(|(_, _, name)| !table.contains(name))
@@ -314,6 +318,7 @@ pub(super) fn graph(g: &mut Graph, config: &Exp3Config, train_episodes: usize) {
             Job::new(tm_job(&name), &files(&name), factor * cost(a.variant, a.train.epochs, f))
         })
         .collect();
-    g.layer("tm", aided);
-    g.layer("tm", vec![Job::new(TM_JOB, &["models/tm.json".into()], 1.0)]);
+    ids.extend(g.add("tm", aided, after));
+    g.add("tm", vec![Job::new(TM_JOB, &["models/tm.json".into()], 1.0)], &ids);
+    TM_JOB.to_owned()
 }
