@@ -179,12 +179,19 @@ pub struct Job {
     pub writes: Vec<String>,
     /// Its estimated cost in core-seconds.
     pub cost_s: f64,
+    /// The threads it runs on (1 unless [`Job::threads`] says more).
+    pub threads: usize,
 }
 
 impl Job {
-    /// A job `id` writing `writes`, costing `cost_s` core-seconds.
+    /// A job `id` writing `writes`, costing `cost_s` core-seconds, on one thread.
     pub fn new(id: impl Into<String>, writes: &[String], cost_s: f64) -> Self {
-        Job { id: id.into(), writes: writes.to_vec(), cost_s }
+        Job { id: id.into(), writes: writes.to_vec(), cost_s, threads: 1 }
+    }
+
+    /// The same job on `threads` threads.
+    pub fn threads(self, threads: usize) -> Self {
+        Job { threads: threads.max(1), ..self }
     }
 }
 
@@ -222,7 +229,7 @@ impl Graph {
                 reads: reads.clone(),
                 writes: j.writes,
                 after: after.to_vec(),
-                threads: 1,
+                threads: j.threads,
                 cost_s: j.cost_s,
             };
             self.jobs.push(spec);

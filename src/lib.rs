@@ -182,7 +182,8 @@ pub fn graph(config: &ExperimentConfig) -> Result<Graph> {
             let episodes = (run.episodes - i * run.episodes_per_shard).min(run.episodes_per_shard);
             let files =
                 [format!("data/{}", causarm_dataset::shard_file_name(i)), format!("data/stats/shard-{i:05}.json")];
-            Job::new(jobs::shard_job(i), &files, episodes as f64 * per_episode)
+            // A shard's episodes run side by side, on two threads (one node of the reference kind).
+            Job::new(jobs::shard_job(i), &files, episodes as f64 * per_episode).threads(2)
         })
         .collect();
     g.layer("datagen", shards);
@@ -246,6 +247,13 @@ pub fn run_job(dir: &Path, id: &str, progress: Progress) -> Result<JobRun> {
             );
         }
     }
+    // The job's work on as many threads as its spec reserves (the bytes do not depend on it).
+    let threads = job.threads;
+    causarm_models::with_threads(threads, || job_work(dir, id, &config, progress))
+}
+
+/// The work of [`run_job`], once its inputs are checked.
+fn job_work(dir: &Path, id: &str, config: &ExperimentConfig, progress: Progress) -> Result<JobRun> {
     let run = RunDir::new(dir);
     let datagen = config.datagen();
     if let Some(shard) = id.strip_prefix("data/shard-") {
@@ -259,9 +267,10 @@ pub fn run_job(dir: &Path, id: &str, progress: Progress) -> Result<JobRun> {
         return Ok(JobRun::Ran);
     }
     if id == jobs::REPORT {
-        render::experiment_clip(&run, &config);
+        render::experiment_clip(&run, config);
     }
-    match run_models(&run, &config, progress, &Scope::only(id, g.needs(id))) {
+    let needs = graph(config)?.needs(id);
+    match run_models(&run, config, progress, &Scope::only(id, needs)) {
         Err(e) if jobs::is_done(&e) => Ok(JobRun::Ran),
         Err(e) => Err(e.context(format!("job {id} of {}", dir.display()))),
         Ok(_) => Ok(JobRun::Ran),

@@ -224,7 +224,7 @@ pub fn write_atomic(path: &Path, contents: impl AsRef<[u8]>) -> Result<()> {
 
 /// Makes a progress callback for a task of that name, size and unit: the callback takes the number
 /// done so far.
-pub type Progress<'a> = &'a dyn Fn(&Task) -> Box<dyn Fn(u64) + Sync>;
+pub type Progress<'a> = &'a (dyn Fn(&Task) -> Box<dyn Fn(u64) + Sync> + Sync);
 
 /// A long piece of work, as a progress bar shows it.
 #[derive(Debug, Clone, PartialEq, Eq)]
