@@ -383,18 +383,21 @@ pub struct Cost {
     pub sim_step_s: f64,
     /// One multiply-add of training a dense network (forward and backward counted).
     pub train_madd_s: f64,
+    /// What one row of one epoch costs beside its multiply-adds (batching, optimiser, heads).
+    pub train_row_s: f64,
     /// How many times slower a multiply-add of the recurrent cells trains than a dense one.
     pub recurrent_factor: f64,
 }
 
 impl Cost {
     /// The reference machine's rates.
-    pub const REFERENCE: Cost = Cost { sim_step_s: 1.5e-4, train_madd_s: 1.2e-10, recurrent_factor: 2.5 };
+    pub const REFERENCE: Cost =
+        Cost { sim_step_s: 1.5e-4, train_madd_s: 1.0e-10, train_row_s: 1.0e-5, recurrent_factor: 3.0 };
 
-    /// Training `epochs` epochs over `rows` rows of a network of `params` weights (about three
-    /// multiply-adds per weight per row: forward, and twice backward).
+    /// Training `epochs` epochs over `rows` rows of a network of `params` weights: about three
+    /// multiply-adds per weight per row (forward, and twice backward), and a fixed cost per row.
     pub fn train(self, epochs: usize, rows: usize, params: usize) -> f64 {
-        3.0 * epochs as f64 * rows as f64 * params as f64 * self.train_madd_s
+        epochs as f64 * rows as f64 * (3.0 * params as f64 * self.train_madd_s + self.train_row_s)
     }
 
     /// Simulating `steps` environment steps.

@@ -2,8 +2,8 @@
 
 `python -m causarm_ray.compare A B` exits 0 when every file of one is in the other with the same
 bytes, except that in JSON files the values of timing keys (seconds `*_s` but `*rad_s`, `*_ms`,
-`threads`) are left out, and in Markdown the numbers of a line that states a time, and each run
-directory's own path, are masked. `jobs.json` (a scheduler's file) is left out. It prints each
+`threads`) are left out, and in Markdown the numbers (and verdicts) of a line that states a time, the numbers of
+a table column whose header does, and each run directory's own path, are masked. `jobs.json` (a scheduler's file) is left out. It prints each
 difference and exits 1 otherwise.
 """
 
@@ -17,6 +17,7 @@ from pathlib import Path
 TIMING_KEY = re.compile(r"((?<!rad)_s|_ms|ms_per_step|^threads)$")
 TIME_LINE = re.compile(r"\d s\b|\d s\)|\| s \||wall|time|ms\b|seconds")
 NUMBER = re.compile(r"\d+(\.\d+)?(e[-+]?\d+)?")
+VERDICT = re.compile(r"\| (yes|no|level|beats|misses) \|")
 SKIPPED = {"jobs.json"}
 
 
@@ -43,7 +44,8 @@ def _markdown(text: str, root: Path) -> list[str]:
         if not line.startswith("|"):
             header = None
         if TIME_LINE.search(line):
-            line = NUMBER.sub("#", line)
+            # A time, and the verdict against the thesis's time.
+            line = VERDICT.sub("#", NUMBER.sub("#", line))
         elif header is not None:
             cells = line.split("|")
             line = "|".join(NUMBER.sub("#", c) if k < len(header) and header[k] else c for k, c in enumerate(cells))

@@ -128,7 +128,11 @@ def main(argv: list[str] | None = None) -> int:
         f"{cpus} CPUs: about {_hours(graph.estimate_s(cpus))}",
         flush=True,
     )
-    status = submit(graph, binary, run_dir, args.retries)
+    try:
+        status = submit(graph, binary, run_dir, args.retries)
+    except KeyboardInterrupt:
+        print("stopped: the jobs done so far are kept; run the same command again to go on", file=sys.stderr)
+        return 130
     if status == 0 and (run_dir / "report.md").exists():
         print(f"report in {run_dir / 'report.md'}")
     return status

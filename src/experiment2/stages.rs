@@ -87,11 +87,13 @@ pub(super) fn graph(g: &mut Graph, config: &Exp2Config) {
     let shap = Cost::REFERENCE.train(1, e.rows * (e.background_rows + e.kernel_samples.unwrap_or(2048)), fm_params);
     let files = ["explain.json", "shap_inputs.npy", "shap_deep.npy", "shap_deep.labels.json"];
     let files = files.iter().chain(&["shap_kernel.npy", "shap_kernel.labels.json"]).map(|f| format!("models/{f}"));
-    g.add("explain", vec![Job::new(EXPLAIN_JOB, &files.collect::<Vec<_>>(), shap)], &fold0_fm);
+    // SHAP and the replays run on the job's threads.
+    g.add("explain", vec![Job::new(EXPLAIN_JOB, &files.collect::<Vec<_>>(), shap).threads(2)], &fold0_fm);
     let steps = (e.rows * config.routine.steps_per_episode) as u64;
-    let interventions = Job::new(INTERVENTIONS_JOB, &["models/interventions.json".into()], Cost::REFERENCE.sim(steps));
+    let interventions =
+        Job::new(INTERVENTIONS_JOB, &["models/interventions.json".into()], Cost::REFERENCE.sim(steps)).threads(2);
     g.add("explain", vec![interventions], &[EXPLAIN_JOB.to_owned()]);
-    g.add("explain", vec![Job::new(SWITCHES_JOB, &["models/switches.json".into()], shap)], &fold0_fm);
+    g.add("explain", vec![Job::new(SWITCHES_JOB, &["models/switches.json".into()], shap).threads(2)], &fold0_fm);
     // The reduced layout comes from both explanations.
     let basis = [EXPLAIN_JOB.to_owned(), INTERVENTIONS_JOB.to_owned()];
     let reduced = format!("reduced_{IM_NAME}");

@@ -314,7 +314,8 @@ pub(super) fn graph(g: &mut Graph, config: &Exp3Config, train_episodes: usize, a
         .into_iter()
         .filter(|(_, _, name)| !table.contains(name))
         .map(|(f, loss, name)| {
-            let factor = if loss == TmLoss::Aided { 3.0 } else { 1.0 };
+            // The aided loss runs the frozen FM and IM too: about twice the time (quick preset).
+            let factor = if loss == TmLoss::Aided { 2.0 } else { 1.0 };
             Job::new(tm_job(&name), &files(&name), factor * cost(a.variant, a.train.epochs, f))
         })
         .collect();
