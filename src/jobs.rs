@@ -455,10 +455,7 @@ mod tests {
     #[test]
     fn a_finished_job_run_again_ends_at_the_next_unsaved_point() {
         let s = Scope::only("fm/fold1", BTreeSet::new());
-        assert_eq!(
-            s.select(&ids(&["fm/fold0", "fm/fold1"]), &[false, true]).map_err(|e| is_done(&e)).unwrap_err(),
-            true
-        );
+        assert!(is_done(&s.select(&ids(&["fm/fold0", "fm/fold1"]), &[false, true]).unwrap_err()));
         let s = Scope::only("fm/fold1", BTreeSet::new());
         assert!(s.select(&ids(&["fm/fold0", "fm/fold1"]), &[true, true]).unwrap().is_empty());
         assert!(is_done(&s.compute("fm", false).unwrap_err()), "a rerun is a no-op");
