@@ -10,7 +10,7 @@
 //! extraction uses it. Without such a run it says so and measures nothing.
 
 use anyhow::{Context, Result, bail};
-use causarm::config::ExperimentConfig;
+use causarm::config::{Experiment, ExperimentConfig};
 use causarm::experiment2::{background, inputs};
 use causarm::intervention::{capture_steps, draw_interventions, interventional_map, resimulate_all};
 use causarm::shap::{deep_shap, kernel_shap};
@@ -68,7 +68,7 @@ fn main() -> Result<()> {
         return Ok(());
     }
     let text = std::fs::read_to_string(run.join("config.toml")).context("reading the run's config.toml")?;
-    let ExperimentConfig::Two(config) = ExperimentConfig::from_toml(2, &text)? else {
+    let ExperimentConfig::Two(config) = ExperimentConfig::from_toml(Experiment::Two, &text)? else {
         bail!("{} is not an experiment-2 run", run.display())
     };
     let data = Dataset::open(run.join("data"))?.transitions()?;

@@ -199,8 +199,8 @@ impl Job {
 /// them to `jobs.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Graph {
-    /// The experiment (1, 2 or 3).
-    pub experiment: u8,
+    /// The experiment (written as its number).
+    pub experiment: crate::Experiment,
     /// Every job, each after the jobs it waits for.
     pub jobs: Vec<JobSpec>,
     /// The ids of the last [`Graph::layer`].
@@ -209,8 +209,8 @@ pub struct Graph {
 }
 
 impl Graph {
-    /// An empty graph of experiment `n`.
-    pub fn new(experiment: u8) -> Self {
+    /// An empty graph of `experiment`.
+    pub fn new(experiment: crate::Experiment) -> Self {
         Graph { experiment, jobs: Vec::new(), last: Vec::new() }
     }
 
@@ -463,7 +463,7 @@ mod tests {
 
     #[test]
     fn layers_wait_for_the_layer_before_and_estimates_follow_the_costs() {
-        let mut g = Graph::new(2);
+        let mut g = Graph::new(crate::Experiment::Two);
         let w = |f: &str| vec![f.to_owned()];
         g.layer("datagen", vec![Job::new("d0", &w("a"), 4.0), Job::new("d1", &w("b"), 2.0)]);
         g.layer("datagen", vec![Job::new("merge", &w("m"), 1.0)]);

@@ -11,6 +11,7 @@
 //! * [`pipeline`]: what every experiment's stages share: [`pipeline::RunDir`], cached stage
 //!   results that are refused (never silently redone) when unusable, progress [`pipeline::Task`]s.
 //! * [`report`]: rows beside the thesis's figures, `metrics.json`, markdown built from data.
+//! * [`thesis`]: the thesis's own figures, read once from the bundled reference file.
 //! * [`experiment1`]: experiment 1's models config, stages, report and analysis; [`experiment2`]
 //!   and [`experiment3`] the same for experiments 2 and 3.
 //! * [`shap`]: the exported FM explained by DeepSHAP and KernelSHAP (its linear part exactly).
@@ -29,8 +30,9 @@ pub mod pipeline;
 pub mod render;
 pub mod report;
 pub mod shap;
+pub mod thesis;
 
-pub use config::ExperimentConfig;
+pub use config::{Experiment, ExperimentConfig};
 pub use pipeline::{Progress, RunDir, Task, no_progress};
 
 use anyhow::{Context, Result, bail};
@@ -93,21 +95,22 @@ pub struct ExperimentPlan {
 }
 
 impl ExperimentPlan {
-    /// The plan for experiment `n` under `out`.
-    pub fn new(n: u8, preset: Preset, seed: u64, stage: Stage, out: &Path) -> Result<Self> {
-        let config = ExperimentConfig::new(n, preset, seed)?;
-        let dir = out.join(format!("experiment-{n}")).join(format!("{}-seed{seed}", preset.name()));
+    /// The plan for `experiment` under `out`.
+    pub fn new(experiment: Experiment, preset: Preset, seed: u64, stage: Stage, out: &Path) -> Result<Self> {
+        let config = ExperimentConfig::new(experiment, preset, seed)?;
+        let dir = out.join(experiment.to_string()).join(format!("{}-seed{seed}", preset.name()));
         Ok(ExperimentPlan { config, stage, dir })
     }
 
-    /// The plan of a config file for experiment `n` (a `config.toml` of an earlier run, or one
+    /// The plan of a config file for `experiment` (a `config.toml` of an earlier run, or one
     /// printed by `--print-config` and edited), run in `out/experiment-N/<file stem>/`.
-    pub fn from_config_file(n: u8, file: &Path, stage: Stage, out: &Path) -> Result<Self> {
+    pub fn from_config_file(experiment: Experiment, file: &Path, stage: Stage, out: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(file).with_context(|| format!("cannot read {}", file.display()))?;
-        let config = ExperimentConfig::from_toml(n, &text).with_context(|| format!("in {}", file.display()))?;
+        let config =
+            ExperimentConfig::from_toml(experiment, &text).with_context(|| format!("in {}", file.display()))?;
         let stem = file.file_stem().and_then(|s| s.to_str()).filter(|s| !s.is_empty() && *s != "config");
         let name = stem.map(str::to_owned).unwrap_or_else(|| format!("custom-seed{}", config.seed()));
-        let dir = out.join(format!("experiment-{n}")).join(name);
+        let dir = out.join(experiment.to_string()).join(name);
         Ok(ExperimentPlan { config, stage, dir })
     }
 }
@@ -174,7 +177,7 @@ fn run_models(
 /// The run's jobs ([`jobs`]): data generation's shards and their merge, the experiment's model
 /// jobs in the order its stages walk them, the report last.
 pub fn graph(config: &ExperimentConfig) -> Result<Graph> {
-    let mut g = Graph::new(config.number());
+    let mut g = Graph::new(config.experiment());
     let run = config.datagen();
     let per_episode = jobs::Cost::REFERENCE.sim(config.routine().max_steps() as u64);
     let shards = (0..shard_count(run)?)
@@ -198,7 +201,7 @@ pub fn graph(config: &ExperimentConfig) -> Result<Graph> {
     }
     // The report draws the figures, then writes its text; experiment 2 also its relations.
     let mut report = vec!["figures/".to_owned()];
-    if config.number() == 2 {
+    if config.experiment() == Experiment::Two {
         report.push("relations.json".into());
     }
     report.extend(["report.md".into(), "metrics.json".into()]);
@@ -220,19 +223,14 @@ pub fn write_graph(plan: &ExperimentPlan) -> Result<Graph> {
 /// refused with the missing job's name when a job it waits for has not run.
 pub fn run_job(dir: &Path, id: &str, progress: Progress) -> Result<JobRun> {
     let config_path = dir.join("config.toml");
-    let text = std::fs::read_to_string(&config_path).with_context(|| {
-        format!(
-            "cannot read {}: is {} a run directory (`causarm jobs` makes one)?",
+    if !config_path.exists() {
+        bail!(
+            "there is no {}: is {} a run directory (`causarm jobs` makes one)?",
             config_path.display(),
             dir.display()
-        )
-    })?;
-    let n = toml::from_str::<toml::Table>(&text)
-        .ok()
-        .and_then(|t| t.get("experiment").and_then(toml::Value::as_integer))
-        .with_context(|| format!("{} names no experiment", config_path.display()))?;
-    let config = ExperimentConfig::from_toml(u8::try_from(n).unwrap_or(0), &text)
-        .with_context(|| format!("in {}", config_path.display()))?;
+        );
+    }
+    let config = ExperimentConfig::read(&config_path)?;
     let g = graph(&config)?;
     let job = g.job(id)?;
     if job.writes.iter().all(|f| dir.join(f).exists()) {
@@ -246,6 +244,10 @@ pub fn run_job(dir: &Path, id: &str, progress: Progress) -> Result<JobRun> {
                 dir.display()
             );
         }
+    }
+    if id == jobs::REPORT {
+        // On this thread, as a local run draws it: the renderer's GL context stays on it.
+        render::experiment_clip(&RunDir::new(dir), &config);
     }
     // The job's work on as many threads as its spec reserves (the bytes do not depend on it).
     let threads = job.threads;
@@ -265,9 +267,6 @@ fn job_work(dir: &Path, id: &str, config: &ExperimentConfig, progress: Progress)
     if id == jobs::DATA_MERGE {
         merge_shards(config.routine(), &run.data(), datagen)?;
         return Ok(JobRun::Ran);
-    }
-    if id == jobs::REPORT {
-        render::experiment_clip(&run, config);
     }
     let needs = graph(config)?.needs(id);
     match run_models(&run, config, progress, &Scope::only(id, needs)) {

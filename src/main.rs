@@ -4,7 +4,7 @@
 
 use anyhow::Result;
 use causarm::render::ClipSpec;
-use causarm::{ExperimentPlan, Preset, Stage, Task, run};
+use causarm::{Experiment, ExperimentPlan, Preset, Stage, Task, run};
 use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
@@ -140,16 +140,16 @@ fn main() {
 
 fn real_main() -> Result<()> {
     let cli = Cli::parse();
-    let (n, args) = match cli.command {
-        Cmd::Experiment1(a) => (1, a),
-        Cmd::Experiment2(a) => (2, a),
-        Cmd::Experiment3(a) => (3, a),
+    let (experiment, args) = match cli.command {
+        Cmd::Experiment1(a) => (Experiment::One, a),
+        Cmd::Experiment2(a) => (Experiment::Two, a),
+        Cmd::Experiment3(a) => (Experiment::Three, a),
         Cmd::Render(a) => return render(a),
         Cmd::Plan(a) => return plan(a),
         Cmd::Jobs(a) => return jobs(a),
         Cmd::Job(a) => return job(a),
     };
-    let plan = experiment_plan(n, &args)?;
+    let plan = experiment_plan(experiment, &args)?;
     if args.print_config {
         print!("{}", plan.config.to_toml());
         return Ok(());
@@ -158,7 +158,7 @@ fn real_main() -> Result<()> {
     let outcome = run(&plan, &progress)?;
     let data = &outcome.data;
     println!(
-        "experiment {n} ({}): run finished in {:.1} s ({} episodes, {} dropped, {} recorded steps)",
+        "{experiment} ({}): run finished in {:.1} s ({} episodes, {} dropped, {} recorded steps)",
         plan.dir.file_name().and_then(|s| s.to_str()).unwrap_or("?"),
         t.elapsed().as_secs_f64(),
         data.episodes_written,
@@ -185,10 +185,10 @@ fn real_main() -> Result<()> {
     Ok(())
 }
 
-fn experiment_plan(n: u8, args: &ExperimentArgs) -> Result<ExperimentPlan> {
+fn experiment_plan(experiment: Experiment, args: &ExperimentArgs) -> Result<ExperimentPlan> {
     match &args.config {
-        Some(file) => ExperimentPlan::from_config_file(n, file, args.stage, &args.out),
-        None => ExperimentPlan::new(n, args.preset, args.seed, args.stage, &args.out),
+        Some(file) => ExperimentPlan::from_config_file(experiment, file, args.stage, &args.out),
+        None => ExperimentPlan::new(experiment, args.preset, args.seed, args.stage, &args.out),
     }
 }
 
@@ -212,13 +212,8 @@ fn progress(task: &Task) -> Box<dyn Fn(u64) + Sync> {
 
 /// `causarm jobs`: the run's graph, written for a scheduler.
 fn jobs(a: JobsArgs) -> Result<()> {
-    let n = match a.experiment.as_str() {
-        "experiment-1" => 1,
-        "experiment-2" => 2,
-        "experiment-3" => 3,
-        other => anyhow::bail!("`{other}` is not experiment-1, experiment-2 or experiment-3"),
-    };
-    let plan = experiment_plan(n, &a.args)?;
+    let experiment: Experiment = a.experiment.parse()?;
+    let plan = experiment_plan(experiment, &a.args)?;
     let g = causarm::write_graph(&plan)?;
     let hours = |s: f64| s / 3600.0;
     println!(
@@ -229,7 +224,8 @@ fn jobs(a: JobsArgs) -> Result<()> {
         hours(g.total_cost_s())
     );
     for nodes in [1, 8, 64] {
-        println!("  on {nodes} nodes of 2 cores: about {:.2} h", hours(g.estimate_s(nodes, 2)));
+        let noun = if nodes == 1 { "node" } else { "nodes" };
+        println!("  on {nodes} {noun} of 2 cores: about {:.2} h", hours(g.estimate_s(nodes, 2)));
     }
     println!("{}", plan.dir.display());
     Ok(())

@@ -12,7 +12,7 @@
 
 use crate::pipeline::{RunDir, load_json};
 use crate::report::Markdown;
-use anyhow::{Context, Result};
+use anyhow::Result;
 use serde::{Deserialize, Serialize};
 
 /// What to draw of which episode.
@@ -105,15 +105,10 @@ pub struct ClipInfo {
 /// The config a run directory holds (`config.toml`), whichever experiment it is of.
 pub fn run_config(run: &RunDir) -> Result<crate::ExperimentConfig> {
     let path = run.join("config.toml");
-    let text = std::fs::read_to_string(&path)
-        .with_context(|| format!("cannot read {} (is {} a run directory?)", path.display(), run.root().display()))?;
-    let number = text
-        .parse::<toml::Table>()
-        .ok()
-        .and_then(|t| t.get("experiment").and_then(toml::Value::as_integer))
-        .and_then(|n| u8::try_from(n).ok())
-        .with_context(|| format!("{} names no experiment (`experiment = N`)", path.display()))?;
-    crate::ExperimentConfig::from_toml(number, &text).with_context(|| format!("in {}", path.display()))
+    if !path.exists() {
+        anyhow::bail!("there is no {} (is {} a run directory?)", path.display(), run.root().display());
+    }
+    crate::ExperimentConfig::read(&path)
 }
 
 /// The clips a run has (`figures/clip-*.json`), by file name.
@@ -405,7 +400,7 @@ mod tests {
     fn a_clip_of_a_recorded_episode() {
         use crate::{ExperimentConfig, ExperimentPlan, Preset, Stage};
         let root = run_dir("replay");
-        let plan = ExperimentPlan::new(2, Preset::Smoke, 0, Stage::Datagen, root.root()).unwrap();
+        let plan = ExperimentPlan::new(crate::Experiment::Two, Preset::Smoke, 0, Stage::Datagen, root.root()).unwrap();
         crate::run(&plan, &crate::no_progress).unwrap();
         let run = RunDir::new(&plan.dir);
         let config = run_config(&run).unwrap();

@@ -5,24 +5,13 @@ use anyhow::{Context, Result};
 use causarm_dataset::Transitions;
 use causarm_layout::Layout;
 use causarm_layout::groups::{JOINTS, MAGNET};
-use causarm_models::CvReport;
+use causarm_models::{CvReport, FmConfig, ImConfig, TrainConfig};
 use serde::Serialize;
 
-/// The thesis's own figures (a copy of the project's reference file).
-pub const THESIS_RESULTS: &str = include_str!("../docs/thesis-results.toml");
+use crate::thesis::Thesis;
 
-/// A value of the thesis's reference file, by dotted key (`experiment_1.fm_mae_effector_m`).
-pub fn thesis_value(key: &str) -> Option<f64> {
-    let table: toml::Table = THESIS_RESULTS.parse().expect("the bundled thesis results parse");
-    let mut parts = key.split('.');
-    let mut v = table.get(parts.next()?)?;
-    for p in parts {
-        v = v.get(p)?;
-    }
-    v.as_float().or_else(|| v.as_integer().map(|i| i as f64))
-}
-
-/// One reported figure.
+/// One reported figure: our value beside the thesis's, built as
+/// `Row::new(key, label, value).spread(sd).unit("m").thesis("experiment_1.fm_mae_effector_m")`.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Row {
     /// Machine-readable key in `metrics.json` (documented in `docs/metrics.md`).
@@ -35,7 +24,7 @@ pub struct Row {
     pub spread: Option<f64>,
     /// The thesis's value, when it reports one.
     pub thesis: Option<f64>,
-    /// Unit.
+    /// Unit (`1` for a plain number).
     pub unit: String,
     /// Whether lower is better (for the "meets the bar" column).
     pub lower_is_better: bool,
@@ -44,18 +33,47 @@ pub struct Row {
 }
 
 impl Row {
-    /// A row compared with the thesis's `thesis_key`.
-    pub fn new(key: &str, label: &str, ours: f64, spread: Option<f64>, thesis_key: Option<&str>, unit: &str) -> Self {
+    /// A figure without a unit, spread or thesis figure, where lower is better.
+    pub fn new(key: &str, label: &str, ours: f64) -> Self {
         Row {
             key: key.into(),
             label: label.into(),
             ours,
-            spread,
-            thesis: thesis_key.and_then(thesis_value),
-            unit: unit.into(),
+            spread: None,
+            thesis: None,
+            unit: "1".into(),
             lower_is_better: true,
             baseline: false,
         }
+    }
+
+    /// The row with its spread over folds.
+    pub fn spread(self, sd: f64) -> Self {
+        Row { spread: Some(sd), ..self }
+    }
+
+    /// The row in `unit` (`m`, `rad`, `share`, `s`).
+    pub fn unit(self, unit: &str) -> Self {
+        Row { unit: unit.into(), ..self }
+    }
+
+    /// The row beside the thesis's figure under `key` in its reference file
+    /// ([`Thesis::of`]: a key the file lacks is a bug, and panics naming it).
+    pub fn thesis(self, key: &str) -> Self {
+        Row { thesis: Some(Thesis::of(key)), ..self }
+    }
+
+    /// [`Row::thesis`] when `key` is given.
+    pub fn thesis_opt(self, key: Option<&str>) -> Self {
+        match key {
+            Some(key) => self.thesis(key),
+            None => self,
+        }
+    }
+
+    /// The row where higher is better (success rates, agreements).
+    pub fn higher_is_better(self) -> Self {
+        Row { lower_is_better: false, ..self }
     }
 
     /// Marks the row as a baseline: shown beside the thesis's figure, with no verdict.
@@ -63,9 +81,12 @@ impl Row {
         Row { baseline: true, ..self }
     }
 
+    /// Whether we meet the thesis's figure: "yes", "no", or "level" where the two lie within our
+    /// spread of each other (a difference the folds do not resolve).
     fn verdict(&self) -> &'static str {
         match self.thesis {
             Some(_) if self.baseline => "n/a (a baseline)",
+            Some(t) if self.spread.is_some_and(|sd| (self.ours - t).abs() <= sd) => "level",
             Some(t) if (self.ours <= t) == self.lower_is_better => "yes",
             Some(_) => "no",
             None => "—",
@@ -272,6 +293,32 @@ impl Markdown {
 /// Named facts of a report's settings table ([`Markdown::facts`]).
 pub type Facts = Vec<(&'static str, String)>;
 
+/// The settings facts of an FM trained over folds and a monolithic IM: their shapes, epochs and
+/// training times (`fm_s` for all folds and the all-data FM, `im_s` for the IM's folds).
+pub fn fm_im_facts(
+    (fm, fm_train): (&FmConfig, &TrainConfig),
+    (im, im_train): (&ImConfig, &TrainConfig),
+    fm_s: f64,
+    im_s: f64,
+) -> [(&'static str, String); 2] {
+    [
+        (
+            "FM",
+            format!(
+                "trunk {:?}, heads {:?}, {:?}; {} epochs ({fm_s:.0} s for all folds and the all-data FM)",
+                fm.trunk, fm.head, fm.activation, fm_train.epochs
+            ),
+        ),
+        (
+            "IM",
+            format!(
+                "monolithic, hidden {:?}, {} epochs of {:?} ({im_s:.0} s)",
+                im.hidden, im_train.epochs, im_train.optimizer.kind
+            ),
+        ),
+    ]
+}
+
 /// What every report says first about its run: the facts `run`, `config` (the preset, and whether
 /// it was edited) and `seed`, and the same for `metrics.json`'s `run` object (with the experiment,
 /// the episodes generated and the CPU threads), for the experiment to extend.
@@ -350,14 +397,14 @@ pub fn fm_im_rows(fm: &CvReport, im: &CvReport, layout: &Layout, thesis: &str) -
         let (m, s) = over_folds(fm, &group.name)?;
         let key = format!("fm.{}.mae{suffix}", group.name);
         let thesis_key = format!("{thesis}.fm_mae_{}{suffix}", group.name);
-        rows.push(Row::new(&key, &format!("FM {} MAE", group.name), m, Some(s), Some(&thesis_key), &group.unit));
+        rows.push(Row::new(&key, &format!("FM {} MAE", group.name), m).spread(s).unit(&group.unit).thesis(&thesis_key));
     }
     for (head, label, key, unit) in
         [(JOINTS, "IM joint actions MAE", "joints.mae_rad", "rad"), (MAGNET, "IM magnet action MAE", "magnet.mae", "1")]
     {
         let (m, s) = over_folds(im, head)?;
         let thesis_key = format!("{thesis}.im_mae_{}", key.replace(".mae", ""));
-        rows.push(Row::new(&format!("im.{key}"), label, m, Some(s), Some(&thesis_key), unit));
+        rows.push(Row::new(&format!("im.{key}"), label, m).spread(s).unit(unit).thesis(&thesis_key));
     }
     Ok(rows)
 }
@@ -375,14 +422,14 @@ pub fn no_change_rows(data: &Transitions) -> Vec<Row> {
                 n += 1;
             }
         }
-        rows.push(Row::new(
-            &format!("baseline.no_change.{}.mae", group.name),
-            &format!("baseline s(t+1) = s(t): {}", group.name),
-            sum / n.max(1) as f64,
-            None,
-            None,
-            &group.unit,
-        ));
+        rows.push(
+            Row::new(
+                &format!("baseline.no_change.{}.mae", group.name),
+                &format!("baseline s(t+1) = s(t): {}", group.name),
+                sum / n.max(1) as f64,
+            )
+            .unit(&group.unit),
+        );
     }
     rows
 }
@@ -404,10 +451,8 @@ pub fn zero_action_rows(data: &Transitions) -> Vec<Row> {
                 &format!("baseline.zero_action.{}.mae", group.name),
                 &format!("baseline a(t) = 0: {}", group.name),
                 sum / n.max(1) as f64,
-                None,
-                None,
-                &group.unit,
             )
+            .unit(&group.unit)
         })
         .collect()
 }
@@ -419,15 +464,11 @@ mod tests {
     #[test]
     fn a_headline_quotes_the_report_rows_by_key() {
         let rows = [
-            Row::new(
-                "fm.a.mae_m",
-                "FM a MAE (note 1)",
-                0.0021,
-                Some(1e-4),
-                Some("experiment_1.fm_mae_effector_m"),
-                "m",
-            ),
-            Row::new("plan.x.closed.success", "x", 0.45, None, None, "share"),
+            Row::new("fm.a.mae_m", "FM a MAE (note 1)", 0.0021)
+                .spread(1e-4)
+                .unit("m")
+                .thesis("experiment_1.fm_mae_effector_m"),
+            Row::new("plan.x.closed.success", "x", 0.45).unit("share"),
         ];
         let h = Headline::pick("FM test MAE", &rows, &[("fm.a.mae_m", "a")]).unwrap();
         assert_eq!(h.figures[0].ours, 0.0021);
@@ -443,39 +484,32 @@ mod tests {
     }
 
     #[test]
-    fn thesis_values_are_found_and_compared() {
-        // Every number of the reference file is found by its dotted key (integers as floats, in
-        // nested tables too); a key that names no number is None.
-        fn leaves(prefix: &str, table: &toml::Table, out: &mut Vec<(String, f64)>) {
-            for (k, v) in table {
-                let key = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
-                match v {
-                    toml::Value::Float(f) => out.push((key, *f)),
-                    toml::Value::Integer(i) => out.push((key, *i as f64)),
-                    toml::Value::Table(t) => leaves(&key, t, out),
-                    _ => {}
-                }
-            }
-        }
-        let mut all = Vec::new();
-        leaves("", &THESIS_RESULTS.parse().unwrap(), &mut all);
-        assert!(all.iter().any(|(k, _)| k.matches('.').count() == 2), "a nested table is among them");
-        for (key, value) in &all {
-            assert_eq!(thesis_value(key), Some(*value), "{key}");
-        }
-        for missing in ["experiment_9.nothing", "experiment_1", "experiment_1.robot", "experiment_3.tm_variants"] {
-            assert_eq!(thesis_value(missing), None, "{missing}");
-        }
-        let t = thesis_value("experiment_1.fm_mae_effector_m").unwrap();
-        let better = Row::new("k", "FM effector", t / 2.0, None, Some("experiment_1.fm_mae_effector_m"), "m");
-        let worse = Row::new("k", "FM effector", t * 1.5, Some(1e-4), Some("experiment_1.fm_mae_effector_m"), "m");
-        let t = table(&[better, worse]);
-        assert!(t.contains("| yes |") && t.contains("| no |"), "{t}");
+    fn rows_are_judged_against_the_thesis_within_their_spread() {
+        let t = Thesis::of("experiment_1.fm_mae_effector_m");
+        let row = |v: f64| Row::new("k", "FM effector", v).unit("m").thesis("experiment_1.fm_mae_effector_m");
+        let t = table(&[
+            row(t / 2.0),
+            row(t * 1.5).spread(1e-4),
+            row(t * 1.05).spread(0.2 * t),
+            row(t * 0.95).spread(0.2 * t),
+        ]);
+        let verdicts: Vec<&str> =
+            t.lines().skip(2).map(|l| l.trim_end_matches(" |").rsplit("| ").next().unwrap()).collect();
+        assert_eq!(verdicts, ["yes", "no", "level", "level"], "{t}");
+        let higher = Row::new("s", "success", 0.9).thesis("experiment_1.fm_mae_effector_m").higher_is_better();
+        assert!(table(&[higher]).contains("| yes |"));
         let baseline =
-            Row::new("b", "theta = 0", 0.2, None, Some("experiment_1.im_theta_zero_mae_rad"), "rad").baseline();
+            Row::new("b", "theta = 0", 0.2).unit("rad").thesis("experiment_1.im_theta_zero_mae_rad").baseline();
         let t = table(std::slice::from_ref(&baseline));
         assert!(t.contains("n/a (a baseline)") && !t.contains("| yes |"), "{t}");
         let json: serde_json::Value = serde_json::from_str(&metrics_json(&[baseline], serde_json::json!({}))).unwrap();
         assert_eq!(json["metrics"]["b"]["baseline"], true);
+        assert_eq!(json["metrics"]["b"]["thesis"], 0.457);
+    }
+
+    #[test]
+    #[should_panic(expected = "experiment_1.no_such_figure")]
+    fn a_thesis_key_the_file_lacks_is_refused() {
+        let _ = Row::new("k", "x", 1.0).thesis("experiment_1.no_such_figure");
     }
 }

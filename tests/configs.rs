@@ -2,7 +2,7 @@
 //! config (the README invites users to edit them) are each either refused with an error that names
 //! the field at fault, or accepted and then run, shrunk to smoke size, without a panic or a hang.
 
-use causarm::{ExperimentConfig, ExperimentPlan, Preset, Stage, no_progress, run};
+use causarm::{Experiment, ExperimentConfig, ExperimentPlan, Preset, Stage, no_progress, run};
 use rand::seq::IndexedRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -156,7 +156,7 @@ fn edited_configs_are_refused_by_field_or_run_never_panic_or_hang() {
     let _ = std::fs::remove_dir_all(&out);
     let mut rng = ChaCha8Rng::seed_from_u64(2026);
     let (mut tried, mut refused, mut ran) = (0usize, 0usize, 0usize);
-    for n in 1..=3u8 {
+    for n in Experiment::ALL {
         let base: toml::Value = toml::from_str(&ExperimentConfig::new(n, Preset::Smoke, 0).unwrap().to_toml()).unwrap();
         let mut runs = 0;
         for i in 0..PER_EXPERIMENT {
@@ -178,15 +178,14 @@ fn edited_configs_are_refused_by_field_or_run_never_panic_or_hang() {
                     let mut small = edited.clone();
                     shrink(&mut small);
                     let small_text = toml::to_string(&small).unwrap();
-                    let file = out.join(format!("e{n}-{i}.toml"));
+                    let file = out.join(format!("e{}-{i}.toml", n.number()));
                     std::fs::create_dir_all(&out).unwrap();
                     std::fs::write(&file, &small_text).unwrap();
                     let out2 = out.clone();
-                    let result =
-                        bounded(format!("experiment {n}:\n{small_text}"), Duration::from_secs(120), move || {
-                            let plan = ExperimentPlan::from_config_file(n, &file, Stage::All, &out2)?;
-                            run(&plan, &no_progress).map(|_| ())
-                        });
+                    let result = bounded(format!("{n}:\n{small_text}"), Duration::from_secs(120), move || {
+                        let plan = ExperimentPlan::from_config_file(n, &file, Stage::All, &out2)?;
+                        run(&plan, &no_progress).map(|_| ())
+                    });
                     // A shrunk config may still fail at run time (e.g. too little data for the
                     // folds): then with an error, never a panic.
                     if let Err(e) = result {

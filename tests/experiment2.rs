@@ -5,7 +5,7 @@ use causarm::config::ExperimentConfig;
 use causarm::intervention::{
     Intervention, capture_steps, draw_interventions, interventional_map, resimulate, resimulate_all,
 };
-use causarm::{ExperimentPlan, Preset, Stage, run};
+use causarm::{Experiment, ExperimentPlan, Preset, Stage, run};
 use causarm_dataset::Dataset;
 use causarm_models::{ForwardModel, default_device};
 use std::path::PathBuf;
@@ -19,7 +19,7 @@ fn out(name: &str) -> PathBuf {
 #[test]
 fn smoke_experiment_2_end_to_end() {
     let root = out("smoke");
-    let plan = ExperimentPlan::new(2, Preset::Smoke, 0, Stage::All, &root).unwrap();
+    let plan = ExperimentPlan::new(Experiment::Two, Preset::Smoke, 0, Stage::All, &root).unwrap();
     let t = std::time::Instant::now();
     run(&plan, &causarm::no_progress).unwrap();
     eprintln!("smoke experiment 2: {:.1} s", t.elapsed().as_secs_f64());
@@ -126,7 +126,7 @@ fn smoke_experiment_2_end_to_end() {
     let err = format!("{}", ForwardModel::load_for(d.join("models/fm.ckpt"), &other, &default_device()).unwrap_err());
     assert!(err.to_lowercase().contains("layout"), "{err}");
     // A checkpoint of another layout in the run is refused by name, not retrained over.
-    let e1 = ExperimentPlan::new(1, Preset::Smoke, 0, Stage::All, &root.join("e1")).unwrap();
+    let e1 = ExperimentPlan::new(Experiment::One, Preset::Smoke, 0, Stage::All, &root.join("e1")).unwrap();
     run(&e1, &causarm::no_progress).unwrap();
     std::fs::remove_file(d.join("models/fm_cv.json")).unwrap();
     std::fs::copy(e1.dir.join("models/fm.ckpt"), d.join("models/fm.ckpt")).unwrap();
@@ -138,7 +138,7 @@ fn smoke_experiment_2_end_to_end() {
 #[test]
 fn a_recorded_state_restored_reproduces_the_recorded_next_state_bit_for_bit() {
     let root = out("restore");
-    let plan = ExperimentPlan::new(2, Preset::Smoke, 3, Stage::Datagen, &root).unwrap();
+    let plan = ExperimentPlan::new(Experiment::Two, Preset::Smoke, 3, Stage::Datagen, &root).unwrap();
     run(&plan, &causarm::no_progress).unwrap();
     let ExperimentConfig::Two(config) = &plan.config else { unreachable!() };
     let data = Dataset::open(plan.dir.join("data")).unwrap().transitions().unwrap();
@@ -202,7 +202,7 @@ fn the_reduced_layout_round_trips_through_the_dataset_and_a_checkpoint() {
     use causarm::experiment2::reduce::{project, project_episode, reduced_layout};
     use causarm_dataset::{DatasetMeta, DatasetWriter};
     let root = out("reduced");
-    let plan = ExperimentPlan::new(2, Preset::Smoke, 5, Stage::Datagen, &root).unwrap();
+    let plan = ExperimentPlan::new(Experiment::Two, Preset::Smoke, 5, Stage::Datagen, &root).unwrap();
     run(&plan, &causarm::no_progress).unwrap();
     let ds = Dataset::open(plan.dir.join("data")).unwrap();
     let full = ds.layout().clone();

@@ -4,7 +4,7 @@
 //! or kind refused, and a plan of another layout refused.
 
 use causarm::experiment3::TmPlanner;
-use causarm::{ExperimentPlan, Preset, Stage, run};
+use causarm::{Experiment, ExperimentPlan, Preset, Stage, run};
 use causarm_models::TrajectoryModel;
 use causarm_plan::{ExecConfig, Executor, Start};
 use std::path::PathBuf;
@@ -18,7 +18,7 @@ fn out(name: &str) -> PathBuf {
 #[test]
 fn smoke_experiment_3_end_to_end() {
     let root = out("smoke");
-    let plan = ExperimentPlan::new(3, Preset::Smoke, 0, Stage::All, &root).unwrap();
+    let plan = ExperimentPlan::new(Experiment::Three, Preset::Smoke, 0, Stage::All, &root).unwrap();
     let t = std::time::Instant::now();
     run(&plan, &causarm::no_progress).unwrap();
     eprintln!("smoke experiment 3: {:.1} s", t.elapsed().as_secs_f64());
@@ -67,14 +67,14 @@ fn smoke_experiment_3_end_to_end() {
     // matching key (Table 5.4's IM, Table 5.5 per variant, Table 5.6's best head), never a number
     // the file does not hold.
     let thesis = |k: &str| m["metrics"][k]["thesis"].as_f64();
-    let reference: toml::Table = causarm::report::THESIS_RESULTS.parse().unwrap();
+    let reference: toml::Table = causarm::thesis::THESIS_RESULTS.parse().unwrap();
     for (key, thesis_key) in [
         ("im.joints.mae_rad", "experiment_3.im_mae_joints_rad"),
         ("im.magnet.mae", "experiment_3.im_mae_magnet"),
         ("fm.object2_rotation.mae_rad", "experiment_3.fm_mae_object2_rotation_rad"),
         ("tm.best.joints.mae_rad", "experiment_3.tm_best_head_mae.joints_rad"),
     ] {
-        let want = causarm::report::thesis_value(thesis_key);
+        let want = causarm::thesis::Thesis::get().figure(thesis_key).ok();
         assert!(want.is_some() && thesis(key) == want, "{key}: {:?}, {thesis_key} = {want:?}", thesis(key));
     }
     let variants = reference["experiment_3"]["tm_variants"].as_array().unwrap();

@@ -1,7 +1,7 @@
 //! End to end across crates: each experiment's smoke preset makes a readable, self-describing
 //! dataset in its run directory, and a rerun resumes instead of redoing or clobbering it.
 
-use causarm::{ExperimentPlan, Preset, Stage, run};
+use causarm::{Experiment, ExperimentPlan, Preset, Stage, run};
 use causarm_dataset::Dataset;
 use std::path::PathBuf;
 
@@ -14,14 +14,14 @@ fn out(name: &str) -> PathBuf {
 #[test]
 fn smoke_datagen_of_each_experiment_writes_a_checked_dataset() {
     let root = out("smoke");
-    for n in 1..=3 {
+    for n in Experiment::ALL {
         let plan = ExperimentPlan::new(n, Preset::Smoke, 4, Stage::Datagen, &root).unwrap();
         let summary = run(&plan, &causarm::no_progress).unwrap().data;
-        assert!(summary.steps > 0, "experiment {n}: no steps");
+        assert!(summary.steps > 0, "{n}: no steps");
         assert!(plan.dir.join("config.toml").exists());
         let ds = Dataset::open(plan.dir.join("data")).unwrap();
         assert!(ds.is_complete());
-        assert_eq!(ds.meta().experiment, format!("experiment_{n}"));
+        assert_eq!(ds.meta().experiment, format!("experiment_{}", n.number()));
         assert_eq!(ds.meta().seed, 4);
         assert_eq!(ds.num_transitions(), summary.steps);
         ds.verify().unwrap();
@@ -36,20 +36,20 @@ fn smoke_datagen_of_each_experiment_writes_a_checked_dataset() {
 #[test]
 fn a_run_directory_with_another_config_is_refused() {
     let root = out("clash");
-    let plan = ExperimentPlan::new(1, Preset::Smoke, 0, Stage::Datagen, &root).unwrap();
+    let plan = ExperimentPlan::new(Experiment::One, Preset::Smoke, 0, Stage::Datagen, &root).unwrap();
     std::fs::create_dir_all(&plan.dir).unwrap();
     std::fs::write(plan.dir.join("config.toml"), "experiment = 1\nseed = 99\n").unwrap();
     let err = run(&plan, &causarm::no_progress).unwrap_err();
     assert!(format!("{err:#}").contains("another config"), "{err:#}");
     assert!(!plan.dir.join("data").exists(), "nothing may be written next to a foreign config");
-    assert!(ExperimentPlan::new(4, Preset::Smoke, 0, Stage::Datagen, &root).is_err());
+    assert!("experiment-4".parse::<Experiment>().is_err());
     std::fs::remove_dir_all(&root).unwrap();
 }
 
 #[test]
 fn smoke_experiment_1_writes_report_metrics_and_figure_and_its_fm_beats_no_change() {
     let root = out("exp1");
-    let plan = ExperimentPlan::new(1, Preset::Smoke, 0, Stage::All, &root).unwrap();
+    let plan = ExperimentPlan::new(Experiment::One, Preset::Smoke, 0, Stage::All, &root).unwrap();
     let outcome = run(&plan, &causarm::no_progress).unwrap();
     // Every file of the run is one its job graph declares, and every declared one is there.
     assert_eq!(causarm::graph(&plan.config).unwrap().audit(&plan.dir), Vec::<String>::new());
@@ -138,12 +138,12 @@ fn smoke_experiment_1_writes_report_metrics_and_figure_and_its_fm_beats_no_chang
 fn a_config_file_runs_in_a_directory_named_after_it_and_bad_ones_are_refused() {
     let root = out("config");
     std::fs::create_dir_all(&root).unwrap();
-    let preset = ExperimentPlan::new(2, Preset::Smoke, 7, Stage::Datagen, &root).unwrap();
+    let preset = ExperimentPlan::new(Experiment::Two, Preset::Smoke, 7, Stage::Datagen, &root).unwrap();
     let file = root.join("tiny.toml");
     let mut config = preset.config.clone();
     config.datagen_mut().episodes = 1;
     std::fs::write(&file, toml::to_string_pretty(&config).unwrap()).unwrap();
-    let plan = ExperimentPlan::from_config_file(2, &file, Stage::Datagen, &root).unwrap();
+    let plan = ExperimentPlan::from_config_file(Experiment::Two, &file, Stage::Datagen, &root).unwrap();
     assert_eq!(plan.config, config);
     assert_eq!(plan.dir, root.join("experiment-2").join("tiny"));
     let summary = run(&plan, &causarm::no_progress).unwrap().data;
@@ -151,7 +151,10 @@ fn a_config_file_runs_in_a_directory_named_after_it_and_bad_ones_are_refused() {
 
     let refused = |text: &str, expect: &str| {
         std::fs::write(&file, text).unwrap();
-        let err = format!("{:#}", ExperimentPlan::from_config_file(2, &file, Stage::Datagen, &root).unwrap_err());
+        let err = format!(
+            "{:#}",
+            ExperimentPlan::from_config_file(Experiment::Two, &file, Stage::Datagen, &root).unwrap_err()
+        );
         assert!(err.contains("tiny.toml") && err.contains(expect), "{expect}: {err}");
     };
     let good = toml::to_string_pretty(&config).unwrap();
@@ -159,7 +162,9 @@ fn a_config_file_runs_in_a_directory_named_after_it_and_bad_ones_are_refused() {
     refused(&good.replace("episodes = 1\n", "episodes = 0\n"), "at least 1");
     refused(&format!("bogus = 1\n{good}"), "unknown field");
     refused("experiment = [", "not a valid experiment config");
-    assert!(ExperimentPlan::from_config_file(2, &root.join("missing.toml"), Stage::Datagen, &root).is_err());
+    assert!(
+        ExperimentPlan::from_config_file(Experiment::Two, &root.join("missing.toml"), Stage::Datagen, &root).is_err()
+    );
     std::fs::remove_dir_all(&root).unwrap();
 }
 

@@ -3,7 +3,7 @@
 //! again does nothing; an unknown job, a missing input or a damaged shard is refused by name.
 
 use causarm::config::ExperimentConfig;
-use causarm::{ExperimentPlan, JobRun, Preset, Stage, no_progress, run, run_job, write_graph};
+use causarm::{Experiment, ExperimentPlan, JobRun, Preset, Stage, no_progress, run, run_job, write_graph};
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
@@ -16,7 +16,9 @@ fn out(name: &str) -> PathBuf {
 
 /// Experiment 2's smoke config made smaller still (three shards), written as `tiny.toml`.
 fn tiny_config(root: &Path) -> PathBuf {
-    let ExperimentConfig::Two(mut c) = ExperimentConfig::new(2, Preset::Smoke, 3).unwrap() else { unreachable!() };
+    let ExperimentConfig::Two(mut c) = ExperimentConfig::new(Experiment::Two, Preset::Smoke, 3).unwrap() else {
+        unreachable!()
+    };
     c.datagen.episodes = 12;
     c.datagen.episodes_per_shard = 5;
     c.routine.steps_per_episode = 200;
@@ -58,9 +60,9 @@ fn metrics(dir: &Path) -> serde_json::Value {
 fn experiment_2_job_by_job_is_the_local_run_and_each_job_writes_what_it_declares() {
     let root = out("graph");
     let config = tiny_config(&root);
-    let local = ExperimentPlan::from_config_file(2, &config, Stage::All, &root.join("local")).unwrap();
+    let local = ExperimentPlan::from_config_file(Experiment::Two, &config, Stage::All, &root.join("local")).unwrap();
     run(&local, &no_progress).unwrap();
-    let plan = ExperimentPlan::from_config_file(2, &config, Stage::All, &root.join("jobs")).unwrap();
+    let plan = ExperimentPlan::from_config_file(Experiment::Two, &config, Stage::All, &root.join("jobs")).unwrap();
     let graph = write_graph(&plan).unwrap();
     assert_eq!(graph.jobs.iter().filter(|j| j.id.starts_with("data/shard-")).count(), 3);
     assert_eq!(graph.jobs.last().unwrap().id, "report");
@@ -102,7 +104,8 @@ fn experiment_2_job_by_job_is_the_local_run_and_each_job_writes_what_it_declares
 #[test]
 fn an_unknown_job_a_missing_input_and_a_damaged_shard_are_refused_by_name() {
     let root = out("refused");
-    let plan = ExperimentPlan::from_config_file(2, &tiny_config(&root), Stage::All, &root.join("run")).unwrap();
+    let plan =
+        ExperimentPlan::from_config_file(Experiment::Two, &tiny_config(&root), Stage::All, &root.join("run")).unwrap();
     let dir = &plan.dir;
     let err = |id: &str| format!("{:#}", run_job(dir, id, &no_progress).unwrap_err());
     let e = format!("{:#}", run_job(&root.join("nowhere"), "report", &no_progress).unwrap_err());

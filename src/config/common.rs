@@ -1,6 +1,7 @@
 //! What every experiment's config has, whatever its routine and models: [`Config`], the
 //! [`ModelsConfig`] its models section implements, and the checks they share.
 
+use super::experiment::Experiment;
 use crate::Preset;
 use anyhow::{Context, Result, bail, ensure};
 use causarm_datagen::{MagnetPlay, MotorBabbling, PickAndPlace, Routine, RunConfig};
@@ -39,8 +40,8 @@ pub fn validate_fm_im(
     bound(serialize = "R: Serialize, M: ModelsConfig", deserialize = "R: Deserialize<'de>, M: ModelsConfig")
 )]
 pub struct Config<R, M> {
-    /// 1, 2 or 3 (checked against the variant).
-    pub experiment: u8,
+    /// Which experiment (checked against the variant that holds it).
+    pub experiment: Experiment,
     /// The preset it was made from.
     pub preset: Preset,
     /// The run seed.
@@ -55,10 +56,10 @@ pub struct Config<R, M> {
 }
 
 impl<R: Routine + ValidateRoutine, M: ModelsConfig> Config<R, M> {
-    /// Checks every section, and that the config is experiment `n`'s.
-    pub(crate) fn validate(&self, n: u8) -> Result<()> {
-        if self.experiment != n {
-            bail!("the config is experiment {}'s, not experiment {n}'s", self.experiment);
+    /// Checks every section, and that the config is `experiment`'s.
+    pub(crate) fn validate(&self, experiment: Experiment) -> Result<()> {
+        if self.experiment != experiment {
+            bail!("the config is {}'s, not {experiment}'s", self.experiment);
         }
         self.datagen.validate().context("in [datagen]")?;
         self.routine.validate_routine().context("in [routine]")?;

@@ -7,6 +7,7 @@
 //! an impossible value with the field's name.
 
 pub mod common;
+mod experiment;
 
 use crate::Preset;
 use crate::experiment1::Exp1Models;
@@ -22,6 +23,7 @@ pub use crate::experiment1::config::Exp1Config;
 pub use crate::experiment2::config::Exp2Config;
 pub use crate::experiment3::config::Exp3Config;
 pub use common::{Config, ModelsConfig, ValidateRoutine, validate_fm_im};
+pub use experiment::Experiment;
 
 /// The full config of a run, saved as `config.toml` in its directory.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -35,9 +37,20 @@ pub enum ExperimentConfig {
     Three(Exp3Config),
 }
 
+/// `each!(config, c => expr)`: `expr` on the inner [`Config`] of whichever experiment it is.
+macro_rules! each {
+    ($config:expr, $c:ident => $e:expr) => {
+        match $config {
+            ExperimentConfig::One($c) => $e,
+            ExperimentConfig::Two($c) => $e,
+            ExperimentConfig::Three($c) => $e,
+        }
+    };
+}
+
 impl ExperimentConfig {
-    /// The config of experiment `n` at `preset` with `seed`.
-    pub fn new(n: u8, preset: Preset, seed: u64) -> Result<Self> {
+    /// The config of `experiment` at `preset` with `seed`.
+    pub fn new(experiment: Experiment, preset: Preset, seed: u64) -> Result<Self> {
         let run =
             |episodes: u64, per_shard: u64| RunConfig { episodes, episodes_per_shard: per_shard.min(episodes), seed };
         fn size<T>(preset: Preset, smoke: T, quick: T, thesis: T) -> T {
@@ -47,17 +60,17 @@ impl ExperimentConfig {
                 Preset::Thesis => thesis,
             }
         }
-        Ok(match n {
-            1 => ExperimentConfig::One(Config {
-                experiment: 1,
+        Ok(match experiment {
+            Experiment::One => ExperimentConfig::One(Config {
+                experiment,
                 preset,
                 seed,
                 datagen: run(size(preset, 5, 50, 500), 10),
                 routine: crate::experiment1::babbling_for_preset(preset),
                 models: Exp1Models::for_preset(preset),
             }),
-            2 => ExperimentConfig::Two(Config {
-                experiment: 2,
+            Experiment::Two => ExperimentConfig::Two(Config {
+                experiment,
                 preset,
                 seed,
                 // Smoke: 30 whole episodes, so that the FM meets enough held cubes to beat
@@ -72,21 +85,21 @@ impl ExperimentConfig {
                 },
                 models: Exp2Models::for_preset(preset),
             }),
-            3 => ExperimentConfig::Three(Config {
-                experiment: 3,
+            Experiment::Three => ExperimentConfig::Three(Config {
+                experiment,
                 preset,
                 seed,
                 datagen: run(size(preset, 10, 1000, 12_000), 500),
                 routine: PickAndPlace::default(),
                 models: Exp3Models::for_preset(preset),
             }),
-            other => bail!("there is no experiment {other}; the thesis has experiments 1, 2 and 3"),
         })
     }
 
-    /// Parses a config (TOML) for experiment `n` and validates it. Errors name the key (and for
+    /// Parses a config (TOML) for `experiment` and validates it. Errors name the key (and for
     /// TOML errors, the line) at fault.
-    pub fn from_toml(n: u8, text: &str) -> Result<Self> {
+    pub fn from_toml(experiment: Experiment, text: &str) -> Result<Self> {
+        let n = experiment.number();
         #[derive(Deserialize)]
         struct Which {
             experiment: Option<toml::Value>,
@@ -101,11 +114,10 @@ impl ExperimentConfig {
         fn parse<R: DeserializeOwned, M: ModelsConfig>(text: &str) -> Result<Config<R, M>> {
             toml::from_str(text).context("not a valid experiment config")
         }
-        let config = match n {
-            1 => ExperimentConfig::One(parse(text)?),
-            2 => ExperimentConfig::Two(parse(text)?),
-            3 => ExperimentConfig::Three(parse(text)?),
-            other => bail!("there is no experiment {other}; the thesis has experiments 1, 2 and 3"),
+        let config = match experiment {
+            Experiment::One => ExperimentConfig::One(parse(text)?),
+            Experiment::Two => ExperimentConfig::Two(parse(text)?),
+            Experiment::Three => ExperimentConfig::Three(parse(text)?),
         };
         config.validate()?;
         Ok(config)
@@ -116,67 +128,63 @@ impl ExperimentConfig {
         toml::to_string_pretty(self).expect("an experiment config serialises to TOML")
     }
 
+    /// A config file of any experiment (a run directory's `config.toml`): the experiment its
+    /// `experiment = N` names, parsed and validated; errors name the file.
+    pub fn read(path: &std::path::Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+        let named =
+            text.parse::<toml::Table>().ok().and_then(|t| t.get("experiment").and_then(toml::Value::as_integer));
+        let experiment = named.with_context(|| format!("{} names no experiment (`experiment = N`)", path.display()))?;
+        let experiment = Experiment::from_number(experiment).with_context(|| format!("in {}", path.display()))?;
+        ExperimentConfig::from_toml(experiment, &text).with_context(|| format!("in {}", path.display()))
+    }
+
+    /// Which experiment it is.
+    pub fn experiment(&self) -> Experiment {
+        each!(self, c => c.experiment)
+    }
+
     /// The experiment's number.
     pub fn number(&self) -> u8 {
-        match self {
-            ExperimentConfig::One(c) => c.experiment,
-            ExperimentConfig::Two(c) => c.experiment,
-            ExperimentConfig::Three(c) => c.experiment,
-        }
+        self.experiment().number()
     }
 
     /// The preset it was made from.
     pub fn preset(&self) -> Preset {
-        self.common().0
+        each!(self, c => c.preset)
     }
 
     /// The run seed.
     pub fn seed(&self) -> u64 {
-        self.common().1
+        each!(self, c => c.seed)
     }
 
     /// Data generation's settings.
     pub fn datagen(&self) -> &RunConfig {
-        self.common().2
+        each!(self, c => &c.datagen)
     }
 
     /// Data generation's settings, to edit.
     pub fn datagen_mut(&mut self) -> &mut RunConfig {
-        match self {
-            ExperimentConfig::One(c) => &mut c.datagen,
-            ExperimentConfig::Two(c) => &mut c.datagen,
-            ExperimentConfig::Three(c) => &mut c.datagen,
-        }
+        each!(self, c => &mut c.datagen)
     }
 
     /// The routine, as data generation runs it.
     pub fn routine(&self) -> &dyn Routine {
-        match self {
-            ExperimentConfig::One(c) => &c.routine,
-            ExperimentConfig::Two(c) => &c.routine,
-            ExperimentConfig::Three(c) => &c.routine,
-        }
+        each!(self, c => &c.routine as &dyn Routine)
     }
 
     /// Whether this config differs from the preset it names.
     pub fn is_edited(&self) -> Result<bool> {
-        Ok(*self != ExperimentConfig::new(self.number(), self.preset(), self.seed())?)
-    }
-
-    fn common(&self) -> (Preset, u64, &RunConfig) {
-        match self {
-            ExperimentConfig::One(c) => (c.preset, c.seed, &c.datagen),
-            ExperimentConfig::Two(c) => (c.preset, c.seed, &c.datagen),
-            ExperimentConfig::Three(c) => (c.preset, c.seed, &c.datagen),
-        }
+        Ok(*self != ExperimentConfig::new(self.experiment(), self.preset(), self.seed())?)
     }
 
     /// Checks every field a config file may get wrong; the error names the field.
     pub fn validate(&self) -> Result<()> {
         match self {
-            ExperimentConfig::One(c) => c.validate(1),
-            ExperimentConfig::Two(c) => c.validate(2),
-            ExperimentConfig::Three(c) => c.validate(3),
+            ExperimentConfig::One(c) => c.validate(Experiment::One),
+            ExperimentConfig::Two(c) => c.validate(Experiment::Two),
+            ExperimentConfig::Three(c) => c.validate(Experiment::Three),
         }
     }
 }

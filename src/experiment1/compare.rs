@@ -4,10 +4,10 @@
 
 use super::DataVariant;
 use crate::report::{Row, format_value};
-use anyhow::Result;
+use anyhow::{Context, Result};
 use causarm_datagen::{MotorBabbling, TargetDistribution};
 use causarm_dataset::Transitions;
-use causarm_explain::{LinePanel, Series, write_line_panels};
+use causarm_plot::{LinePanel, Series, write_line_panels};
 use std::path::Path;
 
 /// The arm's joints: the first seven action columns (the Panda's eighth is the gripper, held).
@@ -58,14 +58,11 @@ impl ActionSteps {
     /// (the share of joint steps within 1% of the cap).
     pub(super) fn rows(&self) -> Vec<Row> {
         let (mean, sd) = causarm_layout::stats::mean_std(&self.abs_rad);
-        let mut rows = vec![Row::new(
-            "actions.mean_abs_rad",
-            "mean joint step size abs(a_j(t)), arm joints",
-            mean,
-            Some(sd),
-            None,
-            "rad",
-        )];
+        let mut rows = vec![
+            Row::new("actions.mean_abs_rad", "mean joint step size abs(a_j(t)), arm joints", mean)
+                .spread(sd)
+                .unit("rad"),
+        ];
         if let Some(cap) = self.cap_rad {
             let at = self.abs_rad.iter().filter(|&&a| (a - cap).abs() <= 0.01 * cap).count() as f64
                 / self.abs_rad.len().max(1) as f64;
@@ -73,9 +70,6 @@ impl ActionSteps {
                 "actions.at_cap_share",
                 &format!("share of joint steps within 1% of the cap ({} rad)", format_value(cap)),
                 at,
-                None,
-                None,
-                "1",
             ));
         }
         rows
@@ -165,14 +159,18 @@ const TABLE_5_2_KEYS: [&str; 4] =
     ["im.monolithic_adamw.mae_rad", "im.pre_network.mae_rad", "im.assembly.mae_rad", "im.base_true_theta.mae_rad"];
 
 /// How far an outcome's Table 5.2 rows are from the thesis's: the mean of |log10(ours / thesis)|
-/// over [`TABLE_5_2_KEYS`] (0: the same figures; 1: a factor of ten off on average).
-pub(super) fn distance_to_table_5_2(outcome: &Outcome) -> f64 {
-    let logs: Vec<f64> = TABLE_5_2_KEYS
-        .iter()
-        .filter_map(|k| outcome.rows.iter().find(|r| r.key == *k))
-        .filter_map(|r| r.thesis.map(|t| (r.ours / t).log10().abs()))
-        .collect();
-    logs.iter().sum::<f64>() / logs.len().max(1) as f64
+/// over [`TABLE_5_2_KEYS`] (0: the same figures; 1: a factor of ten off on average). An outcome
+/// that lacks one of those rows, or its thesis figure, is an error naming it.
+pub(super) fn distance_to_table_5_2(outcome: &Outcome) -> Result<f64> {
+    let mut sum = 0.0;
+    for key in TABLE_5_2_KEYS {
+        let row = outcome.rows.iter().find(|r| r.key == key);
+        let (ours, thesis) = row
+            .and_then(|r| Some((r.ours, r.thesis?)))
+            .with_context(|| format!("{} has no `{key}` row beside the thesis", outcome.description))?;
+        sum += (ours / thesis).log10().abs();
+    }
+    Ok(sum / TABLE_5_2_KEYS.len() as f64)
 }
 
 /// A row's value by key.
@@ -189,8 +187,8 @@ mod tests {
     }
 
     fn thesis_row(key: &str, thesis_key: &str, factor: f64) -> Row {
-        let t = crate::report::thesis_value(&format!("experiment_1.{thesis_key}")).unwrap();
-        Row::new(key, key, t * factor, None, Some(&format!("experiment_1.{thesis_key}")), "rad")
+        let t = crate::thesis::Thesis::of(&format!("experiment_1.{thesis_key}"));
+        Row::new(key, key, t * factor).unit("rad").thesis(&format!("experiment_1.{thesis_key}"))
     }
 
     #[test]
@@ -202,18 +200,18 @@ mod tests {
             ("im.base_true_theta.mae_rad", "im_monolithic_adam_mae_rad"),
         ];
         let at = |factor: f64| outcome("x", keys.iter().map(|(k, t)| thesis_row(k, t, factor)).collect());
-        assert!(distance_to_table_5_2(&at(1.0)) < 1e-12);
-        assert!((distance_to_table_5_2(&at(10.0)) - 1.0).abs() < 1e-12);
-        assert!((distance_to_table_5_2(&at(0.1)) - 1.0).abs() < 1e-12);
+        assert!(distance_to_table_5_2(&at(1.0)).unwrap() < 1e-12);
+        assert!((distance_to_table_5_2(&at(10.0)).unwrap() - 1.0).abs() < 1e-12);
+        assert!((distance_to_table_5_2(&at(0.1)).unwrap() - 1.0).abs() < 1e-12);
+        // An outcome without the rows is not "at distance 0": it is refused.
+        let err = distance_to_table_5_2(&outcome("empty", vec![])).unwrap_err();
+        assert!(err.to_string().contains("im.monolithic_adamw.mae_rad"), "{err}");
     }
 
     #[test]
     fn the_side_by_side_table_matches_rows_by_key_and_marks_a_missing_one() {
-        let a = outcome("first", vec![Row::new("k1", "one", 1.0, Some(0.5), None, "rad")]);
-        let b = outcome(
-            "second",
-            vec![Row::new("k2", "two", 2.0, None, None, "1"), Row::new("k1", "one", 3.0, None, None, "rad")],
-        );
+        let a = outcome("first", vec![Row::new("k1", "one", 1.0).spread(0.5).unit("rad")]);
+        let b = outcome("second", vec![Row::new("k2", "two", 2.0), Row::new("k1", "one", 3.0).unit("rad")]);
         let t = side_by_side(&a, &b);
         assert!(t.starts_with("| figure | first | second | thesis | unit |"), "{t}");
         assert!(t.contains("| one | 1.0000 ± 0.5000 | 3.0000 | — | rad |"), "{t}");

@@ -89,10 +89,9 @@ impl DataVariant {
 /// Experiment 1's babbling at a preset: the thesis's text's (normal targets over Table 5.1,
 /// position servos) for `smoke` and `quick`, whose figures stay as they were; the thesis's code's
 /// (uniform targets, servos capped at 2 rad/s) for `thesis`, because only on those data can a
-/// monolithic inverse model reach Table 5.2's figures: on the text's data no inverse model does
-/// better than about 0.04 rad (the floor of the report), while on the code's an estimator reaches
-/// 0.014 rad and the quick preset's IMs fall below 0.04 rad with more epochs (see the report's
-/// sign decoding and the issue 14 note).
+/// monolithic inverse model reach Table 5.2's figures: the text's data bound every inverse model
+/// by the linear-Gaussian floor that the report computes, while on the code's, with each joint
+/// at its cap, the actions can be decoded below it (the report's sign-decoding row).
 pub fn babbling_for_preset(preset: Preset) -> MotorBabbling {
     match preset {
         Preset::Thesis => MotorBabbling { steps_per_episode: 1000, ..MotorBabbling::thesis_code(Robot::Panda) },
@@ -173,20 +172,20 @@ impl ModelsConfig for Exp1Models {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ExperimentConfig;
+    use crate::{Experiment, ExperimentConfig};
 
     #[test]
     fn quick_sets_the_thesis_codes_data_beside_and_its_config_round_trips() {
-        let config = ExperimentConfig::new(1, Preset::Quick, 3).unwrap();
+        let config = ExperimentConfig::new(Experiment::One, Preset::Quick, 3).unwrap();
         let ExperimentConfig::One(c) = &config else { panic!("experiment 1") };
         let variant = c.models.variant.as_ref().expect("quick has a variant");
         assert_eq!(variant.routine.scene.servo, Some(causarm_sim::ServoConfig::thesis_code()));
         assert_eq!(variant.routine.steps_per_episode, c.routine.steps_per_episode);
         let text = config.to_toml();
         assert!(text.contains("[models.variant]"), "{text}");
-        assert_eq!(ExperimentConfig::from_toml(1, &text).unwrap(), config);
+        assert_eq!(ExperimentConfig::from_toml(Experiment::One, &text).unwrap(), config);
         // Smoke has none, so its config is what it was.
-        let smoke = ExperimentConfig::new(1, Preset::Smoke, 0).unwrap().to_toml();
+        let smoke = ExperimentConfig::new(Experiment::One, Preset::Smoke, 0).unwrap().to_toml();
         assert!(!smoke.contains("variant") && !smoke.contains("servo"), "{smoke}");
     }
 

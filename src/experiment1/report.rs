@@ -7,12 +7,13 @@ use super::stages::{AssemblyColumn, Results};
 use super::{DataVariant, Exp1Config};
 use crate::pipeline::{RunDir, write_atomic};
 use crate::report::{Markdown, Row, format_value, metrics_json, no_change_rows, over_folds};
+use crate::thesis::Thesis;
 use anyhow::Result;
 use causarm_dataset::Transitions;
-use causarm_explain::{LinePanel, Series, write_line_panels};
 use causarm_layout::groups::{EFFECTOR_POSITION, JOINTS};
 use causarm_layout::stats::mean_std;
 use causarm_models::CvReport;
+use causarm_plot::{LinePanel, Series, write_line_panels};
 
 /// The thesis's keys (`docs/thesis-results.toml`, `[experiment_1]`).
 const THESIS: &str = "experiment_1";
@@ -56,7 +57,7 @@ fn model_rows(results: &Results) -> Result<Vec<Row>> {
     let mut rows = Vec::new();
     for (key, label, cv, head, thesis_key, unit) in cv_rows {
         let (m, s) = over_folds(cv, head)?;
-        rows.push(Row::new(key, label, m, Some(s), thesis_key.map(thesis).as_deref(), unit));
+        rows.push(Row::new(key, label, m).spread(s).unit(unit).thesis_opt(thesis_key.map(thesis).as_deref()));
     }
     // (metrics key, label, column, thesis key, a baseline?)
     let assembly_rows = [
@@ -92,34 +93,34 @@ fn model_rows(results: &Results) -> Result<Vec<Row>> {
     for (key, label, column, thesis_key, baseline) in assembly_rows {
         let per_fold = im.assembly.iter().map(|m| m[column as usize].try_mae(JOINTS)).collect::<Result<Vec<_>, _>>()?;
         let (m, s) = mean_std(&per_fold);
-        let row = Row::new(key, label, m, Some(s), Some(&thesis(thesis_key)), "rad");
+        let row = Row::new(key, label, m).spread(s).unit("rad").thesis(&thesis(thesis_key));
         rows.push(if baseline { row.baseline() } else { row });
     }
-    rows.push(Row::new(
-        "im.floor.given_state.mae_rad",
-        "floor: best linear-Gaussian a(t) from theta(t) alone",
-        floor.given_state,
-        None,
-        None,
-        "rad",
-    ));
-    rows.push(Row::new(
-        "im.floor.given_state_and_effector.mae_rad",
-        "floor: best linear-Gaussian a(t) from theta(t), ef(t+1) (note 2)",
-        floor.given_state_and_effector,
-        None,
-        None,
-        "rad",
-    ));
+    rows.push(
+        Row::new(
+            "im.floor.given_state.mae_rad",
+            "floor: best linear-Gaussian a(t) from theta(t) alone",
+            floor.given_state,
+        )
+        .unit("rad"),
+    );
+    rows.push(
+        Row::new(
+            "im.floor.given_state_and_effector.mae_rad",
+            "floor: best linear-Gaussian a(t) from theta(t), ef(t+1) (note 2)",
+            floor.given_state_and_effector,
+        )
+        .unit("rad"),
+    );
     if let Some(d) = &results.decoding {
-        rows.push(Row::new(
-            "im.floor.sign_decoding.mae_rad",
-            "beyond the floor: a(t) decoded as +-cap per joint from theta(t), ef(t+1) (note 4)",
-            d.mae_rad,
-            None,
-            None,
-            "rad",
-        ));
+        rows.push(
+            Row::new(
+                "im.floor.sign_decoding.mae_rad",
+                "beyond the floor: a(t) decoded as +-cap per joint from theta(t), ef(t+1) (note 4)",
+                d.mae_rad,
+            )
+            .unit("rad"),
+        );
     }
     Ok(rows)
 }
@@ -130,14 +131,11 @@ fn mental_rows(results: &Results) -> Vec<Row> {
     for head in &results.mental.heads {
         for k in [1usize, 5, 10] {
             if let (Some(m), Some(s)) = (head.mean.get(k - 1), head.std.get(k - 1)) {
-                rows.push(Row::new(
-                    &format!("mental.{}.e{k}", head.group),
-                    &format!("E({k}) {}", head.group),
-                    *m,
-                    Some(*s),
-                    None,
-                    &head.unit,
-                ));
+                rows.push(
+                    Row::new(&format!("mental.{}.e{k}", head.group), &format!("E({k}) {}", head.group), *m)
+                        .spread(*s)
+                        .unit(&head.unit),
+                );
             }
         }
     }
@@ -221,7 +219,7 @@ pub(super) fn write(
         let name = &b.variant.name;
         all.extend(b.outcome.rows.iter().map(|r| Row { key: format!("variant.{name}.{}", r.key), ..r.clone() }));
         run_info["variant"] = serde_json::json!(name);
-        run_info["closer_to_table_5_2"] = serde_json::json!(closer(&own, b));
+        run_info["closer_to_table_5_2"] = serde_json::json!(closer(&own, b)?);
     }
     write_atomic(&run.join("metrics.json"), metrics_json(&all, run_info))?;
 
@@ -243,9 +241,10 @@ pub(super) fn write(
         (
             "data",
             format!(
-                "{} transitions from {} babbling episodes (thesis: 500,000 steps)",
+                "{} transitions from {} babbling episodes (thesis: {} steps)",
                 data.len(),
-                config.datagen.episodes
+                config.datagen.episodes,
+                Thesis::get().experiment_1.steps
             ),
         ),
         ("validation", format!("{}-fold cross-validation by episode", m.folds)),
@@ -282,7 +281,7 @@ pub(super) fn write(
     );
     md.rows(&own.steps.rows()).figure("joint-step histogram", "figures/action_steps.png");
     if let Some(b) = beside {
-        both_variants(&mut md, &own, b);
+        both_variants(&mut md, &own, b)?;
     }
     // The clips of the run (src/render.rs), when it has any.
     crate::render::add_clips(&mut md, run)?;
@@ -311,13 +310,14 @@ fn targets_fact(config: &Exp1Config) -> String {
 }
 
 /// The name of the variant whose Table 5.2 rows are closer to the thesis's.
-fn closer<'a>(own: &Outcome, beside: &'a Beside) -> &'a str {
-    if distance_to_table_5_2(&beside.outcome) < distance_to_table_5_2(own) { &beside.variant.name } else { "run" }
+fn closer<'a>(own: &Outcome, beside: &'a Beside) -> Result<&'a str> {
+    let nearer = distance_to_table_5_2(&beside.outcome)? < distance_to_table_5_2(own)?;
+    Ok(if nearer { &beside.variant.name } else { "run" })
 }
 
 /// The section that sets the run's data and its variant side by side.
-fn both_variants(md: &mut Markdown, own: &Outcome, beside: &Beside) {
-    let (d_own, d_var) = (distance_to_table_5_2(own), distance_to_table_5_2(&beside.outcome));
+fn both_variants(md: &mut Markdown, own: &Outcome, beside: &Beside) -> Result<()> {
+    let (d_own, d_var) = (distance_to_table_5_2(own)?, distance_to_table_5_2(&beside.outcome)?);
     let name = &beside.variant.name;
     let closer = if d_var < d_own {
         format!("the variant `{name}` ({})", beside.outcome.description)
@@ -344,12 +344,13 @@ fn both_variants(md: &mut Markdown, own: &Outcome, beside: &Beside) {
         && decoded < own_floor
     {
         md.paragraph(&format!(
-            "Which data can reproduce Table 5.2 at the thesis's epochs (1,000 for the AdamW IM) is another \
-             question: on the run's own data no monolithic IM does much better than their floor, {} rad, while on \
-             `{name}`'s an estimator that knows the cap reaches {} rad (the sign-decoding row), near the thesis's \
-             0.0120. The `thesis` preset therefore babbles as the thesis's code did.",
+            "Which data can reproduce Table 5.2 at the thesis's epochs is another question: the run's own data \
+             have a linear-Gaussian floor of {} rad for the monolithic IM, while on \
+             `{name}`'s an estimator that knows the cap reaches {} rad (the sign-decoding row), against the \
+             thesis's {}. The `thesis` preset therefore babbles as the thesis's code did.",
             format_value(own_floor),
-            format_value(decoded)
+            format_value(decoded),
+            format_value(Thesis::get().experiment_1.im_monolithic_adamw_mae_rad)
         ));
     }
     let key = "im.monolithic_adamw.mae_rad";
@@ -366,24 +367,32 @@ fn both_variants(md: &mut Markdown, own: &Outcome, beside: &Beside) {
             format_value(floor)
         ));
     }
+    Ok(())
 }
 
 fn notes(config: &Exp1Config, results: &Results) -> Vec<String> {
     let floor = &results.floor;
     let residual =
         if config.models.im.residual { "`im.residual = true`" } else { "not so here: `im.residual = false`" };
+    let t = &Thesis::get().experiment_1;
     let reading = if results.decoding.is_some() {
-        "; for these capped data it is no bound at all (note 4)"
+        "; for these capped data it is no bound at all (note 4)".to_owned()
     } else {
-        ", but it says that the thesis's 0.0120 implies smaller or more predictable actions than ours (our mean \
-         |a(t)| is the joints' no-change error above)"
+        format!(
+            ", but where it lies above the thesis's {} rad, the thesis's data had smaller or more predictable \
+             actions than ours (our mean |a(t)| is the joints' no-change error above)",
+            format_value(t.im_monolithic_adamw_mae_rad)
+        )
     };
     let mut notes = vec![
-        "Table 5.2 lists 9.594e-4 rad under \"Monolithic\" as \"Base, 100 epochs, Adam\", but the text says the \
-         monolithic IM was trained with AdamW (0.0120) and that the pre-computation approach \"uses a base IM \
-         trained first using Adam\". We read 9.594e-4 as that base IM, which is given the true theta(t+1), and \
-         list it beside both rows."
-            .into(),
+        format!(
+            "Table 5.2 lists {adam} rad under \"Monolithic\" as \"Base, 100 epochs, Adam\", but the text says the \
+             monolithic IM was trained with AdamW ({adamw}) and that the pre-computation approach \"uses a base IM \
+             trained first using Adam\". We read {adam} as that base IM, which is given the true theta(t+1), and \
+             list it beside both rows.",
+            adam = format_value(t.im_monolithic_adam_mae_rad),
+            adamw = format_value(t.im_monolithic_adamw_mae_rad),
+        ),
         format!(
             "The monolithic IM sees ef(t+1) (3 numbers) but must give 8 joint changes. Linearised at theta(t), \
              ef(t+1) fixes 3 directions of a(t) and leaves 4 free, so with a(t) Gaussian given theta(t) the best \
@@ -396,8 +405,8 @@ fn notes(config: &Exp1Config, results: &Results) -> Vec<String> {
         ),
         format!(
             "Our pre-network predicts theta(t+1) as theta(t) plus a learned change ({residual}), which is the same \
-             function as the monolithic IM's a(t); with the same optimiser, epochs and seed as the AdamW row, its \
-             errors are then the same. The assembly adds the base IM's error on top."
+             function as the monolithic IM's a(t), trained with the same optimiser, epochs and seed as the AdamW row \
+             (compare the two rows). The assembly adds the base IM's error on top."
         ),
     ];
     if let Some(d) = &results.decoding {

@@ -4,8 +4,9 @@ use super::relations::{action_inputs, index};
 use super::stages::{SHAP_INPUTS, read_npy_f64};
 use crate::pipeline::RunDir;
 use anyhow::{Context as _, Result, bail, ensure};
-use causarm_explain::{
-    Attributions, DependenceStyle, FeatureNames, HeatMap, HeatMapStyle, Matrix, write_dependence_grid, write_heat_map,
+use causarm_explain::{Attributions, FeatureNames, HeatMap, Matrix};
+use causarm_plot::{
+    DependencePanel, DependenceStyle, HeatMapData, HeatMapStyle, write_dependence_grid, write_heat_map,
 };
 use std::path::Path;
 
@@ -24,7 +25,39 @@ pub(super) fn both(figures: &Path, stem: &str, write: impl Fn(&Path) -> Result<(
 /// A heat map, as PNG and SVG.
 pub(super) fn heat(figures: &Path, stem: &str, map: &HeatMap, title: &str, bar: &str) -> Result<()> {
     let style = HeatMapStyle { title: title.into(), colour_bar_label: bar.into(), ..HeatMapStyle::default() };
-    both(figures, stem, |p| Ok(write_heat_map(map, p, &style)?))
+    let data = HeatMapData::new(map.as_slice(), map.names().inputs(), map.names().outputs())?;
+    both(figures, stem, |p| Ok(write_heat_map(&data, p, &style)?))
+}
+
+/// The dependence panels of `pairs` (input, output): each input's values in `x` against its
+/// contributions in `deep`, with their correlations.
+fn dependence_panels(
+    deep: &Attributions,
+    x: &Matrix,
+    pairs: &[(usize, usize)],
+    names: &FeatureNames,
+) -> Result<Vec<DependencePanel>> {
+    ensure!(
+        (names.inputs().len(), names.outputs().len()) == (deep.inputs(), deep.outputs()),
+        "{} input and {} output names for attributions of {} inputs and {} outputs",
+        names.inputs().len(),
+        names.outputs().len(),
+        deep.inputs(),
+        deep.outputs()
+    );
+    pairs
+        .iter()
+        .map(|&(i, j)| {
+            let stats = deep.dependence(x, i, j)?;
+            Ok(DependencePanel {
+                input: names.inputs()[i].clone(),
+                output: names.outputs()[j].clone(),
+                points: x.column(i).into_iter().zip(deep.contributions(i, j)?).collect(),
+                pearson: stats.pearson,
+                spearman: stats.spearman,
+            })
+        })
+        .collect()
 }
 
 /// The figures of knowledge extraction, drawn from the files the explanation stage saved
@@ -71,9 +104,8 @@ fn explanation_figures(figures: &Path, deep: &Attributions, x: &Matrix, names: &
         THESIS_PAIRS.iter().map(|(i, o)| Ok((index(inputs, i)?, index(outputs, o)?))).collect::<Result<Vec<_>>>()?;
     let style =
         DependenceStyle { title: "Fig. 5.5: value against contribution".into(), columns: 2, ..Default::default() };
-    both(figures, "shap_dependence_thesis", |p| {
-        Ok(write_dependence_grid(deep, x, &pairs, names, p, &style).map(drop)?)
-    })?;
+    let panels = dependence_panels(deep, x, &pairs, names)?;
+    both(figures, "shap_dependence_thesis", |p| Ok(write_dependence_grid(&panels, p, &style)?))?;
     for a in actions {
         let pairs: Vec<(usize, usize)> = (0..outputs.len()).map(|o| (a, o)).collect();
         let style = DependenceStyle {
@@ -81,9 +113,8 @@ fn explanation_figures(figures: &Path, deep: &Attributions, x: &Matrix, names: &
             columns: 6,
             ..Default::default()
         };
-        both(figures, &format!("shap_dependence_{}", inputs[a]), |p| {
-            Ok(write_dependence_grid(deep, x, &pairs, names, p, &style).map(drop)?)
-        })?;
+        let panels = dependence_panels(deep, x, &pairs, names)?;
+        both(figures, &format!("shap_dependence_{}", inputs[a]), |p| Ok(write_dependence_grid(&panels, p, &style)?))?;
     }
     Ok(())
 }

@@ -83,3 +83,26 @@ impl<'a> Relations<'a> {
         (0..self.map.inputs() * no).map(|k| self.share_at(k / no, k % no) >= NONE_SHARE).collect()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_output_is_scaled_by_the_largest_cell_of_its_unit_among_the_rows_asked() {
+        let units: Vec<String> = ["m", "m", "rad", "1"].map(String::from).to_vec();
+        // Two inputs x four outputs; the second input's magnet cell (unit 1) is by far the largest.
+        let map = [0.02, 0.01, 0.04, 0.0, 0.005, 0.03, 0.01, 1.0];
+        assert_eq!(unit_scales(&map, 0..2, &units), vec![0.03, 0.03, 0.04, 1.0]);
+        // Only the first input: its own cells set the scales, a zero scale stays zero.
+        assert_eq!(unit_scales(&map, 0..1, &units), vec![0.02, 0.02, 0.04, 0.0]);
+        // A metre cell's share ignores the magnet: 0.01 m of 0.03 m.
+        assert!((share_of(map[1], 0.03) - 1.0 / 3.0).abs() < 1e-12);
+        assert_eq!(share_of(0.5, 0.0), 0.0);
+        let layout = causarm_layout::Layout::experiment_2();
+        let units = output_units(&layout);
+        assert_eq!(units.len(), layout.state_dim());
+        let theta0 = layout.state_columns().iter().position(|c| *c == "theta_0").unwrap();
+        assert_eq!(units[theta0], "rad");
+    }
+}

@@ -140,11 +140,8 @@ impl Exp3Models {
     /// executed. Below it this crate's recipe for FM and IM (Adam, or the thesis's AdamW for the
     /// IM, from 3e-3 with a cosine decay, batches of 256), the trajectory models on batches of 64.
     /// `quick` (1,000 episodes): FM 40 epochs, IM 1,000 (about the thesis's number of updates, 100
-    /// epochs of 12 times the data; 189 s for the five folds at quick size, where the IM meets
-    /// Table 5.4 on both heads and its executed actions place 90 % of the cubes open loop: 60
-    /// epochs of constant AdamW 1e-3 placed 31 %, 300 of this recipe 88 %), all eight variants and
-    /// the aided study 40 epochs, 100 of the 200 test episodes executed. `smoke` (10 episodes):
-    /// variants #1 and #5 only, a few epochs.
+    /// epochs of 12 times the data), all eight variants and the aided study 40 epochs, every test episode
+    /// executed. `smoke` (10 episodes): variants #1 and #5 only, a few epochs.
     pub fn for_preset(preset: Preset) -> Self {
         let size = |smoke: usize, quick: usize, thesis: usize| preset.pick(smoke, quick, thesis);
         let (fm_train, im_train) = match preset {

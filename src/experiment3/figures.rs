@@ -4,7 +4,7 @@
 use super::planning::{Paths, PlanRun};
 use super::tm::TmRun;
 use anyhow::Result;
-use causarm_explain::{LinePanel, Series, write_line_panels};
+use causarm_plot::{LinePanel, Series, write_line_panels};
 use std::path::Path;
 
 /// Points a curve of `n` epochs is drawn with, at most (every epoch is in the records).

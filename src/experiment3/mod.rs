@@ -63,14 +63,8 @@ fn headline(plans: &PlanResults) -> Vec<Headline> {
     for r in shown {
         let label =
             if r.mode == RunMode::Closed { r.planner.name() } else { format!("{} (open loop)", r.planner.name()) };
-        let row = Row::new(
-            &format!("plan.{}.{}.success", r.planner.name(), r.mode.name()),
-            &label,
-            r.success_rate(),
-            None,
-            None,
-            "share",
-        );
+        let row = Row::new(&format!("plan.{}.{}.success", r.planner.name(), r.mode.name()), &label, r.success_rate())
+            .unit("share");
         if matches!(r.planner, PlannerKind::Tm(_)) { tms.push(row) } else { others.push(row) }
     }
     let episodes = plans.executed.len();

@@ -8,8 +8,11 @@
 //! agreement with KernelSHAP on the same rows.
 
 use causarm_explain::{
-    Activation, DeepExplainer, DenseChain, DenseLayer, DependenceStyle, FeatureNames, HeatMapStyle, KernelExplainer,
-    KernelOptions, Matrix, heat_map_agreement, write_dependence_grid, write_heat_map,
+    Activation, Attributions, DeepExplainer, DenseChain, DenseLayer, FeatureNames, HeatMap, KernelExplainer,
+    KernelOptions, Matrix, heat_map_agreement,
+};
+use causarm_plot::{
+    DependencePanel, DependenceStyle, HeatMapData, HeatMapStyle, write_dependence_grid, write_heat_map,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -18,6 +21,28 @@ fn layer(rng: &mut ChaCha8Rng, inputs: usize, outputs: usize, act: Activation) -
     let a = (6.0 / (inputs + outputs) as f64).sqrt();
     let w = (0..inputs * outputs).map(|_| rng.random_range(-a..a)).collect();
     DenseLayer::new(inputs, outputs, w, vec![0.0; outputs], act).expect("layer")
+}
+
+/// A heat map's cells and names as the plotting crate takes them.
+fn heat_data(map: &HeatMap) -> Result<HeatMapData<'_>, causarm_plot::PlotError> {
+    HeatMapData::new(map.as_slice(), map.names().inputs(), map.names().outputs())
+}
+
+/// One dependence panel: the values of input `i` against its contributions to output `j`.
+fn panel(
+    phi: &Attributions,
+    rows: &Matrix,
+    names: &FeatureNames,
+    (i, j): (usize, usize),
+) -> Result<DependencePanel, causarm_explain::ExplainError> {
+    let stats = phi.dependence(rows, i, j)?;
+    Ok(DependencePanel {
+        input: names.inputs()[i].clone(),
+        output: names.outputs()[j].clone(),
+        points: rows.column(i).into_iter().zip(phi.contributions(i, j)?).collect(),
+        pearson: stats.pearson,
+        spearman: stats.spearman,
+    })
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -48,12 +73,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let actions_map = full.crop_inputs(23..31)?;
     for ext in ["png", "svg"] {
         write_heat_map(
-            &full,
+            &heat_data(&full)?,
             out.join(format!("heat_map_full.{ext}")),
             &HeatMapStyle { title: "DeepSHAP: mean |contribution| of every input".into(), ..Default::default() },
         )?;
         write_heat_map(
-            &actions_map,
+            &heat_data(&actions_map)?,
             out.join(format!("heat_map_actions.{ext}")),
             &HeatMapStyle {
                 title: "DeepSHAP: actions only".into(),
@@ -70,23 +95,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         (idx("a_mgt", &inputs), idx("obj_z", &state)),
         (idx("a_2", &inputs), idx("obj_b", &state)),
     ];
+    let panels = pairs.iter().map(|&p| panel(&deep, &rows, &names, p)).collect::<Result<Vec<_>, _>>()?;
     for ext in ["png", "svg"] {
-        let stats = write_dependence_grid(
-            &deep,
-            &rows,
-            &pairs,
-            &names,
+        write_dependence_grid(
+            &panels,
             out.join(format!("dependence.{ext}")),
             &DependenceStyle { title: "Value vs contribution (DeepSHAP)".into(), columns: 2, ..Default::default() },
         )?;
-        if ext == "png" {
-            for s in stats {
-                println!(
-                    "{} -> {}: Pearson {:.3}, Spearman {:.3}, mean |phi| {:.4}",
-                    inputs[s.input], state[s.output], s.pearson, s.spearman, s.mean_abs
-                );
-            }
-        }
+    }
+    for &(i, j) in &pairs {
+        let s = deep.dependence(&rows, i, j)?;
+        println!(
+            "{} -> {}: Pearson {:.3}, Spearman {:.3}, mean |phi| {:.4}",
+            inputs[i], state[j], s.pearson, s.spearman, s.mean_abs
+        );
     }
     let kernel = KernelExplainer::new(&model.to_f32(), &background)?.explain(&rows, &KernelOptions::default())?;
     let a = heat_map_agreement(&deep.mean_abs(), &kernel.mean_abs())?;

@@ -1,7 +1,5 @@
 //! The crate's one error type.
 
-use std::path::PathBuf;
-
 /// Everything that can go wrong in this crate, each variant naming what was wrong.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -81,23 +79,6 @@ pub enum ExplainError {
     /// An argument is outside the range it may take.
     #[error("invalid argument: {0}")]
     InvalidArgument(String),
-    /// Drawing a figure failed inside the plotting library.
-    #[error("drawing {path} failed: {message}")]
-    Plot {
-        /// The figure being drawn.
-        path: PathBuf,
-        /// The plotting library's message.
-        message: String,
-    },
-    /// Writing a file failed.
-    #[error("writing {path} failed: {source}")]
-    Io {
-        /// The file being written.
-        path: PathBuf,
-        /// The underlying error.
-        #[source]
-        source: std::io::Error,
-    },
 }
 
 /// Shorthand for results of this crate.

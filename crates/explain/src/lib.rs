@@ -18,10 +18,11 @@
 //!   trained model does, about twice as fast.
 //! - [`exact_shapley`]: enumeration of every coalition for up to [`MAX_EXACT_FEATURES`] features;
 //!   the oracle of the tests.
-//! - Aggregates and figures: [`Attributions::mean_abs`] gives a [`HeatMap`] (Fig. 5.4),
-//!   [`HeatMap::crop_inputs`] its action part (Fig. 5.2), [`write_heat_map`] and
-//!   [`write_dependence_grid`] (Fig. 5.5) write PNG or SVG, [`heat_map_agreement`] compares two
-//!   methods by rank correlation.
+//! - Aggregates: [`Attributions::mean_abs`] gives a [`HeatMap`] (Fig. 5.4),
+//!   [`HeatMap::crop_inputs`] its action part (Fig. 5.2), [`Attributions::dependence`] the
+//!   correlations of a value-vs-contribution panel (Fig. 5.5), [`heat_map_agreement`] compares
+//!   two methods by rank correlation. Drawing them is `causarm-plot`'s work: this crate gives the
+//!   numbers, names and points a figure is made of.
 //!
 //! Results are deterministic for given inputs and seed, whatever the number of rayon threads:
 //! parallel work is collected and summed in index order. Model weights and all DeepSHAP and exact
@@ -70,7 +71,6 @@ mod kernel;
 mod matrix;
 mod model;
 mod net;
-mod plot;
 mod simd;
 mod stats;
 
@@ -82,9 +82,5 @@ pub use kernel::{KernelExplainer, KernelOptions};
 pub use matrix::Matrix;
 pub use model::{
     Activation, BatchModel, DenseChain, DenseChainF32, DenseLayer, FnModel, RESCALE_EPS, synthetic_coalition_means,
-};
-pub use plot::{
-    DependenceStyle, GraphStyle, HeatMapStyle, LinePanel, RelationEdge, RelationGraph, Series, viridis,
-    write_dependence_grid, write_heat_map, write_line_panels, write_relation_graph,
 };
 pub use stats::{pearson, ranks, spearman};

@@ -37,7 +37,8 @@ pub(super) fn policy_paragraph(results: &Results, config: &Exp3Config) -> String
         }
         PolicyOutput::Actions => "joint changes, through the configured mapping",
         PolicyOutput::Effector => {
-            "the magnet's displacement, which the routine's own inverse kinematics (the robot's kinematic model, no simulation) turns into servo targets: mapping `ik`"
+            "the magnet's displacement, which the routine's own inverse kinematics (the robot's \
+                 kinematic model, no simulation) turns into servo targets: mapping `ik`"
         }
     };
     let rounds: Vec<String> = results
@@ -50,14 +51,22 @@ pub(super) fn policy_paragraph(results: &Results, config: &Exp3Config) -> String
     let dagger = match rounds.is_empty() {
         true => "It is plain behaviour cloning of the training episodes.".to_owned(),
         false => format!(
-            "It is behaviour cloning of the training episodes followed by {} DAgger rounds: each runs the last policy from every training episode's start toward that episode's goal, the routine labels every state the policy acted in with its own action there, and the next policy trains on all labels so far ({} rows in the end; each round as many optimiser steps as the first). The rollouts of each round, on training goals: {}.",
+            "It is behaviour cloning of the training episodes followed by {} DAgger rounds: each runs \
+                 the last policy from every training episode's start toward that episode's goal, the \
+                 routine labels every state the policy acted in with its own action there, and the next \
+                 policy trains on all labels so far ({} rows in the end; each round as many optimiser \
+                 steps as the first). The rollouts of each round, on training goals: {}.",
             rounds.len(),
             results.policy.rows,
             rounds.join("; ")
         ),
     };
     format!(
-        "The policy reads the observed state and a partial goal (which cube, where to: the arm's final pose is left free) and gives {gives}, until the magnet releases the cube (budget {} steps). {dagger} The fresh goals come from fresh starts (episode indices from 2^40, none recorded), drawn by the routine's own rule ({} goals: a stack with probability {}, else a free table spot).",
+        "The policy reads the observed state and a partial goal (which cube, where to: the arm's final \
+             pose is left free) and gives {gives}, until the magnet releases the cube (budget {} steps). \
+             {dagger} The fresh goals come from fresh starts (episode indices from 2^40, none recorded), \
+             drawn by the routine's own rule ({} goals: a stack with probability {}, else a free table \
+             spot).",
         p.max_steps, p.fresh_goals, config.routine.stack_probability
     )
 }

@@ -3,7 +3,7 @@
 //! and the experiments' log subscriber would print it in the user's terminal. This file is its own
 //! process, so the capturing logger sees only these figures.
 
-use causarm_explain::{LinePanel, Series, write_line_panels};
+use causarm_plot::{LinePanel, Series, write_line_panels};
 use std::sync::Mutex;
 
 struct Capture(Mutex<Vec<String>>);
@@ -70,7 +70,7 @@ fn degenerate_series_are_drawn_without_library_warnings() {
 }
 
 fn tempdir(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("causarm-explain-{name}-{}", std::process::id()));
+    let dir = std::env::temp_dir().join(format!("causarm-plot-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir

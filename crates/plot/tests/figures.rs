@@ -1,16 +1,14 @@
-//! Figures: PNG and SVG heat maps (full and cropped) and dependence grids, written atomically.
+//! Figures: heat maps, dependence grids, line panels and relation graphs in both formats, written
+//! atomically, and data that cannot be drawn refused.
 
-mod common;
-
-use causarm_explain::{
-    Activation, DeepExplainer, DependenceStyle, ExplainError, FeatureNames, HeatMap, HeatMapStyle,
-    write_dependence_grid, write_heat_map,
+use causarm_plot::{
+    DependencePanel, DependenceStyle, GraphStyle, HeatMapData, HeatMapStyle, LinePanel, PlotError, RelationEdge,
+    RelationGraph, Series, write_dependence_grid, write_heat_map, write_line_panels, write_relation_graph,
 };
-use common::*;
 use std::path::PathBuf;
 
 fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("causarm-explain-{name}-{}", std::process::id()));
+    let dir = std::env::temp_dir().join(format!("causarm-plot-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir
@@ -30,19 +28,24 @@ fn no_temporaries(dir: &PathBuf) {
     }
 }
 
+fn names(names: &[&str]) -> Vec<String> {
+    names.iter().map(|s| s.to_string()).collect()
+}
+
 #[test]
 fn heat_maps_full_and_cropped_in_both_formats() {
-    let model = heads_model(1, 6, 8, 4, &[2, 1]);
-    let phi = DeepExplainer::new(&model, &data(2, 10, 6)).unwrap().explain(&data(3, 8, 6)).unwrap();
-    let names = FeatureNames::new(["theta_0", "theta_1", "ef_x", "mgt", "a_0", "a_mgt"], ["theta_0", "ef_x", "mgt"]);
-    let map = phi.mean_abs().with_names(names).unwrap();
-    let crop = map.crop_inputs(4..6).unwrap();
-    assert_eq!((crop.inputs(), crop.outputs()), (2, 3));
-    assert_eq!(crop.get(1, 2), map.get(5, 2));
-    assert_eq!(crop.names().inputs(), ["a_0", "a_mgt"]);
+    let inputs = names(&["theta_0", "theta_1", "ef_x", "mgt", "a_0", "a_mgt"]);
+    let outputs = names(&["theta_0", "ef_x", "mgt"]);
+    let values: Vec<f64> = (0..18).map(|k| f64::from(k % 7) * 0.01).collect();
+    let full = HeatMapData::new(&values, &inputs, &outputs).unwrap();
+    assert_eq!(full.get(5, 2), values[17]);
+    assert_eq!(full.max(), 0.06);
+    // The action rows alone, as a caller crops them.
+    let crop = HeatMapData::new(&values[12..], &inputs[4..], &outputs).unwrap();
+    assert_eq!(crop.get(1, 2), full.get(5, 2));
     let dir = temp_dir("heat");
     let style = HeatMapStyle { title: "mean |phi|".into(), ..Default::default() };
-    for (m, stem) in [(&map, "full"), (&crop, "actions")] {
+    for (m, stem) in [(&full, "full"), (&crop, "actions")] {
         write_heat_map(m, dir.join(format!("{stem}.png")), &style).unwrap();
         write_heat_map(m, dir.join(format!("{stem}.svg")), &style).unwrap();
         let (w, h) = png_size(&std::fs::read(dir.join(format!("{stem}.png"))).unwrap());
@@ -53,56 +56,50 @@ fn heat_maps_full_and_cropped_in_both_formats() {
     // Overwriting an existing figure replaces it.
     write_heat_map(&crop, dir.join("full.png"), &style).unwrap();
     no_temporaries(&dir);
-    let err = write_heat_map(&map, dir.join("full.jpg"), &style).unwrap_err();
-    assert!(matches!(err, ExplainError::InvalidArgument(_)), "{err}");
-    assert!(matches!(map.crop_inputs(4..9), Err(ExplainError::InvalidArgument(_))));
-    let err = phi.mean_abs().with_names(FeatureNames::generic(5, 3)).unwrap_err();
-    assert!(matches!(err, ExplainError::LengthMismatch { expected: 6, got: 5, .. }), "{err}");
-    assert!(HeatMap::new(vec![1.0; 5], FeatureNames::generic(2, 3)).is_err());
+    let err = write_heat_map(&full, dir.join("full.jpg"), &style).unwrap_err();
+    assert!(matches!(err, PlotError::InvalidArgument(_)), "{err}");
+    let err = HeatMapData::new(&values[1..], &inputs, &outputs).unwrap_err();
+    assert!(matches!(err, PlotError::LengthMismatch { expected: 18, got: 17, .. }), "{err}");
+    let mut bad = values.clone();
+    bad[4] = f64::NAN;
+    assert!(matches!(HeatMapData::new(&bad, &inputs, &outputs), Err(PlotError::NonFinite { index: 4, .. })));
+    let empty = HeatMapData::new(&[], &[], &outputs).unwrap();
+    assert!(matches!(write_heat_map(&empty, dir.join("empty.png"), &style), Err(PlotError::Empty(_))));
     let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
-fn dependence_grid_reports_correlations() {
-    // A linear model: each input's contribution is w (x - mean b), perfectly correlated with x.
-    let model = chain(4, &[3, 2], &[Activation::Identity]);
-    let rows = data(5, 30, 3);
-    let phi = DeepExplainer::new(&model, &data(6, 20, 3)).unwrap().explain(&rows).unwrap();
-    let names = FeatureNames::generic(3, 2);
+fn dependence_grids_in_both_formats_and_bad_panels_refused() {
+    let panel = |input: &str, output: &str, slope: f64| DependencePanel {
+        input: input.into(),
+        output: output.into(),
+        points: (0..30).map(|k| (f64::from(k) / 10.0 - 1.5, slope * (f64::from(k) / 10.0 - 1.5))).collect(),
+        pearson: slope.signum(),
+        spearman: slope.signum(),
+    };
+    let panels = [panel("x0", "y0", 0.5), panel("x1", "y1", -2.0), panel("x2", "y0", 1e-4)];
     let dir = temp_dir("dependence");
-    let pairs = [(0, 0), (1, 1), (2, 0)];
     for ext in ["png", "svg"] {
-        let stats = write_dependence_grid(
-            &phi,
-            &rows,
-            &pairs,
-            &names,
-            dir.join(format!("grid.{ext}")),
-            &DependenceStyle::default(),
-        )
-        .unwrap();
-        assert_eq!(stats.len(), 3);
-        for (s, &(i, j)) in stats.iter().zip(&pairs) {
-            assert_eq!((s.input, s.output), (i, j));
-            let w = model.layers()[0].weight(j, i);
-            assert!((s.pearson - w.signum()).abs() < 1e-9 && (s.spearman - w.signum()).abs() < 1e-9, "{s:?}");
-            assert!((s.mean_abs - phi.mean_abs().get(i, j)).abs() < 1e-12);
-        }
+        write_dependence_grid(&panels, dir.join(format!("grid.{ext}")), &DependenceStyle::default()).unwrap();
     }
     let (w, h) = png_size(&std::fs::read(dir.join("grid.png")).unwrap());
     assert!(w >= 600 && h >= 300, "{w} x {h}");
+    let svg = std::fs::read_to_string(dir.join("grid.svg")).unwrap();
+    assert!(svg.contains("x1 \u{2192} y1") && svg.contains("contribution to y0") && svg.contains("Pearson r = -1.000"));
     no_temporaries(&dir);
-    let err = write_dependence_grid(&phi, &rows, &[(3, 0)], &names, dir.join("x.png"), &DependenceStyle::default());
-    assert!(matches!(err, Err(ExplainError::IndexOutOfRange { what: "input", index: 3, len: 3 })));
-    let err = write_dependence_grid(&phi, &rows, &[], &names, dir.join("x.png"), &DependenceStyle::default());
-    assert!(matches!(err, Err(ExplainError::Empty(_))));
+    let err = write_dependence_grid(&[], dir.join("x.png"), &DependenceStyle::default());
+    assert!(matches!(err, Err(PlotError::Empty(_))));
+    let mut bad = panel("x0", "y0", 1.0);
+    bad.points[3].1 = f64::INFINITY;
+    let err = write_dependence_grid(&[bad], dir.join("x.png"), &DependenceStyle::default());
+    assert!(matches!(err, Err(PlotError::NonFinite { index: 7, .. })), "{err:?}");
+    assert!(!dir.join("x.png").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn line_panels_are_written_as_png_and_svg_and_bad_input_is_refused() {
-    use causarm_explain::{LinePanel, Series, write_line_panels};
-    let dir = std::env::temp_dir().join(format!("causarm-explain-lines-{}", std::process::id()));
+    let dir = temp_dir("lines");
     let panel = |name: &str| LinePanel {
         title: format!("{name} error"),
         x_label: "k".into(),
@@ -129,7 +126,6 @@ fn line_panels_are_written_as_png_and_svg_and_bad_input_is_refused() {
 
 #[test]
 fn relation_graphs_in_both_formats_and_bad_edges_refused() {
-    use causarm_explain::{GraphStyle, RelationEdge, RelationGraph, write_relation_graph};
     let dir = temp_dir("graph");
     let edge = |from, to, strength, kind| RelationEdge { from, to, strength, kind };
     let mut graph = RelationGraph {
@@ -148,7 +144,7 @@ fn relation_graphs_in_both_formats_and_bad_edges_refused() {
     no_temporaries(&dir);
     graph.edges.push(edge(2, 0, 0.5, 0));
     let err = write_relation_graph(&graph, dir.join("bad.svg"), &style).unwrap_err();
-    assert!(matches!(err, ExplainError::InvalidArgument(_)), "{err}");
+    assert!(matches!(err, PlotError::InvalidArgument(_)), "{err}");
     graph.edges.pop();
     graph.edges.push(edge(0, 0, f64::NAN, 0));
     assert!(write_relation_graph(&graph, dir.join("bad.svg"), &style).is_err());

@@ -5,11 +5,11 @@
 /// process, with this one test, so that nothing draws before it.)
 #[test]
 fn a_heat_map_drawn_first_is_the_one_drawn_again() {
-    use causarm_explain::{FeatureNames, HeatMap, HeatMapStyle, write_heat_map};
-    let dir = std::env::temp_dir().join(format!("causarm-explain-first-{}", std::process::id()));
+    use causarm_plot::{HeatMapData, HeatMapStyle, write_heat_map};
+    let dir = std::env::temp_dir().join(format!("causarm-plot-first-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let names = FeatureNames::new(["a_0", "a_mgt"], ["theta_0", "obj_x"]);
-    let map = HeatMap::new(vec![0.5, 0.1, 0.0, 0.9], names).unwrap();
+    let (inputs, outputs) = (["a_0".to_string(), "a_mgt".into()], ["theta_0".to_string(), "obj_x".into()]);
+    let map = HeatMapData::new(&[0.5, 0.1, 0.0, 0.9], &inputs, &outputs).unwrap();
     let style = HeatMapStyle { title: "first of the process".into(), ..HeatMapStyle::default() };
     let (first, again) = (dir.join("first.png"), dir.join("again.png"));
     write_heat_map(&map, &first, &style).unwrap();
