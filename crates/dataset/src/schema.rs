@@ -110,8 +110,8 @@ pub(crate) fn writer_properties(meta: &DatasetMeta) -> WriterProperties {
     b.build()
 }
 
-/// Encoding of the continuous float columns. BYTE_STREAM_SPLIT measured 8% smaller files, but
-/// PLAIN is the one every Parquet reader (older DuckDB, polars, pyarrow builds) decodes.
+/// Encoding of the continuous float columns: PLAIN, the one every Parquet reader (older DuckDB,
+/// polars, pyarrow builds) decodes, rather than the smaller BYTE_STREAM_SPLIT.
 const FLOAT_ENCODING: Encoding = Encoding::PLAIN;
 
 fn kind_of(groups: &[causarm_layout::Group], column: &str) -> Option<FeatureKind> {

@@ -1,4 +1,4 @@
-//! Throughput of the crate's dense kernel (`recurrent/gemm.rs`) on the products of a 2 x 200 LSTM
+//! Throughput of the crate's dense kernel (`kernels/gemm.rs`) on the products of a 2 x 200 LSTM
 //! step at batch 64, sequence 40 (`cargo bench -p causarm-models --bench gemm`): the per-step
 //! products against the packed recurrent weight, then the whole-sequence ones (projections and
 //! weight gradients, operands read transposed where the layers read them so), each in GFLOP/s of
@@ -13,10 +13,10 @@
 mod activation;
 
 // At the crate root, as `gemm`'s `super::pool` needs.
-#[path = "../src/recurrent/gemm.rs"]
+#[path = "../src/kernels/gemm.rs"]
 #[allow(dead_code)]
 mod gemm;
-#[path = "../src/recurrent/pool.rs"]
+#[path = "../src/kernels/pool.rs"]
 #[allow(dead_code)]
 mod pool;
 

@@ -141,6 +141,7 @@ mod error;
 mod export;
 mod fm;
 mod im;
+mod kernels;
 mod mental;
 mod metrics;
 mod model;

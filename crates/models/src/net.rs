@@ -8,7 +8,7 @@
 
 use crate::activation::{flex_from, flex_values};
 use crate::config::Activation;
-use crate::recurrent::gemm::{Kernel, Rhs, View, gemm};
+use crate::kernels::gemm::{Kernel, Rhs, View, gemm};
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;

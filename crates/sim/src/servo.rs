@@ -19,10 +19,7 @@
 //! tracks, with the same lag, besides changing the MJCF.
 //!
 //! Contacts are the exception to the cap: a joint pushed by the table while its servo drives it
-//! can move faster for a step. In the Panda's babbling of [`ServoConfig::thesis_code`] (10
-//! episodes of 1,000 steps, seed 0) 17 of 70,000 joint steps went past the cap by more than 1%,
-//! the 14 looked at (up to 1.8 x) all with the effector within 0.1 m of the table top; the
-//! largest step in the `quick` preset's 50,000 was 0.209 rad, 2.5 x the cap.
+//! can move faster for a step (experiment 1's report histograms the steps against the cap).
 //!
 //! The servo's torque is limited only when [`ServoConfig::max_torque_nm`] is set. Gravity is
 //! compensated outside the actuators (`gravcomp`), so a limit applies to the torque beyond holding

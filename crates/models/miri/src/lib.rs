@@ -1,4 +1,4 @@
-//! `crates/models/src/recurrent/gemm.rs` and its tests compiled alone, for Miri (see
+//! `crates/models/src/kernels/gemm.rs` and its tests compiled alone, for Miri (see
 //! `Cargo.toml`): the tests write every panel width into exactly sized outputs, so a pointer
 //! formed or an entry touched past an output's end is undefined behaviour Miri reports.
 #![allow(dead_code)]
@@ -12,7 +12,7 @@ mod activation {
 }
 
 // At the crate root, as `gemm`'s `super::pool` needs.
-#[path = "../../src/recurrent/gemm.rs"]
+#[path = "../../src/kernels/gemm.rs"]
 mod gemm;
-#[path = "../../src/recurrent/pool.rs"]
+#[path = "../../src/kernels/pool.rs"]
 mod pool;
