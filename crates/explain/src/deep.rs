@@ -68,9 +68,7 @@ const ROW_CHUNK: usize = 8;
 
 /// Background rows per block: the widest head's stacked backward buffers of one block stay near
 /// 2 MiB (with the block's background activations they stay in the L2 cache), but at least 32
-/// rows so that the products stay efficient. On experiment 2's FM (146 rows) this was the fastest
-/// per CPU second of 16 to 512 rows (measured: 22.8 G multiply-adds per CPU second at 128 rows,
-/// 20.5 at 73, 17.4 at 32, 18.3 at 512).
+/// rows so that the products stay efficient (`benches/explain.rs` times the explainer).
 fn default_block(plans: &[Plan]) -> usize {
     let per_row = |plan: &Plan| -> usize {
         let depth = plan.levels.len();

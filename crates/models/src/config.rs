@@ -148,7 +148,7 @@ pub struct TrainConfig {
 
 impl Default for TrainConfig {
     /// This crate's forward-model recipe: Adam 3e-3 with a cosine decay to 1 % over 200 epochs of
-    /// batches of 256 (beats the thesis's FM accuracy on experiment-1 data; see the crate docs).
+    /// batches of 256.
     fn default() -> Self {
         TrainConfig {
             epochs: 200,
@@ -162,9 +162,8 @@ impl Default for TrainConfig {
 
 impl TrainConfig {
     /// This crate's inverse-model recipe: the forward model's schedule (3e-3 decayed to 1 % on a
-    /// cosine over 200 epochs of batches of 256) with the thesis's AdamW (weight decay 0.004). On
-    /// experiment 2's quick data it reaches 7.6e-3 rad on the joint actions where the thesis's
-    /// constant 1e-3 gives 8.6e-3 in the same epochs.
+    /// cosine over 200 epochs of batches of 256) with the thesis's AdamW (weight decay 0.004), in
+    /// place of the thesis's constant rate of 1e-3.
     pub fn inverse_model() -> Self {
         TrainConfig { optimizer: OptimizerConfig::adamw(3e-3, 0.004), ..Self::default() }
     }
@@ -274,11 +273,8 @@ impl FmConfig {
 
     /// Experiment 2's FM: this crate's recipe (change of state, linear bypass) at half the
     /// default's widths, trunk 64-64 and heads of 32 (22k parameters for its 31 inputs and 23
-    /// outputs, against 81k). On experiment 2's quick data it is as accurate as the default (fold
-    /// 0, 60 epochs: object position 2.50 against 2.25 mm, effector position 2.73 against 2.40 mm,
-    /// joints 0.88 against 0.94 mrad, magnet 2.7e-3 against 2.9e-3), and DeepSHAP, whose work
-    /// grows with the product of neighbouring widths, needs 3.5 times fewer multiply-adds per
-    /// (row, background row) pair: 0.19 M against 0.66 M.
+    /// outputs, against 81k). DeepSHAP's work grows with the product of neighbouring widths, so
+    /// it needs about 3.5 times fewer multiply-adds per (row, background row) pair.
     pub fn experiment_2() -> Self {
         FmConfig { trunk: vec![64, 64], head: vec![32], ..Self::default() }
     }
@@ -371,11 +367,8 @@ pub struct TmConfig {
     /// Length `L` every state trajectory `s(1..T)` is edge-padded to (the thesis: 40).
     pub steps: usize,
     /// Predict each step's change from the start, `s(t) - s(0)` (angles wrapped), and add `s(0)`
-    /// back, instead of `s(t)` itself. Measured on experiment-3 data (1,000 pick-and-place
-    /// episodes, 796 train / 200 test, LSTM 1 x 100, 40 epochs): L_TM^(I) in physical units
-    /// 0.0125 with the change against 0.111 without, mostly the effector rotation (0.020 against
-    /// 0.40 rad: near +-pi a raw angle standardises badly; its change does not), at a joint MAE of
-    /// 0.071 against 0.066 rad.
+    /// back, instead of `s(t)` itself: near +-pi a raw angle (the effector's rotation above all)
+    /// standardises badly, its change does not.
     pub predict_delta: bool,
     /// Smallest standard deviation used to normalise a column.
     pub std_floor: f64,
@@ -421,14 +414,8 @@ impl AidedConfig {
     /// data; the FM/IM term asks that its steps be feasible).
     ///
     /// Why: with learned models the as-written chain drifts, so the truth does not minimise it (see
-    /// the notes of the loss). Measured on experiment-3 data (1,000 pick-and-place episodes, 796
-    /// train / 200 test, LSTM 1 x 100, 40 epochs, FM and IM of the default sizes, 30 epochs): the
-    /// true test trajectories score L_TM^(II) 6.55 as written and 0.066 anchored at every step.
-    /// Test MAE joints / effector position: L_TM^(I) 0.068 rad / 0.017 m; as written 0.70 / 0.12;
-    /// the anchored chain alone 0.23 / 0.060; this 0.069 / 0.017 (an epoch costs as much as one as
-    /// written, 3-4x one of L_TM^(I)): no better than L_TM^(I), also on 80 episodes (0.139 / 0.038
-    /// against 0.137 / 0.039, 260 epochs). Plans trained on L_TM^(I) already score lower on the
-    /// anchored term than the truth (0.032 against 0.066), so the FM/IM term has little to teach.
+    /// the notes of the loss). Experiment 3's aided study (`cargo xtask experiment-3`) compares it
+    /// with L_TM^(I) and the scheme as written on the same data.
     pub fn anchored() -> Self {
         AidedConfig { anchor_every: Some(1), elementwise_weight: 1.0 }
     }

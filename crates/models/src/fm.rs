@@ -24,25 +24,22 @@ use causarm_layout::{FeatureKind, Layout, groups, wrap_angle};
 /// Training clips the change of each cube-orientation column (the object rotation groups; not the
 /// effector's rotation, which the joints determine, nor the joints) to
 /// the 95th percentile of its magnitude over the training rows (winsorising: the heads' MSE then
-/// bounds the pull of those rows). A released cube tumbles: about 1% of experiment 2's transitions
-/// turn it by 0.4-2 rad in a step, which `s(t)` (no velocities) cannot predict. Unclipped, those
-/// rows dominated the object-rotation head's MSE and its standardisation (std 0.22 rad for `rx`
-/// and `rz` against a median change of 0.005 rad), and the head lost to predicting no change.
+/// bounds the pull of those rows). A released cube tumbles: a few transitions turn it by a large
+/// angle in one step, which `s(t)` (no velocities) cannot predict. Unclipped, those rows dominate
+/// the object-rotation head's MSE and its standardisation, and the head can lose to predicting no
+/// change.
 /// Only the training targets change: prediction, the dense-chain export and the checkpoint are
 /// those of an unclipped model.
 pub type ForwardModel = Model<FmConfig>;
 
 /// The quantile of a rotation column's |change| above which training clips it (see
-/// [`ForwardModel`]; keep its docs in step). Measured on experiment 2's quick run (fold 0's FM,
-/// its object-rotation MAE against 0.0157 rad for no change): 0.0335 rad unclipped, 0.0199 at
-/// 0.99, 0.0154 at 0.98, 0.0136 at 0.97, 0.0123 at 0.95, 0.0113 at 0.90; the effector-rotation
-/// head (0.0091 rad unclipped) stayed at 0.0085-0.0092 rad down to 0.95 and lost at 0.90 (0.0112).
+/// [`ForwardModel`]; keep its docs in step): chosen on experiment 2's data, where lower quantiles
+/// still helped the cubes' rotation but began to cost the effector's.
 pub(crate) const ROTATION_CLIP_QUANTILE: f64 = 0.95;
 
 /// The rotation groups of free bodies (the cubes), whose changes training clips. The effector's
 /// rotation is a function of the joints and their change, so nothing about it is unpredictable
-/// and it is never clipped: clipping it cost experiment 3's effector-rotation head 0.0028 ->
-/// 0.0039 rad (test MAE, 1,000 pick-and-place episodes, 796 / 200 by episode).
+/// and it is never clipped (clipping it costs the effector-rotation head accuracy).
 const OBJECT_ROTATIONS: [&str; 3] = [groups::OBJECT_ROTATION, groups::OBJECT1_ROTATION, groups::OBJECT2_ROTATION];
 
 impl ModelSpec for FmConfig {

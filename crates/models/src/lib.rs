@@ -54,15 +54,13 @@
 //!   rad on wrapped differences). [`FmConfig::thesis`] predicts `s(t+1)` itself, as the thesis did.
 //! * **Linear bypass.** Each head adds a learned linear map of the inputs to its MLP output
 //!   ([`FmConfig::linear_skip`]). On experiment 1 the joint change is the action itself, which
-//!   saturating tanh units only approximate (joint MAE ~7e-4 to 9e-4 rad without the bypass,
-//!   ~2e-6 rad with it); the MLP is left to learn the kinematics of the effector.
+//!   saturating tanh units only approximate; the bypass carries it exactly and the MLP is left to
+//!   learn the kinematics of the effector.
 //! * **Sizes.** Default FM: `[s, a]` -> 128 -> 128 -> heads of 64 -> group, tanh; Adam at 3e-3 with
-//!   a cosine decay to 1 % over 200 epochs of batch 256 (~2-2.5 min for 40,000 transitions on one
-//!   core). On experiment-1 data (quick preset: 50 Panda babbling episodes, folds 0 and 1 of five
-//!   by episode held out) it reaches 1.67 and 1.78 mm on the effector and 2.3e-6 rad on the
-//!   joints, against the thesis's 2 mm and 1.2e-3 rad. Wider nets (256-256) gain little there;
-//!   more epochs do (300: 1.53 mm). Inverse models: 128 -> 128, tanh or ReLU, the same bypass;
-//!   the same schedule serves them too, with the thesis's AdamW ([`TrainConfig::inverse_model`]).
+//!   a cosine decay to 1 % over 200 epochs of batch 256. Inverse models: 128 -> 128, tanh or
+//!   ReLU, the same bypass; the same schedule serves them too, with the thesis's AdamW
+//!   ([`TrainConfig::inverse_model`]). What these recipes reach on each experiment's data, beside
+//!   the thesis's figures, is in the experiments' reports (`cargo xtask experiment-N`).
 //! * **Initialisation and determinism.** Weights are Glorot-uniform with zero biases (Keras's
 //!   defaults, as the thesis's models had), drawn from a ChaCha8 generator seeded by
 //!   [`TrainConfig::seed`], which also shuffles the batches; Burn's global generator is never

@@ -14,20 +14,15 @@
 //!
 //! With exact models the rectified trajectory of a plan whose IM-visible part `s'` is right is
 //! the true trajectory, and L_TM^(II) is L_TM^(I) (a unit test). With learned ones it is not
-//! minimised by the truth: on experiment-3 data (FM and IM of the default sizes, 30 epochs on
-//! 796 episodes) the true test trajectories score L_TM^(II) = 6.5 (L_TM^(I) = 0), as the rectified
-//! chain drifts over 40 steps (cube rotations 0.7-0.9 rad, cube positions 6-7 cm by step 40, from
-//! 0.005 rad and 0.4 mm at step 1), and the cubes' rotation changes, small in the data, weigh
-//! most once standardised.
+//! minimised by the truth: the true trajectories score a positive L_TM^(II) (L_TM^(I) = 0), as
+//! the rectified chain drifts over the 40 steps (above all in the cubes' poses), and the cubes'
+//! rotation changes, small in the data, weigh most once standardised.
 //!
-//! Where that comes from (the same data, FM and IM; [`crate::TrajectoryModel::aided_terms`] on
-//! the 200 true test trajectories): the term of the second cube's rotation grows from 1.5e-3 at
-//! step 1 to 0.85 at step 10, 38 at step 20 and 88 at step 40. Rolling the FM out with the
-//! *recorded* actions instead of the IM's drifts as much (0.92 at step 10, 43 at step 20), so
-//! the drift is the FM's multi-step error, not the IM's actions fed back; one step from the true
-//! state, the FM with the IM's action and the FM with the recorded action score alike (2.2e-3
-//! and 2.0e-3 at step 2). Re-anchoring the chain on the plan ([`AidedConfig::anchor_every`])
-//! bounds the roll-out: the truth then scores 0.48 (every 10 steps), 0.25 (5), 0.066 (1).
+//! Where that comes from ([`crate::TrajectoryModel::aided_terms`] gives each step's term on any
+//! trajectories): the terms grow with the step, and rolling the FM out with the *recorded*
+//! actions instead of the IM's drifts as much, so the drift is the FM's multi-step error, not the
+//! IM's actions fed back. Re-anchoring the chain on the plan ([`AidedConfig::anchor_every`])
+//! bounds the roll-out.
 //!
 //! Beyond the thesis, [`AidedConfig`] re-anchors the chain and adds L_TM^(I); the scheme as
 //! written stays the default and is what "L_TM^(II)" means in reports.
