@@ -195,8 +195,8 @@ fn ray_address(args: Vec<String>) -> Result<(Option<String>, Vec<String>)> {
 
 /// `cargo xtask experiment-N --ray ADDRESS [args]`: the run's job graph (`causarm jobs`), then the
 /// Ray driver of `python/` on it (`local`: a Ray cluster of this machine started by the driver).
-/// The Python that runs the driver is `$CAUSARM_PYTHON` or `python3`; it needs `pip install
-/// ./python` (which installs Ray).
+/// The driver runs in `target/ray-venv` ([`ray_venv`]), or in `$CAUSARM_PYTHON` when set (a
+/// Python that has `pip install ./python` done, as the cluster's nodes need).
 fn experiment_on_ray(root: &Path, n: u8, address: &str, args: Vec<String>) -> Result<()> {
     cargo(root, ["build", "--release", "-p", "causarm", "--features", "render"].map(String::from))?;
     let bin = root.join("target/release/causarm");
@@ -212,15 +212,40 @@ fn experiment_on_ray(root: &Path, n: u8, address: &str, args: Vec<String>) -> Re
         bail!("`causarm jobs` failed: {}", String::from_utf8_lossy(&out.stderr).trim());
     }
     let run_dir = text.lines().last().context("`causarm jobs` printed no run directory")?.trim().to_owned();
-    let python = std::env::var("CAUSARM_PYTHON").unwrap_or_else(|_| "python3".into());
+    let python = match std::env::var_os("CAUSARM_PYTHON") {
+        Some(p) => PathBuf::from(p),
+        None => ray_venv(root)?,
+    };
     let mut driver = Command::new(&python);
     driver.args(["-m", "causarm_ray", &run_dir, "--causarm"]).arg(&bin).env("PYTHONPATH", python_path(root));
     if address != "local" {
         driver.args(["--address", address]);
     }
-    let status = driver.status().with_context(|| format!("could not start `{python}`"))?;
+    let status = driver.status().with_context(|| format!("could not start `{}`", python.display()))?;
     if !status.success() {
-        bail!("the Ray driver failed ({status}); `pip install ./python` installs it and Ray");
+        bail!("the Ray driver failed ({status})");
+    }
+    Ok(())
+}
+
+/// The Python of `target/ray-venv`, a virtual environment with the driver of `python/` and Ray
+/// installed (made, or brought up to date, by `pip install ./python`).
+fn ray_venv(root: &Path) -> Result<PathBuf> {
+    let venv = root.join("target/ray-venv");
+    let python = venv.join("bin/python");
+    if !python.exists() {
+        run_status(Command::new("python3").args(["-m", "venv"]).arg(&venv), "python3 -m venv")?;
+    }
+    let pip = ["-m", "pip", "install", "--quiet", "--disable-pip-version-check"];
+    run_status(Command::new(&python).args(pip).arg(root.join("python")), "pip install ./python (Ray)")?;
+    Ok(python)
+}
+
+/// Runs a command; a failure to start or a non-zero exit is an error naming `what`.
+fn run_status(cmd: &mut Command, what: &str) -> Result<()> {
+    let status = cmd.status().with_context(|| format!("could not start {what}"))?;
+    if !status.success() {
+        bail!("{what} failed ({status})");
     }
     Ok(())
 }
@@ -235,26 +260,11 @@ fn python_path(root: &Path) -> std::ffi::OsString {
     p
 }
 
-/// `cargo xtask test-ray`: Ray in `target/ray-venv` (made once), the causarm binary, then the
+/// `cargo xtask test-ray`: Ray in `target/ray-venv` ([`ray_venv`]), the causarm binary, then the
 /// driver's tests with that binary.
 fn test_ray(root: &Path) -> Result<()> {
     mujoco::ensure_installed(root)?;
-    let venv = root.join("target/ray-venv");
-    let python = venv.join("bin/python");
-    let run = |cmd: &mut Command, what: &str| -> Result<()> {
-        let status = cmd.status().with_context(|| format!("could not start {what}"))?;
-        if !status.success() {
-            bail!("{what} failed ({status})");
-        }
-        Ok(())
-    };
-    if !python.exists() {
-        run(Command::new("python3").args(["-m", "venv"]).arg(&venv), "python3 -m venv")?;
-    }
-    run(
-        Command::new(&python).args(["-m", "pip", "install", "--quiet"]).arg(root.join("python")),
-        "pip install ./python",
-    )?;
+    let python = ray_venv(root)?;
     cargo(root, ["build", "-p", "causarm", "--features", "render"].map(String::from))?;
     let mut tests = Command::new(&python);
     tests
@@ -263,7 +273,7 @@ fn test_ray(root: &Path) -> Result<()> {
         .env("CAUSARM_BIN", root.join("target/debug/causarm"))
         .env("PYTHONPATH", python_path(root))
         .current_dir(root);
-    run(&mut tests, "the Ray driver's tests")
+    run_status(&mut tests, "the Ray driver's tests")
 }
 
 /// `cargo run` of the causarm binary for experiments and clips: release mode, with the `render`

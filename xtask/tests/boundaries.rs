@@ -25,6 +25,9 @@ const RULES: &[(&str, &[&str], &str)] = &[
     ),
     ("causarm-explain", &["burn", "mujoco", "causarm-"], "explain sees models as plain weights, never Burn"),
     ("causarm-models", &["mujoco", "causarm-sim", "causarm-datagen"], "models knows nothing of MuJoCo"),
+    ("causarm-datagen", &["burn", "causarm-models", "causarm-explain"], "datagen drives the simulator, never Burn"),
+    ("causarm-plan", &["causarm-explain", "causarm-plot", "plotters"], "plan acts on models, never explains or draws"),
+    ("causarm-plot", &["burn", "mujoco", "causarm-"], "plot draws plain data, knowing no model or simulator"),
     ("xtask", &["mujoco", "burn", "causarm-"], "xtask must build before MuJoCo is installed"),
 ];
 

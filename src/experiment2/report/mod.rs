@@ -91,7 +91,7 @@ fn draw_figures(run: &RunDir, e: &ExplainResults, iv: &InterventionResults, maps
     let Maps { kernel, sim, units, .. } = maps;
     super::figures::explanation_figures_of(run)?;
     let figures = run.figures()?;
-    heat(&figures, "kernel_actions", &kernel, "KernelSHAP: actions a(t) on s(t+1)", "mean |SHAP value|")?;
+    heat(&figures, "kernel_actions", kernel, "KernelSHAP: actions a(t) on s(t+1)", "mean |SHAP value|")?;
     let full_sim = HeatMap::new(iv.map.clone(), names(&iv.labels, &e.outputs))?;
     heat(
         &figures,
@@ -101,7 +101,7 @@ fn draw_figures(run: &RunDir, e: &ExplainResults, iv: &InterventionResults, maps
         "mean |change|",
     )?;
 
-    heat(&figures, "interventions_actions", &sim, "simulator: actions a(t) on s(t+1)", "mean |change|")?;
+    heat(&figures, "interventions_actions", sim, "simulator: actions a(t) on s(t+1)", "mean |change|")?;
     relation_graph(&figures, &maps.deep, sim, units)?;
     Ok(())
 }
@@ -112,14 +112,14 @@ fn checks(results: &Results, maps: &Maps) -> Result<Vec<Check>> {
     let e = &results.explain;
     let Maps { deep, kernel, sim, units, .. } = maps;
     let (n_actions, no) = (deep.inputs(), e.outputs.len());
-    let mut checks = findings(&deep, &units, "deep", "DeepSHAP")?;
-    checks.extend(findings(&kernel, &units, "kernel", "KernelSHAP")?);
-    checks.extend(findings(&sim, &units, "sim", "simulator")?);
+    let mut checks = findings(deep, units, "deep", "DeepSHAP")?;
+    checks.extend(findings(kernel, units, "kernel", "KernelSHAP")?);
+    checks.extend(findings(sim, units, "sim", "simulator")?);
     checks.extend(switch_checks(
         &results.switches,
-        [(&deep, "deep", "DeepSHAP"), (&kernel, "kernel", "KernelSHAP"), (&sim, "sim", "simulator")],
+        [(deep, "deep", "DeepSHAP"), (kernel, "kernel", "KernelSHAP"), (sim, "sim", "simulator")],
         &e.outputs,
-        &units,
+        units,
     )?);
     let control = iv.map[n_actions * no..]
         .iter()
@@ -148,8 +148,8 @@ fn checks(results: &Results, maps: &Maps) -> Result<Vec<Check>> {
 /// SHAP scored against the simulator's map, and the simulator's own times.
 fn simulator_rows(e: &ExplainResults, iv: &InterventionResults, maps: &Maps) -> Result<Vec<Row>> {
     let Maps { deep, kernel, sim, sim_kernel_rows: sim_k, units } = maps;
-    let mut sim_rows = scores(&deep, &sim, &units, "deep", "DeepSHAP")?;
-    sim_rows.extend(scores(&kernel, &sim_k, &units, "kernel", &format!("KernelSHAP ({} rows)", e.kernel_rows))?);
+    let mut sim_rows = scores(deep, sim, units, "deep", "DeepSHAP")?;
+    sim_rows.extend(scores(kernel, sim_k, units, "kernel", &format!("KernelSHAP ({} rows)", e.kernel_rows))?);
     sim_rows.push(
         Row::new(
             "interventions.wall_s",
