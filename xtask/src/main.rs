@@ -265,7 +265,9 @@ fn python_path(root: &Path) -> std::ffi::OsString {
 fn test_ray(root: &Path) -> Result<()> {
     mujoco::ensure_installed(root)?;
     let python = ray_venv(root)?;
-    cargo(root, ["build", "-p", "causarm", "--features", "render"].map(String::from))?;
+    // The binary as `cargo xtask test` builds it (the same features, unified with the tests'), so
+    // that after the tests nothing is compiled again.
+    cargo(root, ["test", "--workspace", "--features", "causarm/render", "--no-run"].map(String::from))?;
     let mut tests = Command::new(&python);
     tests
         .args(["-m", "unittest", "discover", "-v", "-s"])
