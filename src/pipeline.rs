@@ -543,17 +543,14 @@ pub fn im_cv(cx: &StageContext, variant: ImVariant, heads: &[&str]) -> Result<Im
 mod tests {
     use super::*;
 
-    fn dir(name: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("causarm-pipeline-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        d
+    fn dir(name: &str) -> tempfile::TempDir {
+        tempfile::Builder::new().prefix(&format!("causarm-pipeline-{name}-")).tempdir().unwrap()
     }
 
     #[test]
     fn a_cached_result_is_reused_and_a_damaged_one_refused_by_name() {
         let d = dir("cache");
-        let p = d.join("stage.json");
+        let p = d.path().join("stage.json");
         assert_eq!(cached_json(&p, || Ok(vec![1.5f64, 2.0])).unwrap(), vec![1.5, 2.0]);
         let again: Vec<f64> = cached_json(&p, || panic!("must not be redone")).unwrap();
         assert_eq!(again, vec![1.5, 2.0]);
@@ -562,19 +559,17 @@ mod tests {
         assert!(err.contains("stage.json") && err.contains("delete"), "{err}");
         // Refused, not overwritten.
         assert_eq!(std::fs::read_to_string(&p).unwrap(), "{ half");
-        std::fs::remove_dir_all(&d).unwrap();
     }
 
     #[test]
     fn an_unusable_model_is_an_error_naming_it() {
         let d = dir("model");
-        let p = d.join("fm.ckpt");
+        let p = d.path().join("fm.ckpt");
         let none: Option<u8> = load_model(&p, |_| Ok::<u8, std::io::Error>(1)).unwrap();
         assert!(none.is_none());
         std::fs::write(&p, "x").unwrap();
         let err = load_model(&p, |_| Err::<u8, _>(std::io::Error::other("another layout"))).unwrap_err();
         let err = format!("{err:#}");
         assert!(err.contains("fm.ckpt") && err.contains("another layout"), "{err}");
-        std::fs::remove_dir_all(&d).unwrap();
     }
 }

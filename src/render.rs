@@ -340,11 +340,11 @@ mod drawing {
 mod tests {
     use super::*;
 
-    fn run_dir(name: &str) -> RunDir {
-        let d = std::env::temp_dir().join(format!("causarm-render-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        RunDir::new(d)
+    /// A run folder in a fresh temporary folder, removed when the `TempDir` is dropped.
+    fn run_dir(name: &str) -> (tempfile::TempDir, RunDir) {
+        let tmp = tempfile::Builder::new().prefix(&format!("causarm-render-{name}-")).tempdir().unwrap();
+        let run = RunDir::new(tmp.path());
+        (tmp, run)
     }
 
     fn info(episode: u64, camera: &str) -> ClipInfo {
@@ -369,7 +369,7 @@ mod tests {
     /// sheet, in file-name order.
     #[test]
     fn reports_link_the_clips_a_run_has() {
-        let run = run_dir("report");
+        let (_tmp, run) = run_dir("report");
         let mut md = Markdown::new("t");
         add_clips(&mut md, &run).unwrap();
         assert!(md.finish().contains("No clip yet: `cargo xtask render "), "{}", md.finish());
@@ -389,7 +389,6 @@ mod tests {
         assert!(at("(figures/clip-episode0-front.gif)") < at("(figures/clip-episode0-front-sheet.png)"));
         assert!(at("(figures/clip-episode0-front-sheet.png)") < at("(figures/clip-episode3-side.gif)"));
         assert!(text.contains("steps 10..=250 of 501 from the side camera: 121 frames, one every 2 steps (0.08 s)"));
-        std::fs::remove_dir_all(run.root()).unwrap();
     }
 
     /// A smoke run's episode replays to the recorded states and draws the window asked; a
@@ -399,7 +398,7 @@ mod tests {
     #[test]
     fn a_clip_of_a_recorded_episode() {
         use crate::{ExperimentConfig, ExperimentPlan, Preset, Stage};
-        let root = run_dir("replay");
+        let (_tmp, root) = run_dir("replay");
         let plan = ExperimentPlan::new(crate::Experiment::Two, Preset::Smoke, 0, Stage::Datagen, root.root()).unwrap();
         crate::run(&plan, &crate::no_progress).unwrap();
         let run = RunDir::new(&plan.dir);
@@ -423,7 +422,6 @@ mod tests {
         let far = ClipSpec { episode: 99, ..spec };
         let err = format!("{:#}", render_clip(&run, &config, &far).unwrap_err());
         assert!(err.contains("episode 99 is not in"), "{err}");
-        std::fs::remove_dir_all(root.root()).unwrap();
     }
 
     #[test]

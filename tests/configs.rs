@@ -152,8 +152,8 @@ fn bounded<T: Send + 'static>(what: String, limit: Duration, f: impl FnOnce() ->
 
 #[test]
 fn edited_configs_are_refused_by_field_or_run_never_panic_or_hang() {
-    let out = std::env::temp_dir().join(format!("causarm-configs-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&out);
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("runs");
     let mut rng = ChaCha8Rng::seed_from_u64(2026);
     let (mut tried, mut refused, mut ran) = (0usize, 0usize, 0usize);
     for n in Experiment::ALL {
@@ -204,5 +204,4 @@ fn edited_configs_are_refused_by_field_or_run_never_panic_or_hang() {
         "{refused} of {tried} refused: the edits are too tame or too wild"
     );
     assert!(ran >= 3, "only {ran} accepted configs ran");
-    let _ = std::fs::remove_dir_all(&out);
 }

@@ -8,18 +8,18 @@ use causarm::intervention::{
 use causarm::{Experiment, ExperimentPlan, Preset, Stage, run};
 use causarm_dataset::Dataset;
 use causarm_models::{ForwardModel, default_device};
-use std::path::PathBuf;
+use tempfile::TempDir;
 
-fn out(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("causarm-e2-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
+/// A new, empty directory under the system temp dir, named after `name`; removed on drop.
+fn out(name: &str) -> TempDir {
+    tempfile::Builder::new().prefix(&format!("causarm-e2-{name}-")).tempdir().unwrap()
 }
 
 #[test]
 fn smoke_experiment_2_end_to_end() {
-    let root = out("smoke");
-    let plan = ExperimentPlan::new(Experiment::Two, Preset::Smoke, 0, Stage::All, &root).unwrap();
+    let tmp = out("smoke");
+    let root = tmp.path();
+    let plan = ExperimentPlan::new(Experiment::Two, Preset::Smoke, 0, Stage::All, root).unwrap();
     let t = std::time::Instant::now();
     run(&plan, &causarm::no_progress).unwrap();
     eprintln!("smoke experiment 2: {:.1} s", t.elapsed().as_secs_f64());
@@ -132,13 +132,13 @@ fn smoke_experiment_2_end_to_end() {
     std::fs::copy(e1.dir.join("models/fm.ckpt"), d.join("models/fm.ckpt")).unwrap();
     let err = format!("{:#}", run(&plan, &causarm::no_progress).unwrap_err());
     assert!(err.contains("fm.ckpt") && err.contains("delete"), "{err}");
-    std::fs::remove_dir_all(&root).unwrap();
 }
 
 #[test]
 fn a_recorded_state_restored_reproduces_the_recorded_next_state_bit_for_bit() {
-    let root = out("restore");
-    let plan = ExperimentPlan::new(Experiment::Two, Preset::Smoke, 3, Stage::Datagen, &root).unwrap();
+    let tmp = out("restore");
+    let root = tmp.path();
+    let plan = ExperimentPlan::new(Experiment::Two, Preset::Smoke, 3, Stage::Datagen, root).unwrap();
     run(&plan, &causarm::no_progress).unwrap();
     let ExperimentConfig::Two(config) = &plan.config else { unreachable!() };
     let data = Dataset::open(plan.dir.join("data")).unwrap().transitions().unwrap();
@@ -194,15 +194,15 @@ fn a_recorded_state_restored_reproduces_the_recorded_next_state_bit_for_bit() {
     let last = *data.step.iter().max().unwrap() as usize;
     let err = format!("{:#}", capture_steps(&config.routine, config.seed, &[(0, last + 10)]).unwrap_err());
     assert!(err.contains("no step"), "{err}");
-    std::fs::remove_dir_all(&root).unwrap();
 }
 
 #[test]
 fn the_reduced_layout_round_trips_through_the_dataset_and_a_checkpoint() {
     use causarm::experiment2::reduce::{project, project_episode, reduced_layout};
     use causarm_dataset::{DatasetMeta, DatasetWriter};
-    let root = out("reduced");
-    let plan = ExperimentPlan::new(Experiment::Two, Preset::Smoke, 5, Stage::Datagen, &root).unwrap();
+    let tmp = out("reduced");
+    let root = tmp.path();
+    let plan = ExperimentPlan::new(Experiment::Two, Preset::Smoke, 5, Stage::Datagen, root).unwrap();
     run(&plan, &causarm::no_progress).unwrap();
     let ds = Dataset::open(plan.dir.join("data")).unwrap();
     let full = ds.layout().clone();
@@ -240,5 +240,4 @@ fn the_reduced_layout_round_trips_through_the_dataset_and_a_checkpoint() {
     assert_eq!(again.predict(&few.states, &few.actions).unwrap(), fm.predict(&few.states, &few.actions).unwrap());
     assert!(ForwardModel::load_for(&ckpt, &full, &device).is_err());
     assert!(fm.evaluate(&data.select(&[0, 1])).is_err(), "the full layout's data refused");
-    std::fs::remove_dir_all(&root).unwrap();
 }

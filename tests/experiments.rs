@@ -3,19 +3,19 @@
 
 use causarm::{Experiment, ExperimentPlan, Preset, Stage, run};
 use causarm_dataset::Dataset;
-use std::path::PathBuf;
+use tempfile::TempDir;
 
-fn out(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("causarm-e2e-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
+/// A new, empty directory under the system temp dir, named after `name`; removed on drop.
+fn out(name: &str) -> TempDir {
+    tempfile::Builder::new().prefix(&format!("causarm-e2e-{name}-")).tempdir().unwrap()
 }
 
 #[test]
 fn smoke_datagen_of_each_experiment_writes_a_checked_dataset() {
-    let root = out("smoke");
+    let tmp = out("smoke");
+    let root = tmp.path();
     for n in Experiment::ALL {
-        let plan = ExperimentPlan::new(n, Preset::Smoke, 4, Stage::Datagen, &root).unwrap();
+        let plan = ExperimentPlan::new(n, Preset::Smoke, 4, Stage::Datagen, root).unwrap();
         let summary = run(&plan, &causarm::no_progress).unwrap().data;
         assert!(summary.steps > 0, "{n}: no steps");
         assert!(plan.dir.join("config.toml").exists());
@@ -30,26 +30,26 @@ fn smoke_datagen_of_each_experiment_writes_a_checked_dataset() {
         assert_eq!(again.data, summary);
         assert!(again.headline.is_empty(), "a data-only run has no report to quote");
     }
-    std::fs::remove_dir_all(&root).unwrap();
 }
 
 #[test]
 fn a_run_directory_with_another_config_is_refused() {
-    let root = out("clash");
-    let plan = ExperimentPlan::new(Experiment::One, Preset::Smoke, 0, Stage::Datagen, &root).unwrap();
+    let tmp = out("clash");
+    let root = tmp.path();
+    let plan = ExperimentPlan::new(Experiment::One, Preset::Smoke, 0, Stage::Datagen, root).unwrap();
     std::fs::create_dir_all(&plan.dir).unwrap();
     std::fs::write(plan.dir.join("config.toml"), "experiment = 1\nseed = 99\n").unwrap();
     let err = run(&plan, &causarm::no_progress).unwrap_err();
     assert!(format!("{err:#}").contains("another config"), "{err:#}");
     assert!(!plan.dir.join("data").exists(), "nothing may be written next to a foreign config");
     assert!("experiment-4".parse::<Experiment>().is_err());
-    std::fs::remove_dir_all(&root).unwrap();
 }
 
 #[test]
 fn smoke_experiment_1_writes_report_metrics_and_figure_and_its_fm_beats_no_change() {
-    let root = out("exp1");
-    let plan = ExperimentPlan::new(Experiment::One, Preset::Smoke, 0, Stage::All, &root).unwrap();
+    let tmp = out("exp1");
+    let root = tmp.path();
+    let plan = ExperimentPlan::new(Experiment::One, Preset::Smoke, 0, Stage::All, root).unwrap();
     let outcome = run(&plan, &causarm::no_progress).unwrap();
     // Every file of the run is one its job graph declares, and every declared one is there.
     assert_eq!(causarm::graph(&plan.config).unwrap().audit(&plan.dir), Vec::<String>::new());
@@ -131,19 +131,18 @@ fn smoke_experiment_1_writes_report_metrics_and_figure_and_its_fm_beats_no_chang
     assert_eq!(std::fs::metadata(&kept).unwrap().modified().unwrap(), kept_time, "a finished job was redone");
     assert_eq!(std::fs::read(&kept).unwrap(), kept_bytes);
     assert!(models.join("jobs/im-base-fold2.ckpt").exists());
-    std::fs::remove_dir_all(&root).unwrap();
 }
 
 #[test]
 fn a_config_file_runs_in_a_directory_named_after_it_and_bad_ones_are_refused() {
-    let root = out("config");
-    std::fs::create_dir_all(&root).unwrap();
-    let preset = ExperimentPlan::new(Experiment::Two, Preset::Smoke, 7, Stage::Datagen, &root).unwrap();
+    let tmp = out("config");
+    let root = tmp.path();
+    let preset = ExperimentPlan::new(Experiment::Two, Preset::Smoke, 7, Stage::Datagen, root).unwrap();
     let file = root.join("tiny.toml");
     let mut config = preset.config.clone();
     config.datagen_mut().episodes = 1;
     std::fs::write(&file, toml::to_string_pretty(&config).unwrap()).unwrap();
-    let plan = ExperimentPlan::from_config_file(Experiment::Two, &file, Stage::Datagen, &root).unwrap();
+    let plan = ExperimentPlan::from_config_file(Experiment::Two, &file, Stage::Datagen, root).unwrap();
     assert_eq!(plan.config, config);
     assert_eq!(plan.dir, root.join("experiment-2").join("tiny"));
     let summary = run(&plan, &causarm::no_progress).unwrap().data;
@@ -153,7 +152,7 @@ fn a_config_file_runs_in_a_directory_named_after_it_and_bad_ones_are_refused() {
         std::fs::write(&file, text).unwrap();
         let err = format!(
             "{:#}",
-            ExperimentPlan::from_config_file(Experiment::Two, &file, Stage::Datagen, &root).unwrap_err()
+            ExperimentPlan::from_config_file(Experiment::Two, &file, Stage::Datagen, root).unwrap_err()
         );
         assert!(err.contains("tiny.toml") && err.contains(expect), "{expect}: {err}");
     };
@@ -163,9 +162,8 @@ fn a_config_file_runs_in_a_directory_named_after_it_and_bad_ones_are_refused() {
     refused(&format!("bogus = 1\n{good}"), "unknown field");
     refused("experiment = [", "not a valid experiment config");
     assert!(
-        ExperimentPlan::from_config_file(Experiment::Two, &root.join("missing.toml"), Stage::Datagen, &root).is_err()
+        ExperimentPlan::from_config_file(Experiment::Two, &root.join("missing.toml"), Stage::Datagen, root).is_err()
     );
-    std::fs::remove_dir_all(&root).unwrap();
 }
 
 /// Whether this CPU rounds as the one the pinned figures were recorded on (x86-64 with AVX-512):

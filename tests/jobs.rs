@@ -6,12 +6,11 @@ use causarm::config::ExperimentConfig;
 use causarm::{Experiment, ExperimentPlan, JobRun, Preset, Stage, no_progress, run, run_job, write_graph};
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
+use tempfile::TempDir;
 
-fn out(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("causarm-jobs-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+/// A new, empty directory under the system temp dir, named after `name`; removed on drop.
+fn out(name: &str) -> TempDir {
+    tempfile::Builder::new().prefix(&format!("causarm-jobs-{name}-")).tempdir().unwrap()
 }
 
 /// Experiment 2's smoke config made smaller still (three shards), written as `tiny.toml`.
@@ -58,8 +57,9 @@ fn metrics(dir: &Path) -> serde_json::Value {
 
 #[test]
 fn experiment_2_job_by_job_is_the_local_run_and_each_job_writes_what_it_declares() {
-    let root = out("graph");
-    let config = tiny_config(&root);
+    let tmp = out("graph");
+    let root = tmp.path();
+    let config = tiny_config(root);
     let local = ExperimentPlan::from_config_file(Experiment::Two, &config, Stage::All, &root.join("local")).unwrap();
     run(&local, &no_progress).unwrap();
     let plan = ExperimentPlan::from_config_file(Experiment::Two, &config, Stage::All, &root.join("jobs")).unwrap();
@@ -98,14 +98,14 @@ fn experiment_2_job_by_job_is_the_local_run_and_each_job_writes_what_it_declares
         assert!(same, "{f} differs between the local run and the job-by-job one");
     }
     assert_eq!(metrics(&local.dir), metrics(&plan.dir));
-    std::fs::remove_dir_all(&root).unwrap();
 }
 
 #[test]
 fn an_unknown_job_a_missing_input_and_a_damaged_shard_are_refused_by_name() {
-    let root = out("refused");
+    let tmp = out("refused");
+    let root = tmp.path();
     let plan =
-        ExperimentPlan::from_config_file(Experiment::Two, &tiny_config(&root), Stage::All, &root.join("run")).unwrap();
+        ExperimentPlan::from_config_file(Experiment::Two, &tiny_config(root), Stage::All, &root.join("run")).unwrap();
     let dir = &plan.dir;
     let err = |id: &str| format!("{:#}", run_job(dir, id, &no_progress).unwrap_err());
     let e = format!("{:#}", run_job(&root.join("nowhere"), "report", &no_progress).unwrap_err());
@@ -132,5 +132,4 @@ fn an_unknown_job_a_missing_input_and_a_damaged_shard_are_refused_by_name() {
     run_job(dir, "data/merge", &no_progress).unwrap();
     let e = err("fm");
     assert!(e.contains("fm-fold0") && e.contains("causarm job"), "{e}");
-    std::fs::remove_dir_all(&root).unwrap();
 }

@@ -377,7 +377,8 @@ fn the_known_panics_are_refusals_naming_the_field() {
     assert!(e.to_string().contains("pick_and_place.scene.timestep_s"), "{e}");
 
     // `generate` refuses before it creates anything.
-    let dir = std::env::temp_dir().join(format!("causarm-datagen-refused-{}", std::process::id()));
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("refused");
     let run = RunConfig { episodes: 2, episodes_per_shard: 1, seed: 1 };
     let bad = MagnetPlay { manoeuvre_steps: [100, 10], ..MagnetPlay::default() };
     let e = generate(&bad, &dir, &run, &|_| {}).unwrap_err();

@@ -9,10 +9,11 @@ use causarm_sim::Scene;
 use std::fs;
 use std::path::{Path, PathBuf};
 
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("causarm-datagen-{name}-{}", std::process::id()));
-    let _ = fs::remove_dir_all(&dir);
-    dir
+/// A temporary folder (removed on drop) and a path `name` in it that does not exist yet.
+fn tmp(name: &str) -> (tempfile::TempDir, PathBuf) {
+    let tmp = tempfile::Builder::new().prefix("causarm-datagen-").tempdir().unwrap();
+    let dir = tmp.path().join(name);
+    (tmp, dir)
 }
 
 fn shard_bytes(dir: &Path) -> Vec<(String, Vec<u8>)> {
@@ -36,11 +37,10 @@ fn one_or_two_threads_give_identical_bytes() {
     let run = RunConfig { episodes: 4, episodes_per_shard: 2, seed: 5 };
     let mut outputs = Vec::new();
     for threads in [1, 2] {
-        let dir = tmp(&format!("threads{threads}"));
+        let (_tmp, dir) = tmp(&format!("threads{threads}"));
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
         pool.install(|| generate(&routine, &dir, &run, &|_| {})).unwrap();
         outputs.push(shard_bytes(&dir));
-        fs::remove_dir_all(&dir).unwrap();
     }
     assert!(
         outputs[0].len() >= 3,
@@ -62,9 +62,9 @@ fn all_bytes(dir: &Path) -> Vec<(String, Vec<u8>)> {
 fn shards_made_apart_and_merged_are_the_bytes_of_one_run() {
     let routine = small_babbling();
     let run = RunConfig { episodes: 5, episodes_per_shard: 2, seed: 9 };
-    let whole = tmp("whole");
+    let (_whole, whole) = tmp("whole");
     generate(&routine, &whole, &run, &|_| {}).unwrap();
-    let apart = tmp("apart");
+    let (_apart, apart) = tmp("apart");
     assert_eq!(shard_count(&run).unwrap(), 3);
     let e = merge_shards(&routine, &apart, &run).unwrap_err().to_string();
     assert!(e.contains("shard 0 has not been made"), "{e}");
@@ -78,7 +78,7 @@ fn shards_made_apart_and_merged_are_the_bytes_of_one_run() {
     assert_eq!(all_bytes(&whole), all_bytes(&apart));
 
     // A shard changed after it was made is refused by the merge, which then writes nothing.
-    let damaged = tmp("damaged");
+    let (_damaged, damaged) = tmp("damaged");
     for shard in 0..3 {
         generate_shard(&routine, &damaged, &run, shard, &|_| {}).unwrap();
     }
@@ -90,20 +90,17 @@ fn shards_made_apart_and_merged_are_the_bytes_of_one_run() {
     let e = merge_shards(&routine, &damaged, &run).unwrap_err().to_string();
     assert!(e.contains("shard-00001.parquet") && e.contains("SHA-256"), "{e}");
     assert!(!damaged.join("manifest.json").exists() && !damaged.join("summary.json").exists());
-    for d in [whole, apart, damaged] {
-        fs::remove_dir_all(d).unwrap();
-    }
 }
 
 #[test]
 fn a_killed_run_resumes_to_the_same_bytes() {
     let routine = small_babbling();
     let run = RunConfig { episodes: 6, episodes_per_shard: 2, seed: 3 };
-    let full = tmp("full");
+    let (_full, full) = tmp("full");
     generate(&routine, &full, &run, &|_| {}).unwrap();
 
     // "Kill" a run after its first shard: run a shorter plan's worth by hand, then leave debris.
-    let resumed = tmp("resumed");
+    let (_resumed, resumed) = tmp("resumed");
     generate(&routine, &resumed, &run, &|_| {}).unwrap();
     let manifest = resumed.join("manifest.json");
     let mut m: serde_json::Value = serde_json::from_str(&fs::read_to_string(&manifest).unwrap()).unwrap();
@@ -123,13 +120,11 @@ fn a_killed_run_resumes_to_the_same_bytes() {
             assert_eq!(x.1, y.1, "{} differs after resuming", x.0);
         }
     }
-    fs::remove_dir_all(&full).unwrap();
-    fs::remove_dir_all(&resumed).unwrap();
 }
 
 #[test]
 fn rows_chain_into_transitions_and_actions_are_joint_changes() {
-    let dir = tmp("chain");
+    let (_tmp, dir) = tmp("chain");
     let routine = small_babbling();
     let summary =
         generate(&routine, &dir, &RunConfig { episodes: 3, episodes_per_shard: 3, seed: 1 }, &|_| {}).unwrap();
@@ -155,7 +150,6 @@ fn rows_chain_into_transitions_and_actions_are_joint_changes() {
     // The transitions view pairs row t with row t + 1 of the same episode only.
     let tr = ds.transitions().unwrap();
     assert_eq!(tr.len(), 120);
-    fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]

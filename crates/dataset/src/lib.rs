@@ -42,8 +42,8 @@
 //! use causarm_dataset::{Dataset, DatasetMeta, DatasetWriter, Episode, ShardPlan};
 //! use causarm_layout::Layout;
 //!
-//! let dir = std::env::temp_dir().join(format!("causarm-dataset-doc-{}", std::process::id()));
-//! # let _ = std::fs::remove_dir_all(&dir);
+//! let tmp = tempfile::tempdir().unwrap();
+//! let dir = tmp.path().join("data");
 //! let layout = Layout::experiment_1(); // 11 state, 8 action, 8 command columns
 //! let meta = DatasetMeta { experiment: "experiment_1".into(), seed: 1, ..DatasetMeta::new(layout.clone()) };
 //!
@@ -65,7 +65,6 @@
 //! assert_eq!(t.len(), 4);
 //! assert_eq!(t.next_state_group("effector_position").unwrap().cols(), 3);
 //! assert_eq!(ds.episodes().count(), 2);
-//! # std::fs::remove_dir_all(&dir).unwrap();
 //! # Ok::<(), causarm_dataset::DatasetError>(())
 //! ```
 #![deny(missing_docs)]

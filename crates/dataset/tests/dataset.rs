@@ -26,7 +26,7 @@ fn bits(v: &[f64]) -> Vec<u64> {
 
 #[test]
 fn round_trip_is_bit_exact_with_metadata_and_layout() {
-    let tmp = TempDir::new("roundtrip");
+    let tmp = temp_dir("roundtrip");
     let layout = Layout::experiment_2();
     let ds = write_all(tmp.path(), &layout, 7, 3);
     assert_eq!(ds.meta(), &meta(layout.clone()));
@@ -55,7 +55,7 @@ fn round_trip_is_bit_exact_with_metadata_and_layout() {
 #[test]
 fn same_input_gives_identical_bytes() {
     let layout = Layout::experiment_3();
-    let (a, b) = (TempDir::new("det-a"), TempDir::new("det-b"));
+    let (a, b) = (temp_dir("det-a"), temp_dir("det-b"));
     write_all(a.path(), &layout, 5, 2);
     write_all(b.path(), &layout, 5, 2);
     let (fa, fb) = (dir_bytes(a.path()), dir_bytes(b.path()));
@@ -71,7 +71,7 @@ fn same_input_gives_identical_bytes() {
         let mut w = DatasetWriter::open(dir, meta(layout.clone()), ShardPlan::new(1, 1).unwrap()).unwrap();
         w.write_shard(0, [&long]).unwrap();
     };
-    let (c, d) = (TempDir::new("det-c"), TempDir::new("det-d"));
+    let (c, d) = (temp_dir("det-c"), temp_dir("det-d"));
     write_long(c.path());
     write_long(d.path());
     assert_eq!(dir_bytes(c.path()), dir_bytes(d.path()));
@@ -82,10 +82,10 @@ fn killed_run_resumes_to_the_same_bytes() {
     let layout = Layout::experiment_1();
     let eps = episodes(&layout, 0..10);
     let plan = ShardPlan::new(10, 2).unwrap();
-    let full = TempDir::new("resume-full");
+    let full = temp_dir("resume-full");
     write_all(full.path(), &layout, 10, 2);
 
-    let run = TempDir::new("resume-killed");
+    let run = temp_dir("resume-killed");
     {
         let mut w = DatasetWriter::open(run.path(), meta(layout.clone()), plan).unwrap();
         for shard in 0..2 {
@@ -135,7 +135,7 @@ fn killed_run_resumes_to_the_same_bytes() {
 
 #[test]
 fn an_unfinished_shard_writer_leaves_no_file() {
-    let tmp = TempDir::new("drop");
+    let tmp = temp_dir("drop");
     let layout = Layout::experiment_1();
     let w = DatasetWriter::open(tmp.path(), meta(layout.clone()), ShardPlan::new(2, 1).unwrap()).unwrap();
     let mut s = w.shard_writer(0).unwrap();
@@ -147,7 +147,7 @@ fn an_unfinished_shard_writer_leaves_no_file() {
 
 #[test]
 fn writer_rejects_bad_episodes_naming_the_fault() {
-    let tmp = TempDir::new("badinput");
+    let tmp = temp_dir("badinput");
     let layout = Layout::experiment_2();
     let w = DatasetWriter::open(tmp.path(), meta(layout.clone()), ShardPlan::new(4, 2).unwrap()).unwrap();
     let mut s = w.shard_writer(1).unwrap();
@@ -172,7 +172,7 @@ fn writer_rejects_bad_episodes_naming_the_fault() {
 
 #[test]
 fn truncated_and_corrupt_files_are_rejected() {
-    let tmp = TempDir::new("truncated");
+    let tmp = temp_dir("truncated");
     let layout = Layout::experiment_2();
     let ds = write_all(tmp.path(), &layout, 4, 2);
     let path = ds.shard_path(&ds.shards()[0]);
@@ -204,7 +204,7 @@ fn truncated_and_corrupt_files_are_rejected() {
 
 /// Writes a hand-made shard from `columns` and returns the error reading it fully.
 fn read_error(tag: &str, layout: &Layout, columns: Vec<(String, ArrayRef)>) -> DatasetError {
-    let tmp = TempDir::new(tag);
+    let tmp = temp_dir(tag);
     let path = tmp.path().join("bad.parquet");
     write_raw(&path, &meta(layout.clone()), columns);
     let mut r = match ShardReader::open(&path) {
@@ -227,7 +227,7 @@ fn f64s(a: &ArrayRef) -> Vec<Option<f64>> {
 fn a_hand_written_valid_file_reads() {
     let layout = Layout::experiment_1();
     let eps = episodes(&layout, 0..3);
-    let tmp = TempDir::new("handmade");
+    let tmp = temp_dir("handmade");
     let path = tmp.path().join("ok.parquet");
     write_raw(&path, &meta(layout.clone()), raw_columns(&layout, &eps));
     let back: Vec<Episode> = ShardReader::open(&path).unwrap().episodes().collect::<Result<_>>().unwrap();
@@ -259,7 +259,7 @@ fn wrong_schemas_are_rejected_naming_the_column() {
     assert!(err.to_string().contains("column `step` has type Float64, expected UInt32"), "{err}");
 
     // No causarm metadata: a Parquet file, but not one of ours.
-    let tmp = TempDir::new("nometa");
+    let tmp = temp_dir("nometa");
     let path = tmp.path().join("plain.parquet");
     let cols = raw_columns(&layout, &eps);
     let schema = Arc::new(arrow_schema::Schema::new(
@@ -353,7 +353,7 @@ fn bad_values_and_sequences_are_rejected_naming_column_and_row() {
 
 #[test]
 fn transitions_follow_episodes_and_never_cross_them() {
-    let tmp = TempDir::new("transitions");
+    let tmp = temp_dir("transitions");
     let layout = Layout::experiment_2();
     let ds = write_all(tmp.path(), &layout, 9, 4);
     let t = ds.transitions().unwrap();
@@ -396,7 +396,7 @@ fn transitions_follow_episodes_and_never_cross_them() {
 
 #[test]
 fn streaming_matches_loading_and_spans_blocks() {
-    let tmp = TempDir::new("stream");
+    let tmp = temp_dir("stream");
     let layout = Layout::experiment_1();
     // One long babbling episode (spans many 8192-row blocks) in shard 0, short ones after.
     let long = episode(&layout, 0, 20_000);
@@ -429,7 +429,7 @@ fn streaming_matches_loading_and_spans_blocks() {
 
 #[test]
 fn statistics_are_streaming_welford_with_a_floor() {
-    let tmp = TempDir::new("stats");
+    let tmp = temp_dir("stats");
     let layout = Layout::experiment_1();
     let mut eps = episodes(&layout, 0..4);
     for e in &mut eps {
@@ -471,7 +471,7 @@ fn statistics_are_streaming_welford_with_a_floor() {
 
 #[test]
 fn episode_folds_are_disjoint_covering_and_deterministic() {
-    let tmp = TempDir::new("folds");
+    let tmp = temp_dir("folds");
     let layout = Layout::experiment_1();
     let ds = write_all(tmp.path(), &layout, 11, 4);
     let t = ds.transitions().unwrap();
@@ -503,7 +503,7 @@ fn episode_folds_are_disjoint_covering_and_deterministic() {
 
 #[test]
 fn block_folds_split_one_long_episode_into_contiguous_blocks() {
-    let tmp = TempDir::new("blocks");
+    let tmp = temp_dir("blocks");
     let layout = Layout::experiment_1();
     let mut w = DatasetWriter::open(tmp.path(), meta(layout.clone()), ShardPlan::new(1, 1).unwrap()).unwrap();
     w.write_shard(0, [&episode(&layout, 0, 1001)]).unwrap();
@@ -528,7 +528,7 @@ fn block_folds_split_one_long_episode_into_contiguous_blocks() {
 #[test]
 fn plain_parquet_reader_sees_names_and_layout() {
     use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
-    let tmp = TempDir::new("plain");
+    let tmp = temp_dir("plain");
     let layout = Layout::experiment_2();
     let ds = write_all(tmp.path(), &layout, 3, 3);
     let file = std::fs::File::open(ds.shard_path(&ds.shards()[0])).unwrap();

@@ -36,7 +36,7 @@ fn assert_refused(err: &DatasetError, shard: &Path, what: &str) {
 
 #[test]
 fn a_good_dataset_passes() {
-    let tmp = TempDir::new("verify-good");
+    let tmp = temp_dir("verify-good");
     let (dir, _) = write_data(tmp.path());
     let ds = Dataset::open(&dir).unwrap();
     ds.verify_shards().unwrap();
@@ -47,7 +47,7 @@ fn a_good_dataset_passes() {
 
 #[test]
 fn four_bytes_overwritten_mid_file_are_refused_by_file_name() {
-    let tmp = TempDir::new("verify-overwritten");
+    let tmp = temp_dir("verify-overwritten");
     let (dir, shard) = write_data(tmp.path());
     let good = std::fs::read(&shard).unwrap();
     let mut bad = good.clone();
@@ -72,7 +72,7 @@ fn four_bytes_overwritten_mid_file_are_refused_by_file_name() {
 
 #[test]
 fn a_truncated_or_missing_shard_is_refused_by_file_name() {
-    let tmp = TempDir::new("verify-truncated");
+    let tmp = temp_dir("verify-truncated");
     let (dir, shard) = write_data(tmp.path());
     let good = std::fs::read(&shard).unwrap();
     std::fs::write(&shard, &good[..good.len() - 1]).unwrap();
@@ -89,7 +89,7 @@ fn a_truncated_or_missing_shard_is_refused_by_file_name() {
 
 #[test]
 fn a_shard_changed_after_opening_is_caught_by_verify_shards() {
-    let tmp = TempDir::new("verify-later");
+    let tmp = temp_dir("verify-later");
     let (dir, shard) = write_data(tmp.path());
     let ds = Dataset::open(&dir).unwrap();
     let mut bytes = std::fs::read(&shard).unwrap();
@@ -101,7 +101,7 @@ fn a_shard_changed_after_opening_is_caught_by_verify_shards() {
 
 #[test]
 fn following_the_hint_regenerates_the_same_bytes() {
-    let tmp = TempDir::new("verify-regenerate");
+    let tmp = temp_dir("verify-regenerate");
     let (dir, shard) = write_data(tmp.path());
     let before = dir_bytes(&dir);
     let mut bytes = std::fs::read(&shard).unwrap();
@@ -123,7 +123,7 @@ fn following_the_hint_regenerates_the_same_bytes() {
 
 #[test]
 fn a_dataset_of_another_name_gets_a_generic_hint() {
-    let tmp = TempDir::new("verify-hint");
+    let tmp = temp_dir("verify-hint");
     let dir = tmp.path().join("data-mental");
     let layout = Layout::experiment_1();
     let m = DatasetMeta { experiment: "experiment_1".into(), ..DatasetMeta::new(layout.clone()) };
@@ -147,7 +147,7 @@ fn footer_and_schema(
 
 #[test]
 fn the_layout_is_in_the_arrow_schema_metadata_too() {
-    let tmp = TempDir::new("verify-schema-metadata");
+    let tmp = temp_dir("verify-schema-metadata");
     let (_, shard) = write_data(tmp.path());
     let m = meta(Layout::experiment_2());
     let (kv, builder) = footer_and_schema(&shard);

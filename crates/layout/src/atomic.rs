@@ -9,8 +9,8 @@
 //! use causarm_layout::atomic::{AtomicFile, write_atomic};
 //! use std::io::Write;
 //!
-//! let dir = std::env::temp_dir().join(format!("causarm-atomic-doc-{}", std::process::id()));
-//! let path = dir.join("sub").join("report.md");
+//! let dir = tempfile::tempdir().unwrap();
+//! let path = dir.path().join("sub").join("report.md");
 //! write_atomic(&path, b"# first\n")?;
 //!
 //! // Or write through a file handle (e.g. into a streaming encoder), then commit.
@@ -18,7 +18,6 @@
 //! f.file().write_all(b"# second\n").unwrap();
 //! f.commit()?;
 //! assert_eq!(std::fs::read_to_string(&path).unwrap(), "# second\n");
-//! # std::fs::remove_dir_all(&dir).unwrap();
 //! # Ok::<(), causarm_layout::atomic::WriteError>(())
 //! ```
 
@@ -132,26 +131,26 @@ fn sync_dir(path: &Path) -> Result<(), WriteError> {
 mod tests {
     use super::*;
 
-    fn dir(name: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("causarm-atomic-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        d
+    /// A temporary folder (removed on drop) and a path `name` in it that does not exist yet.
+    fn dir(name: &str) -> (tempfile::TempDir, PathBuf) {
+        let tmp = tempfile::tempdir().unwrap();
+        let d = tmp.path().join(name);
+        (tmp, d)
     }
 
     #[test]
     fn a_write_replaces_the_file_and_leaves_no_temporary() {
-        let d = dir("replace");
+        let (_tmp, d) = dir("replace");
         let p = d.join("a.json");
         write_atomic(&p, "1").unwrap();
         write_atomic(&p, "22").unwrap();
         assert_eq!(std::fs::read_to_string(&p).unwrap(), "22");
         assert!(!tmp_path(&p).exists());
-        std::fs::remove_dir_all(&d).unwrap();
     }
 
     #[test]
     fn an_uncommitted_file_leaves_the_old_one_and_no_temporary() {
-        let d = dir("abort");
+        let (_tmp, d) = dir("abort");
         let p = d.join("a.txt");
         write_atomic(&p, "old").unwrap();
         {
@@ -160,17 +159,15 @@ mod tests {
         }
         assert_eq!(std::fs::read_to_string(&p).unwrap(), "old");
         assert!(!tmp_path(&p).exists());
-        std::fs::remove_dir_all(&d).unwrap();
     }
 
     #[test]
     fn an_unwritable_place_names_the_file() {
-        let d = dir("unwritable");
+        let (_tmp, d) = dir("unwritable");
         std::fs::create_dir_all(&d).unwrap();
         // A regular file where a directory should be.
         std::fs::write(d.join("blocker"), "").unwrap();
         let e = write_atomic(d.join("blocker").join("x.txt"), "1").unwrap_err();
         assert!(e.to_string().contains("blocker"), "{e}");
-        std::fs::remove_dir_all(&d).unwrap();
     }
 }

@@ -77,7 +77,8 @@ cv: 6dbb1ffe031001c2 fold_seed 6d1db36ccba982d2";
 fn fixed_trainings_keep_every_bit() {
     let data = common::transitions(6, 40, 21);
     let test = common::transitions(3, 40, 22);
-    let dir = common::tmp_dir("fingerprint");
+    let tmp = common::tmp_dir("fingerprint");
+    let dir = tmp.path();
     let device = default_device();
     let quiet = |_: usize, _: f64| {};
     let mut out = Vec::new();
@@ -183,7 +184,6 @@ fn fixed_trainings_keep_every_bit() {
     let cv = CvReport::new(metrics, reports);
     let cv: Vec<f64> = cv.summary.iter().flat_map(|g| [g.mean_mae, g.std_mae]).collect();
     out.push(format!("cv: {:016x} fold_seed {:016x}", f64s(&cv), fold_seed(7, 3)));
-    std::fs::remove_dir_all(&dir).unwrap();
     let text = out.join("\n");
     if cfg!(target_arch = "x86_64") {
         assert!(text == PINNED, "the fingerprints changed; now:\n{text}\npinned:\n{PINNED}");

@@ -143,7 +143,8 @@ fn inverse_models_invert_the_linear_world() {
 
 #[test]
 fn checkpoints_round_trip_exactly_and_refuse_another_layout() {
-    let dir = common::tmp_dir("ckpt");
+    let tmp = common::tmp_dir("ckpt");
+    let dir = tmp.path();
     let data = common::transitions(10, 50, 8);
     let device = default_device();
     let (config, train) = quick_fm();
@@ -201,7 +202,6 @@ fn checkpoints_round_trip_exactly_and_refuse_another_layout() {
     assert_eq!(header["trunk.0.bias"]["shape"], serde_json::json!([32]));
     assert_eq!(header["heads.1.layers.0.weight"]["shape"], serde_json::json!([2, 32]));
     assert!(header["__metadata__"]["causarm.header"].as_str().unwrap().contains("effector_position"));
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
@@ -377,7 +377,8 @@ fn jobs_come_back_in_order_and_the_first_error_wins() {
 fn the_same_training_writes_the_same_checkpoint_bytes() {
     let data = common::transitions(6, 40, 13);
     let (config, train) = quick_fm();
-    let dir = common::tmp_dir("same-bytes");
+    let tmp = common::tmp_dir("same-bytes");
+    let dir = tmp.path();
     let files = |name: &str| {
         let (fm, _) = ForwardModel::train(&data, &config, &train, &default_device(), &quiet).unwrap();
         let (ckpt, st) = (dir.join(format!("{name}.ckpt")), dir.join(format!("{name}.safetensors")));
@@ -388,7 +389,6 @@ fn the_same_training_writes_the_same_checkpoint_bytes() {
     let (a, b) = (files("a"), files("b"));
     assert!(a.0 == b.0, "checkpoints differ");
     assert!(a.1 == b.1, "safetensors exports differ");
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// Rewrites the JSON header of the checkpoint at `path` with `edit`.
@@ -407,7 +407,8 @@ fn edit_header(path: &std::path::Path, edit: impl FnOnce(&mut serde_json::Value)
 
 #[test]
 fn checkpoints_name_their_network_kind_and_refuse_another() {
-    let dir = common::tmp_dir("network-kind");
+    let tmp = common::tmp_dir("network-kind");
+    let dir = tmp.path();
     let data = common::transitions(4, 30, 14);
     let (config, train) = quick_fm();
     let train = TrainConfig { epochs: 1, ..train };
@@ -433,7 +434,6 @@ fn checkpoints_name_their_network_kind_and_refuse_another() {
     assert!(matches!(err, ModelError::BadCheckpoint { .. }), "{err}");
     let this = format!("format {CHECKPOINT_FORMAT}");
     assert!(err.to_string().contains("format 1") && err.to_string().contains(&this), "{err}");
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// Two bytes flipped in the middle of a saved checkpoint (in its weights, which still decode):
@@ -441,7 +441,8 @@ fn checkpoints_name_their_network_kind_and_refuse_another() {
 /// weights without a word. A checkpoint of the format before the digest is refused the same way.
 #[test]
 fn a_checkpoint_damaged_in_place_is_refused_naming_the_file() {
-    let dir = common::tmp_dir("damaged");
+    let tmp = common::tmp_dir("damaged");
+    let dir = tmp.path();
     let device = default_device();
     let data = common::transitions(4, 30, 16);
     let config = FmConfig { trunk: vec![64, 64], head: vec![], ..FmConfig::default() };
@@ -475,7 +476,6 @@ fn a_checkpoint_damaged_in_place_is_refused_naming_the_file() {
         h.as_object_mut().unwrap().remove("weights_sha256").expect("a digest in the header");
     });
     refused(ForwardModel::load(&fm_path, &device).unwrap_err(), &fm_path.display().to_string(), "older causarm");
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]

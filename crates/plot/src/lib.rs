@@ -22,7 +22,8 @@
 //! ```
 //! use causarm_plot::{HeatMapData, HeatMapStyle, LinePanel, Series, write_heat_map, write_line_panels};
 //!
-//! let dir = std::env::temp_dir().join(format!("causarm-plot-doc-{}", std::process::id()));
+//! let tmp = tempfile::tempdir()?;
+//! let dir = tmp.path();
 //! // One panel: a mean error over k steps with one standard deviation around it.
 //! let panel = LinePanel {
 //!     title: "joints".into(),
@@ -40,7 +41,6 @@
 //!
 //! // A figure's format is its extension's; anything else is refused.
 //! assert!(write_heat_map(&map, dir.join("heat_map.jpg"), &HeatMapStyle::default()).is_err());
-//! # std::fs::remove_dir_all(&dir)?;
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 #![deny(missing_docs)]

@@ -5,13 +5,11 @@ use causarm_plot::{
     DependencePanel, DependenceStyle, GraphStyle, HeatMapData, HeatMapStyle, LinePanel, PlotError, RelationEdge,
     RelationGraph, Series, write_dependence_grid, write_heat_map, write_line_panels, write_relation_graph,
 };
-use std::path::PathBuf;
+use std::path::Path;
+use tempfile::TempDir;
 
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("causarm-plot-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+fn temp_dir(name: &str) -> TempDir {
+    tempfile::Builder::new().prefix(&format!("causarm-plot-{name}-")).tempdir().unwrap()
 }
 
 fn png_size(bytes: &[u8]) -> (u32, u32) {
@@ -21,7 +19,7 @@ fn png_size(bytes: &[u8]) -> (u32, u32) {
     (be(&bytes[16..20]), be(&bytes[20..24]))
 }
 
-fn no_temporaries(dir: &PathBuf) {
+fn no_temporaries(dir: &Path) {
     for e in std::fs::read_dir(dir).unwrap() {
         let name = e.unwrap().file_name().into_string().unwrap();
         assert!(!name.starts_with('.') && !name.ends_with(".tmp"), "left over: {name}");
@@ -43,7 +41,8 @@ fn heat_maps_full_and_cropped_in_both_formats() {
     // The action rows alone, as a caller crops them.
     let crop = HeatMapData::new(&values[12..], &inputs[4..], &outputs).unwrap();
     assert_eq!(crop.get(1, 2), full.get(5, 2));
-    let dir = temp_dir("heat");
+    let tmp = temp_dir("heat");
+    let dir = tmp.path();
     let style = HeatMapStyle { title: "mean |phi|".into(), ..Default::default() };
     for (m, stem) in [(&full, "full"), (&crop, "actions")] {
         write_heat_map(m, dir.join(format!("{stem}.png")), &style).unwrap();
@@ -55,7 +54,7 @@ fn heat_maps_full_and_cropped_in_both_formats() {
     }
     // Overwriting an existing figure replaces it.
     write_heat_map(&crop, dir.join("full.png"), &style).unwrap();
-    no_temporaries(&dir);
+    no_temporaries(dir);
     let err = write_heat_map(&full, dir.join("full.jpg"), &style).unwrap_err();
     assert!(matches!(err, PlotError::InvalidArgument(_)), "{err}");
     let err = HeatMapData::new(&values[1..], &inputs, &outputs).unwrap_err();
@@ -65,7 +64,6 @@ fn heat_maps_full_and_cropped_in_both_formats() {
     assert!(matches!(HeatMapData::new(&bad, &inputs, &outputs), Err(PlotError::NonFinite { index: 4, .. })));
     let empty = HeatMapData::new(&[], &[], &outputs).unwrap();
     assert!(matches!(write_heat_map(&empty, dir.join("empty.png"), &style), Err(PlotError::Empty(_))));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -78,7 +76,8 @@ fn dependence_grids_in_both_formats_and_bad_panels_refused() {
         spearman: slope.signum(),
     };
     let panels = [panel("x0", "y0", 0.5), panel("x1", "y1", -2.0), panel("x2", "y0", 1e-4)];
-    let dir = temp_dir("dependence");
+    let tmp = temp_dir("dependence");
+    let dir = tmp.path();
     for ext in ["png", "svg"] {
         write_dependence_grid(&panels, dir.join(format!("grid.{ext}")), &DependenceStyle::default()).unwrap();
     }
@@ -86,7 +85,7 @@ fn dependence_grids_in_both_formats_and_bad_panels_refused() {
     assert!(w >= 600 && h >= 300, "{w} x {h}");
     let svg = std::fs::read_to_string(dir.join("grid.svg")).unwrap();
     assert!(svg.contains("x1 \u{2192} y1") && svg.contains("contribution to y0") && svg.contains("Pearson r = -1.000"));
-    no_temporaries(&dir);
+    no_temporaries(dir);
     let err = write_dependence_grid(&[], dir.join("x.png"), &DependenceStyle::default());
     assert!(matches!(err, Err(PlotError::Empty(_))));
     let mut bad = panel("x0", "y0", 1.0);
@@ -94,12 +93,12 @@ fn dependence_grids_in_both_formats_and_bad_panels_refused() {
     let err = write_dependence_grid(&[bad], dir.join("x.png"), &DependenceStyle::default());
     assert!(matches!(err, Err(PlotError::NonFinite { index: 7, .. })), "{err:?}");
     assert!(!dir.join("x.png").exists());
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn line_panels_are_written_as_png_and_svg_and_bad_input_is_refused() {
-    let dir = temp_dir("lines");
+    let tmp = temp_dir("lines");
+    let dir = tmp.path();
     let panel = |name: &str| LinePanel {
         title: format!("{name} error"),
         x_label: "k".into(),
@@ -121,12 +120,12 @@ fn line_panels_are_written_as_png_and_svg_and_bad_input_is_refused() {
     bad.series[0].points[0].1 = f64::NAN;
     assert!(write_line_panels(&[bad], dir.join("x.png"), (400, 300)).is_err());
     assert!(!dir.join("x.png").exists());
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn relation_graphs_in_both_formats_and_bad_edges_refused() {
-    let dir = temp_dir("graph");
+    let tmp = temp_dir("graph");
+    let dir = tmp.path();
     let edge = |from, to, strength, kind| RelationEdge { from, to, strength, kind };
     let mut graph = RelationGraph {
         left: vec!["a_0".into(), "a_mgt".into()],
@@ -141,7 +140,7 @@ fn relation_graphs_in_both_formats_and_bad_edges_refused() {
     assert!(svg.contains("a_mgt") && svg.contains("obj_x_next") && svg.contains("SHAP only"));
     let (w, h) = png_size(&std::fs::read(dir.join("g.png")).unwrap());
     assert!(w > 300 && h > 100, "{w} x {h}");
-    no_temporaries(&dir);
+    no_temporaries(dir);
     graph.edges.push(edge(2, 0, 0.5, 0));
     let err = write_relation_graph(&graph, dir.join("bad.svg"), &style).unwrap_err();
     assert!(matches!(err, PlotError::InvalidArgument(_)), "{err}");
@@ -149,5 +148,4 @@ fn relation_graphs_in_both_formats_and_bad_edges_refused() {
     graph.edges.push(edge(0, 0, f64::NAN, 0));
     assert!(write_relation_graph(&graph, dir.join("bad.svg"), &style).is_err());
     assert!(!dir.join("bad.svg").exists());
-    std::fs::remove_dir_all(&dir).unwrap();
 }

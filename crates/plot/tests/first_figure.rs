@@ -6,14 +6,12 @@
 #[test]
 fn a_heat_map_drawn_first_is_the_one_drawn_again() {
     use causarm_plot::{HeatMapData, HeatMapStyle, write_heat_map};
-    let dir = std::env::temp_dir().join(format!("causarm-plot-first-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = tempfile::tempdir().unwrap();
     let (inputs, outputs) = (["a_0".to_string(), "a_mgt".into()], ["theta_0".to_string(), "obj_x".into()]);
     let map = HeatMapData::new(&[0.5, 0.1, 0.0, 0.9], &inputs, &outputs).unwrap();
     let style = HeatMapStyle { title: "first of the process".into(), ..HeatMapStyle::default() };
-    let (first, again) = (dir.join("first.png"), dir.join("again.png"));
+    let (first, again) = (dir.path().join("first.png"), dir.path().join("again.png"));
     write_heat_map(&map, &first, &style).unwrap();
     write_heat_map(&map, &again, &style).unwrap();
     assert_eq!(std::fs::read(&first).unwrap(), std::fs::read(&again).unwrap());
-    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -30,7 +30,8 @@ fn warnings() -> Vec<String> {
 fn degenerate_series_are_drawn_without_library_warnings() {
     log::set_logger(&LOGGER).unwrap();
     log::set_max_level(log::LevelFilter::Trace);
-    let dir = tempdir("quiet");
+    let tmp = tempdir("quiet");
+    let dir = tmp.path();
     let series = |name: &str, points: Vec<(f64, f64, f64)>| Series { name: name.into(), points };
     let panels = [
         LinePanel {
@@ -66,12 +67,8 @@ fn degenerate_series_are_drawn_without_library_warnings() {
         let points = polyline.split("points=\"").nth(1).and_then(|s| s.split('"').next()).unwrap_or("");
         assert!(points.split_whitespace().count() >= 2, "a polyline of fewer than 2 points: {points:?}");
     }
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
-fn tempdir(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("causarm-plot-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+fn tempdir(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new().prefix(&format!("causarm-plot-{name}-")).tempdir().unwrap()
 }

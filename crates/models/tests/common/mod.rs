@@ -87,11 +87,9 @@ pub fn to_transitions(trajs: &[Trajectory], layout: Layout) -> Transitions {
     }
 }
 
-pub fn tmp_dir(name: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("causarm-models-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+/// A new, empty directory under the system temp dir, named after `name`; removed on drop.
+pub fn tmp_dir(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new().prefix(&format!("causarm-models-{name}-")).tempdir().unwrap()
 }
 
 /// Flips the low bit of the two bytes in the middle of the file at `path` (inside a checkpoint's
