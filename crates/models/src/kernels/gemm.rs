@@ -12,7 +12,8 @@
 //! summed in the same order whatever the split, so results do not depend on the thread count.
 //!
 //! Each call names its [`Kernel`]: the AVX-512 one ([`Kernel::best`] where the CPU has it) or a
-//! portable kernel over the same packed panels (AVX2 + FMA vectorised where present). The two
+//! portable kernel over the same packed panels (AVX2 + FMA intrinsics where present, plain Rust
+//! elsewhere). The two
 //! round alike, bit for bit: both sum each output in the same order by fused multiply-adds, so
 //! results do not depend on which one the CPU runs either.
 
@@ -37,7 +38,7 @@ const PARALLEL_MACS: usize = 1 << 22;
 pub(crate) enum Kernel {
     /// AVX-512F (only where the CPU has it: see [`Kernel::best`]).
     Avx512,
-    /// Plain Rust, vectorised by the compiler (AVX2 + FMA where present), rounding as
+    /// AVX2 + FMA intrinsics where the CPU has them, plain Rust elsewhere, rounding as
     /// [`Kernel::Avx512`] does.
     Portable,
 }
@@ -284,16 +285,15 @@ fn micro(
     portable(r, a, row0, k0, kc, panel, out, ldc, cols, acc);
 }
 
-/// The portable kernel: the same block in plain Rust (vectorised by the compiler), rounded as the
-/// AVX-512 kernel rounds, bit for bit: each output's sum starts at zero and takes the products
-/// `a[q, i] b[i, j]` in the order `i = 0, 1, ..` by one fused multiply-add each
-/// ([`f32::mul_add`]: hardware FMA where [`with_simd`] enables it, a correctly rounded software
-/// one elsewhere); only then, when `acc`, is the old output added, one more rounding.
+/// The portable kernel: the same block rounded as the AVX-512 kernel rounds, bit for bit: each
+/// output's sum starts at zero and takes the products `a[q, i] b[i, j]` in the order
+/// `i = 0, 1, ..` by one fused multiply-add each; only then, when `acc`, is the old output
+/// added, one more rounding.
 ///
-/// On x86-64 with AVX2 and FMA the body is compiled for them (hardware fused multiply-adds,
-/// vectorised); without, `mul_add` is the library's correctly rounded `fmaf`, the same bits,
-/// far slower. The features must be enabled here, on the kernel itself: a closure that reaches
-/// it through a thread pool is not compiled under its caller's target features.
+/// On x86-64 with AVX2 and FMA it runs [`avx2::block`], register-blocked intrinsics with
+/// hardware fused multiply-adds; elsewhere the plain Rust of [`portable_body`]
+/// ([`f32::mul_add`]: the library's correctly rounded `fmaf` where the target has no FMA, the
+/// same bits, far slower).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn portable(
@@ -310,26 +310,16 @@ fn portable(
 ) {
     #[cfg(target_arch = "x86_64")]
     {
-        #[target_feature(enable = "avx2,fma")]
-        #[allow(clippy::too_many_arguments)]
-        fn fused(
-            r: usize,
-            a: View,
-            row0: usize,
-            k0: usize,
-            kc: usize,
-            panel: &[f32],
-            out: &mut [f32],
-            ldc: usize,
-            cols: usize,
-            acc: bool,
-        ) {
-            portable_body(r, a, row0, k0, kc, panel, out, ldc, cols, acc);
-        }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-            // SAFETY: the CPU has AVX2 and FMA, the features `fused` is compiled for (checked
-            // just above); it is otherwise the safe `portable_body`.
-            unsafe { fused(r, a, row0, k0, kc, panel, out, ldc, cols, acc) };
+            // SAFETY: the CPU has AVX2 and FMA (checked just above). The caller (`micro`) has
+            // asserted the block's bounds: rows `row0 .. row0 + r` and columns `k0 .. k0 + kc` of
+            // `a` lie in the view (whose entries lie in its slice, checked by `View::new`), the
+            // panel holds `kc x NR` values, `out` holds `(r - 1) ldc + cols` values, and
+            // `1 <= r <= MR`, `1 <= cols <= NR`.
+            unsafe {
+                let ap = a.data.as_ptr().add(row0 * a.rs + k0 * a.cs);
+                avx2::block(r, kc, ap, a.rs, a.cs, panel.as_ptr(), out.as_mut_ptr(), ldc, cols, acc);
+            }
             return;
         }
     }
@@ -369,6 +359,125 @@ fn portable_body(
             }
         } else {
             row.copy_from_slice(&s[..cols]);
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::NR;
+    use std::arch::x86_64::*;
+
+    /// An `r x cols` block (`1 <= r <= MR`, `1 <= cols <= NR`) of the output: in 16-column
+    /// halves of the panel, rows four at a time ([`rows`]), each output summed from zero by
+    /// fused multiply-adds in the order `i = 0, 1, ..` as the AVX-512 kernel sums it.
+    ///
+    /// # Safety
+    /// AVX2 and FMA must be present; `a` must point to the `r x k` strided entries
+    /// `a[q * rs + i * cs]` of one allocation, `b` to `k` rows of `NR` values, and `c` to `r`
+    /// rows of `cols` values at stride `ldc` (`(r - 1) * ldc + cols` writable entries; nothing
+    /// past them is touched, nor any pointer formed past them).
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn block(
+        r: usize,
+        k: usize,
+        a: *const f32,
+        rs: usize,
+        cs: usize,
+        b: *const f32,
+        c: *mut f32,
+        ldc: usize,
+        cols: usize,
+        acc: bool,
+    ) {
+        for h in (0..cols).step_by(16) {
+            let w = (cols - h).min(16);
+            for q0 in (0..r).step_by(4) {
+                // SAFETY: row `q0 < r` of `a` starts `q0 rs` entries in, and row `q0` of the
+                // output `q0 ldc` entries in; column `h < cols` of the panel and of the output
+                // row lie inside them (`h < cols <= NR`). The rows and columns passed on are
+                // the caller's, cut to this group and half.
+                unsafe {
+                    let (ap, bp, cp) = (a.add(q0 * rs), b.add(h), c.add(q0 * ldc + h));
+                    match r - q0 {
+                        1 => rows::<1>(k, ap, rs, cs, bp, cp, ldc, w, acc),
+                        2 => rows::<2>(k, ap, rs, cs, bp, cp, ldc, w, acc),
+                        3 => rows::<3>(k, ap, rs, cs, bp, cp, ldc, w, acc),
+                        _ => rows::<4>(k, ap, rs, cs, bp, cp, ldc, w, acc),
+                    }
+                }
+            }
+        }
+    }
+
+    /// The lanes `0 .. n` of eight (`n <= 8`) as a mask vector.
+    #[target_feature(enable = "avx2")]
+    fn lanes(n: usize) -> __m256i {
+        let idx = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+        _mm256_cmpgt_epi32(_mm256_set1_epi32(n as i32), idx)
+    }
+
+    /// `R x w` outputs (`1 <= w <= 16`): `c[q, j] (+)= sum_i a[q * rs + i * cs] b[i * NR + j]`.
+    ///
+    /// # Safety
+    /// As [`block`], for `R` rows of `a` and of `c`, the panel's columns `0 .. w` at `b` (rows of
+    /// stride `NR`) and `w` values of each output row.
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn rows<const R: usize>(
+        k: usize,
+        a: *const f32,
+        rs: usize,
+        cs: usize,
+        b: *const f32,
+        c: *mut f32,
+        ldc: usize,
+        w: usize,
+        acc: bool,
+    ) {
+        let mut c0 = [_mm256_setzero_ps(); R];
+        let mut c1 = [_mm256_setzero_ps(); R];
+        for i in 0..k {
+            // SAFETY: `i < k`: the panel's row `i` holds `NR >= 16` values from `b`'s column on
+            // (the caller passes at most the panel's last 16 columns), and `a[q rs + i cs]`,
+            // `q < R`, are entries of the block.
+            unsafe {
+                let b0 = _mm256_loadu_ps(b.add(i * NR));
+                let b1 = _mm256_loadu_ps(b.add(i * NR + 8));
+                let ai = a.add(i * cs);
+                for q in 0..R {
+                    let av = _mm256_broadcast_ss(&*ai.add(q * rs));
+                    c0[q] = _mm256_fmadd_ps(av, b0, c0[q]);
+                    c1[q] = _mm256_fmadd_ps(av, b1, c1[q]);
+                }
+            }
+        }
+        let m0 = lanes(w.min(8));
+        for q in 0..R {
+            // SAFETY: row `q < R` of the output starts `q ldc` entries in; the masked load and
+            // store touch only its first `min(w, 8)` entries, which are in it.
+            let p = unsafe { c.add(q * ldc) };
+            let mut v0 = c0[q];
+            if acc {
+                // SAFETY: as for the store below.
+                v0 = _mm256_add_ps(v0, unsafe { _mm256_maskload_ps(p, m0) });
+            }
+            // SAFETY: the lanes on in `m0`, `p[..min(w, 8)]`, lie in row `q`.
+            unsafe { _mm256_maskstore_ps(p, m0, v0) };
+            if w > 8 {
+                // Formed only where `w > 8`, so `p + 8` lies inside row `q`.
+                // SAFETY: the lanes on in `m1`, `p[8..w]`, are the rest of the row.
+                unsafe {
+                    let m1 = lanes(w - 8);
+                    let p1 = p.add(8);
+                    let mut v1 = c1[q];
+                    if acc {
+                        v1 = _mm256_add_ps(v1, _mm256_maskload_ps(p1, m1));
+                    }
+                    _mm256_maskstore_ps(p1, m1, v1);
+                }
+            }
         }
     }
 }
