@@ -8,18 +8,28 @@
 //! training (Alg. 4.2): its epochs after the first run L_TM^(II) through a frozen FM and
 //! monolithic IM of this crate's default sizes (40 IM and 40 FM steps per batch, backpropagated),
 //! timed per epoch from the progress callback, and its cost beside the L_TM^(I) epoch above.
-//! `RAYON_NUM_THREADS` sets the thread count.
+//! Then the recurrent stacks alone (forward and backward of one batch): the first layer's input
+//! product once per sequence (`forward_repeated`, what the trajectory model runs) beside the
+//! input repeated into a sequence and multiplied at every step. Last, PyTorch's `nn.LSTM` /
+//! `nn.GRU` in the same network and training on the same shape (`benches/torch_tm.py`), when a
+//! Python with torch is found: `CAUSARM_TORCH_PYTHON`, else `target/torch-venv/bin/python`
+//! (`python3 -m venv target/torch-venv && target/torch-venv/bin/pip install torch`); skipped,
+//! saying so, otherwise. `RAYON_NUM_THREADS` sets the thread count (PyTorch's too).
 
+use burn::tensor::{Device, Tensor, TensorData};
 use causarm_dataset::{Matrix, Trajectory, Transitions};
 use causarm_layout::Layout;
 use causarm_models::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::cell::RefCell;
+use std::path::{Path, PathBuf};
+use std::process::Command;
 use std::time::Instant;
 
 const SEQUENCES: usize = 512;
 const BATCH: usize = 64;
+const STEPS: usize = 40;
 
 /// `n` random episodes of 20 to 40 steps of experiment 3's layout.
 fn episodes(layout: &Layout, n: usize) -> Vec<Trajectory> {
@@ -103,7 +113,7 @@ fn main() {
         InverseModel::train(ImKind::Monolithic, &tr, &ImConfig::default(), &quick, &device, &|_, _| {}).unwrap();
     println!();
     println!("FM/IM-aided training (Alg. 4.2): epoch 1 L_TM^(I), then L_TM^(II) through FM 128-128 and IM 128-128");
-    for ((n, config), plain) in variants.iter().zip(plain) {
+    for ((n, config), &plain) in variants.iter().zip(&plain) {
         // Epochs 1 (L_TM^(I), with the set-up), 2 and 3 (L_TM^(II)); the best of the two aided
         // epochs.
         let secs = epoch_seconds(|progress| {
@@ -118,5 +128,112 @@ fn main() {
             1e3 * BATCH as f64 / per_s,
             plain / per_s
         );
+    }
+
+    println!();
+    stacks_alone(&variants, 2 * layout.state_dim());
+    println!();
+    against_pytorch(&layout, &variants, &plain);
+}
+
+/// Best of `rounds` timings (after one warm-up) of `f`, in seconds.
+fn best_seconds(rounds: usize, mut f: impl FnMut()) -> f64 {
+    f();
+    (0..rounds)
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64()
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// One batch through each variant's recurrent stack, forward and backward (the gradient of the
+/// outputs' sum): the input once per sequence against the input repeated into a sequence.
+fn stacks_alone(variants: &[(usize, TmConfig)], inputs: usize) {
+    println!("The recurrent stack alone, one batch of {BATCH} x L = {STEPS}, forward + backward:");
+    let ad = Device::flex().autodiff();
+    let x: Vec<f32> = {
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        (0..BATCH * inputs).map(|_| rng.random_range(-1.0..1.0f32)).collect()
+    };
+    let xt = || Tensor::<2>::from_data(TensorData::new(x.clone(), [BATCH, inputs]), &ad);
+    for (n, config) in variants {
+        let rc = RecurrentConfig::new(inputs, config.units, config.layers);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let (once, each) = match config.cell {
+            RecurrentCell::Lstm => {
+                let m = rc.init_lstm(&mut rng, &ad).unwrap();
+                (
+                    best_seconds(5, || drop(m.forward_repeated(xt(), STEPS, None).0.sum().backward())),
+                    best_seconds(5, || {
+                        let seq = xt().unsqueeze_dim::<3>(1).repeat_dim(1, STEPS);
+                        drop(m.forward(seq, None).0.sum().backward())
+                    }),
+                )
+            }
+            RecurrentCell::Gru => {
+                let m = rc.init_gru(&mut rng, &ad).unwrap();
+                (
+                    best_seconds(5, || drop(m.forward_repeated(xt(), STEPS, None).0.sum().backward())),
+                    best_seconds(5, || {
+                        let seq = xt().unsqueeze_dim::<3>(1).repeat_dim(1, STEPS);
+                        drop(m.forward(seq, None).0.sum().backward())
+                    }),
+                )
+            }
+        };
+        let name = format!("TM #{n} {} {} x {}", config.cell.name(), config.layers, config.units);
+        println!(
+            "{name:<24} input once per sequence {:>7.2} ms, at every step {:>7.2} ms: {:>5.2}x faster",
+            1e3 * once,
+            1e3 * each,
+            each / once
+        );
+    }
+}
+
+/// The Python with torch that the PyTorch baseline runs on, if there is one.
+fn torch_python() -> Option<PathBuf> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let candidate = std::env::var_os("CAUSARM_TORCH_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root.join("target/torch-venv/bin/python"));
+    let ok = Command::new(&candidate).args(["-c", "import torch"]).output().is_ok_and(|o| o.status.success());
+    ok.then_some(candidate)
+}
+
+/// PyTorch's training epoch of the same network on the same shape, beside ours.
+fn against_pytorch(layout: &Layout, variants: &[(usize, TmConfig)], ours: &[f64]) {
+    let Some(python) = torch_python() else {
+        println!(
+            "PyTorch baseline SKIPPED: no Python with torch (set CAUSARM_TORCH_PYTHON, or `python3 -m venv \
+             target/torch-venv && target/torch-venv/bin/pip install torch`)"
+        );
+        return;
+    };
+    let threads = cpu_threads();
+    println!("PyTorch (torch.nn.LSTM / GRU, {threads} threads) on the same network, data shape and training:");
+    let heads: Vec<String> = layout.state.iter().map(|g| g.columns.len().to_string()).collect();
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/torch_tm.py");
+    for ((n, config), &ours) in variants.iter().zip(ours) {
+        let out = Command::new(&python)
+            .arg(&script)
+            .args(["--cell", config.cell.name().to_lowercase().as_str()])
+            .args(["--inputs", &(2 * layout.state_dim()).to_string()])
+            .args(["--units", &config.units.to_string(), "--layers", &config.layers.to_string()])
+            .args(["--heads", &heads.join(","), "--head-hidden", &config.head[0].to_string()])
+            .args(["--steps", &STEPS.to_string(), "--batch", &BATCH.to_string()])
+            .args(["--sequences", &SEQUENCES.to_string(), "--threads", &threads.to_string()])
+            .output()
+            .expect("the PyTorch baseline runs");
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        let Some(theirs) = stdout.split_whitespace().nth(1).and_then(|v| v.parse::<f64>().ok()) else {
+            println!("TM #{n}: the PyTorch baseline failed: {}", String::from_utf8_lossy(&out.stderr).trim());
+            continue;
+        };
+        let name =
+            format!("TM #{n} {} {} x {}, L_TM^(I), fwd + bwd + Adam", config.cell.name(), config.layers, config.units);
+        println!("{name:<58} {theirs:>12.0} sequences/s in PyTorch; ours {:>5.2}x PyTorch's rate", ours / theirs);
     }
 }

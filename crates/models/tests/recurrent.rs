@@ -482,8 +482,8 @@ fn same_seed_same_bytes_and_pytorch_names() {
 fn safetensors_export_is_readable_and_deterministic() {
     let device = Device::flex();
     let m = gru(9, &device);
-    let dir = std::env::temp_dir().join(format!("causarm-recurrent-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let (p1, p2) = (dir.join("a.safetensors"), dir.join("b.safetensors"));
     m.export_safetensors(&p1).unwrap();
     gru(9, &device).export_safetensors(&p2).unwrap();
@@ -510,7 +510,6 @@ fn safetensors_export_is_readable_and_deterministic() {
     assert_eq!(std::fs::read(&neighbour).unwrap(), b"someone else's file");
     assert!(!dir.join("a.safetensors.tmp").exists());
     assert_eq!(std::fs::read(&p1).unwrap(), bytes);
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
@@ -623,4 +622,74 @@ fn fused_layers_match_unfused_ones_across_threads_and_kernels() {
     assert!(one == three, "results depend on the thread count");
     // The fallback a CPU without AVX-512 runs, chosen for these calls alone.
     fused_matches_unfused_at_batch_20(RecurrentPath::FusedPortable);
+}
+
+/// A repeated input (the trajectory model's `[s(0), s(T)]` at every step) against the same input
+/// repeated into a sequence, on each fused kernel and unfused, on one thread and on three: the
+/// outputs and final states bit for bit, every gradient (the input's too) to rounding, and the
+/// repeated runs' results the same on any thread count.
+#[test]
+fn a_repeated_input_is_the_repeated_sequence() {
+    const B: usize = 20;
+    const T: usize = 7;
+    const IN: usize = 5;
+    const H: usize = 9;
+    let ad = Device::flex().autodiff();
+    let x = random(B * IN, 60);
+    let r = random(B * T * H, 61);
+    let run = |cell: &str, path: RecurrentPath, repeated: bool| -> Vec<Vec<f32>> {
+        let config = RecurrentConfig::new(IN, H, L);
+        let mut rng = ChaCha8Rng::seed_from_u64(62);
+        let xt = tensor(x.clone(), [B, IN], &ad).require_grad();
+        let seq = || xt.clone().unsqueeze_dim::<3>(1).repeat_dim(1, T);
+        let rt = tensor(r.clone(), [B, T, H], &ad);
+        let (loss, out, layers) = if cell == "lstm" {
+            let m = config.init_lstm(&mut rng, &ad).unwrap();
+            let (o, s) = if repeated {
+                m.forward_repeated_with(xt.clone(), T, None, path)
+            } else {
+                m.forward_with(seq(), None, path)
+            };
+            let loss = (o.clone() * rt).sum() + s.c.clone().mul_scalar(0.5).sum();
+            (loss, vec![values(o), values(s.h), values(s.c)], m.layers)
+        } else {
+            let m = config.init_gru(&mut rng, &ad).unwrap();
+            let (o, s) = if repeated {
+                m.forward_repeated_with(xt.clone(), T, None, path)
+            } else {
+                m.forward_with(seq(), None, path)
+            };
+            let loss = (o.clone() * rt).sum() + s.clone().sum();
+            (loss, vec![values(o), values(s)], m.layers)
+        };
+        let grads = loss.backward();
+        let mut all = out;
+        for layer in &layers {
+            all.push(values(layer.weight_ih.val().grad(&grads).unwrap()));
+            all.push(values(layer.weight_hh.val().grad(&grads).unwrap()));
+            all.push(values(layer.bias_ih.val().grad(&grads).unwrap()));
+            all.push(values(layer.bias_hh.val().grad(&grads).unwrap()));
+        }
+        all.push(values(xt.grad(&grads).unwrap()));
+        all
+    };
+    let pool = |n: usize| rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap();
+    for cell in ["lstm", "gru"] {
+        let outputs = if cell == "lstm" { 3 } else { 2 };
+        for path in [RecurrentPath::Fused, RecurrentPath::FusedPortable, RecurrentPath::Unfused] {
+            let once = pool(1).install(|| run(cell, path, true));
+            let each = pool(1).install(|| run(cell, path, false));
+            assert_eq!(once.len(), each.len());
+            for (k, (a, b)) in once.iter().zip(&each).enumerate() {
+                if k < outputs {
+                    assert!(a == b, "{cell} {path:?}: output {k} differs from the repeated sequence's");
+                } else {
+                    let scale = b.iter().fold(1.0f32, |m, v| m.max(v.abs()));
+                    assert_close(&format!("{cell} {path:?}: gradient {k}"), a, b, 1e-5 * scale);
+                }
+            }
+            let three = pool(3).install(|| run(cell, path, true));
+            assert!(once == three, "{cell} {path:?}: a repeated input's results depend on the thread count");
+        }
+    }
 }

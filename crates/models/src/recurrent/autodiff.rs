@@ -35,39 +35,68 @@ fn tracked<const D: usize>(t: &Tensor<D>) -> Option<FloatTensor<Ad>> {
     t.clone().try_into_primitive::<Ad>().ok()
 }
 
-/// One layer's operands as Burn tensors: the input, `weight_ih`, `bias_ih`, `bias_hh`,
-/// `weight_hh` and the initial states (one for the GRU, two for the LSTM).
-fn operands(
-    x: &Tensor<3>,
-    layer: &RecurrentLayer,
-    states: &[&Tensor<2>],
-) -> (Vec<Tensor<3>>, Vec<Tensor<2>>, Vec<Tensor<1>>) {
-    let mut two = vec![layer.weight_ih.val(), layer.weight_hh.val()];
-    two.extend(states.iter().map(|s| (*s).clone()));
-    (vec![x.clone()], two, vec![layer.bias_ih.val(), layer.bias_hh.val()])
+/// A layer's input: a `[batch, time, features]` sequence, or one `[batch, features]` matrix
+/// that is the input at every one of `steps` steps (the first layer of the trajectory model,
+/// whose input `[s(0), s(T)]` repeats).
+#[derive(Debug, Clone)]
+pub(super) enum LayerInput {
+    /// A sequence, `[batch, time, features]`.
+    Sequence(Tensor<3>),
+    /// The same `[batch, features]` at each of the steps.
+    Repeated(Tensor<2>, usize),
+}
+
+impl LayerInput {
+    /// `[batch, time, features]`.
+    pub(super) fn dims(&self) -> [usize; 3] {
+        match self {
+            LayerInput::Sequence(x) => x.dims(),
+            LayerInput::Repeated(x, steps) => {
+                let [b, f] = x.dims();
+                [b, *steps, f]
+            }
+        }
+    }
+
+    /// The input as a sequence (a repeated input repeated, for the unfused path).
+    pub(super) fn into_sequence(self) -> Tensor<3> {
+        match self {
+            LayerInput::Sequence(x) => x,
+            LayerInput::Repeated(x, steps) => x.unsqueeze_dim::<3>(1).repeat_dim(1, steps),
+        }
+    }
 }
 
 /// Every operand's flex primitive (plain, or under autodiff), in the order
 /// `x, w_ih, b_ih, b_hh, w_hh, states...`; `None` off flex.
 fn primitives<P>(
-    x: &Tensor<3>,
+    x: &LayerInput,
     layer: &RecurrentLayer,
     states: &[&Tensor<2>],
     get2: impl Fn(&Tensor<2>) -> Option<P>,
     get1: impl Fn(&Tensor<1>) -> Option<P>,
     get3: impl Fn(&Tensor<3>) -> Option<P>,
 ) -> Option<Vec<P>> {
-    let (x3, two, one) = operands(x, layer, states);
-    let mut out = vec![get3(&x3[0])?, get2(&two[0])?, get1(&one[0])?, get1(&one[1])?, get2(&two[1])?];
-    for s in &two[2..] {
+    let input = match x {
+        LayerInput::Sequence(x) => get3(x)?,
+        LayerInput::Repeated(x, _) => get2(x)?,
+    };
+    let mut out = vec![
+        input,
+        get2(&layer.weight_ih.val())?,
+        get1(&layer.bias_ih.val())?,
+        get1(&layer.bias_hh.val())?,
+        get2(&layer.weight_hh.val())?,
+    ];
+    for s in states {
         out.push(get2(s)?);
     }
     Some(out)
 }
 
-fn layer_dims(x: &Tensor<3>, layer: &RecurrentLayer) -> Dims {
+fn layer_dims(x: &LayerInput, layer: &RecurrentLayer) -> Dims {
     let [b, t, f] = x.dims();
-    Dims { batch: b, time: t, inputs: f, hidden: layer.hidden() }
+    Dims { batch: b, time: t, inputs: f, hidden: layer.hidden(), repeated: matches!(x, LayerInput::Repeated(..)) }
 }
 
 /// The graph nodes of a fused layer's operands, by name (`None` where an operand is not tracked).
@@ -114,10 +143,11 @@ impl Parents {
     /// Registers each gradient that was computed with the parent it belongs to, shaped by the
     /// layer's sizes `d` and its `gates`.
     pub(super) fn register(self, grads: &mut Gradients, values: LayerGrads, d: Dims, gates: usize) {
-        let Dims { batch: nb, time: nt, inputs: nin, hidden: nh } = d;
+        let Dims { batch: nb, time: nt, inputs: nin, hidden: nh, repeated } = d;
         let g = gates * nh;
+        let input_shape = if repeated { vec![nb, nin] } else { vec![nb, nt, nin] };
         let each = [
-            (self.input, values.input, vec![nb, nt, nin]),
+            (self.input, values.input, input_shape),
             (self.weight_ih, values.weight_ih, vec![g, nin]),
             (self.bias_ih, values.bias_ih, vec![g]),
             (self.bias_hh, values.bias_hh, vec![g]),
@@ -141,7 +171,7 @@ pub(super) type LayerForward<S> = fn(LayerArgs, Dims, bool) -> (Vec<f32>, Option
 /// `[B T + extra B, H]`.
 pub(super) fn layer_fused<const N: usize, O, S>(
     op: O,
-    x: &Tensor<3>,
+    x: &LayerInput,
     layer: &RecurrentLayer,
     states: &[&Tensor<2>],
     extra: usize,

@@ -1,9 +1,11 @@
 //! The GRU: the stack's forward (fused or step by step), the fused layer's forward and
 //! backpropagation through time on flat buffers, and its node in Burn's autodiff graph.
 
-use super::autodiff::{Parents, layer_fused};
-use super::batch::{batch_major, batch_to_time_major, chunks, each_chunk, split};
-use super::fused::{Dims, LayerArgs, LayerGrads, SavedCommon, Wanted, column_sums, weight_grads};
+use super::autodiff::{LayerInput, Parents, layer_fused};
+use super::batch::{batch_major, chunks, each_chunk, split};
+use super::fused::{
+    Dims, InputProjection, LayerArgs, LayerGrads, SavedCommon, Wanted, column_sums, saved_input, weight_grads,
+};
 use super::layer::{Gru, RecurrentLayer, RecurrentPath, layer_state};
 use super::reference::{gru_steps, project};
 use crate::activation::{flex_values, sigmoid_approx, tanh_approx, with_simd};
@@ -31,28 +33,58 @@ impl Gru {
 
     /// [`Self::forward`] computed the way `path` says.
     pub fn forward_with(&self, x: Tensor<3>, state: Option<Tensor<3>>, path: RecurrentPath) -> (Tensor<3>, Tensor<3>) {
+        self.run(LayerInput::Sequence(x), state, path)
+    }
+
+    /// [`Self::forward`] of the sequence that is `x` (`[batch, inputs]`) at each of `steps` steps,
+    /// without building it (see [`Lstm::forward_repeated`](super::Lstm::forward_repeated)).
+    pub fn forward_repeated(&self, x: Tensor<2>, steps: usize, h0: Option<Tensor<3>>) -> (Tensor<3>, Tensor<3>) {
+        self.forward_repeated_with(x, steps, h0, RecurrentPath::Fused)
+    }
+
+    /// [`Self::forward_repeated`] computed the way `path` says (the unfused path repeats `x`).
+    pub fn forward_repeated_with(
+        &self,
+        x: Tensor<2>,
+        steps: usize,
+        h0: Option<Tensor<3>>,
+        path: RecurrentPath,
+    ) -> (Tensor<3>, Tensor<3>) {
+        self.run(LayerInput::Repeated(x, steps), h0, path)
+    }
+
+    fn run(&self, x: LayerInput, state: Option<Tensor<3>>, path: RecurrentPath) -> (Tensor<3>, Tensor<3>) {
         let [b, t, _] = x.dims();
         let h = self.hidden();
-        let device = x.device();
+        let device = match &x {
+            LayerInput::Sequence(x) => x.device(),
+            LayerInput::Repeated(x, _) => x.device(),
+        };
         let mut hs = Vec::new();
-        let mut seq = x;
+        let mut input = x;
         for (l, layer) in self.layers.iter().enumerate() {
             let h0 = match &state {
                 Some(s) => layer_state(s, l),
                 None => Tensor::zeros([b, h], &device),
             };
-            let fast = path.kernel().and_then(|k| gru_layer_fused(&seq, layer, &h0, k));
+            let fast = path.kernel().and_then(|k| gru_layer_fused(&input, layer, &h0, k));
             let (out, hn) = match fast {
                 Some(out) => {
                     let out = out.reshape([b, t, h]);
                     let hn = out.clone().narrow(1, t - 1, 1).reshape([b, h]);
                     (out, hn)
                 }
-                None => gru_steps(project(seq, layer, false), layer.weight_hh.val(), layer.bias_hh.val(), h0),
+                None => gru_steps(
+                    project(input.into_sequence(), layer, false),
+                    layer.weight_hh.val(),
+                    layer.bias_hh.val(),
+                    h0,
+                ),
             };
             hs.push(hn);
-            seq = out;
+            input = LayerInput::Sequence(out);
         }
+        let LayerInput::Sequence(seq) = input else { unreachable!("a stack has at least one layer") };
         (seq, Tensor::stack(hs, 0))
     }
 }
@@ -120,11 +152,12 @@ fn gru_cell_back(act: &[f32], hn: &[f32], h_prev: &[f32], dh: &mut [f32], dxp: &
 
 /// One GRU layer over time: `[B, T, H]` and, if `save`, what the backward needs.
 fn gru_forward(a: LayerArgs, d: Dims, save: bool) -> (Vec<f32>, Option<GruSaved>) {
-    let Dims { batch: nb, time: nt, inputs: nin, hidden: nh } = d;
+    let Dims { batch: nb, time: nt, inputs: nin, hidden: nh, .. } = d;
     let (g, bh, rows) = (3 * nh, nb * nh, nt * nb);
-    let x_tm = batch_to_time_major(a.x, nb, nt, nin);
+    let x_tm = saved_input(a.x, d);
     // Each step's input projection is multiplied inside the recurrence, beside the recurrent
-    // product, while its rows are hot (measured faster than one product over all steps first).
+    // product, while its rows are hot (measured faster than one product over all steps first);
+    // a repeated input's once per batch range.
     let mut acts = scratch(rows * g);
     let wi = Packed::new(View::transposed(a.w_ih, nin, g));
     let wt = Packed::new(View::transposed(a.w_hh, nh, g));
@@ -139,12 +172,13 @@ fn gru_forward(a: LayerArgs, d: Dims, save: bool) -> (Vec<f32>, Option<GruSaved>
         .zip(split(&mut hiddens, nb, nh, &ch).into_iter().zip(split(&mut hn, nb, nh, &ch)))
         .collect();
     each_chunk(parts, |(((b0, nr), mut gs), (mut hs, mut hns))| {
+        let xp = InputProjection::new(&x_tm, &wi, g, d, a.kernel, (b0, nr));
         let mut hp = scratch(nr * g);
         for t in 0..nt {
             let (before, after) = hs.split_at_mut(t + 1);
             let (h_prev, h_new) = (&*before[t], &mut *after[0]);
             let (gt, hn_t) = (&mut *gs[t], &mut *hns[t]);
-            gemm(a.kernel, View::rows(&x_tm[(t * nb + b0) * nin..], nr, nin), Rhs::Packed(&wi), gt, false, false);
+            xp.write(t, gt);
             gemm(a.kernel, View::rows(h_prev, nr, nh), Rhs::Packed(&wt), &mut hp, false, false);
             with_simd(|| {
                 for b in 0..nr {
@@ -238,6 +272,6 @@ impl Backward<Flex, 6> for GruBackward {
 }
 
 /// The fused GRU layer on `kernel`: `[B T, H]`, or `None` off flex.
-fn gru_layer_fused(x: &Tensor<3>, layer: &RecurrentLayer, h0: &Tensor<2>, kernel: Kernel) -> Option<Tensor<2>> {
+fn gru_layer_fused(x: &LayerInput, layer: &RecurrentLayer, h0: &Tensor<2>, kernel: Kernel) -> Option<Tensor<2>> {
     layer_fused(GruBackward, x, layer, &[h0], 0, kernel, gru_forward)
 }

@@ -1,9 +1,11 @@
 //! The LSTM: the stack's forward (fused or step by step), the fused layer's forward and
 //! backpropagation through time on flat buffers, and its node in Burn's autodiff graph.
 
-use super::autodiff::{Parents, layer_fused};
-use super::batch::{batch_major, batch_to_time_major, chunks, each_chunk, split};
-use super::fused::{Dims, LayerArgs, LayerGrads, SavedCommon, Wanted, column_sums, weight_grads};
+use super::autodiff::{LayerInput, Parents, layer_fused};
+use super::batch::{batch_major, chunks, each_chunk, split};
+use super::fused::{
+    Dims, InputProjection, LayerArgs, LayerGrads, SavedCommon, Wanted, column_sums, saved_input, weight_grads,
+};
 use super::layer::{Lstm, LstmState, RecurrentLayer, RecurrentPath, layer_state};
 use super::reference::{lstm_steps, project};
 use crate::activation::{flex_values, sigmoid_approx, tanh_approx, with_simd};
@@ -32,17 +34,44 @@ impl Lstm {
 
     /// [`Self::forward`] computed the way `path` says.
     pub fn forward_with(&self, x: Tensor<3>, state: Option<LstmState>, path: RecurrentPath) -> (Tensor<3>, LstmState) {
+        self.run(LayerInput::Sequence(x), state, path)
+    }
+
+    /// [`Self::forward`] of the sequence that is `x` (`[batch, inputs]`) at each of `steps` steps,
+    /// without building it: the first layer multiplies its input weights once per sequence, not
+    /// once per step. The outputs are those of `forward(x` repeated `steps` times`)` bit for bit;
+    /// the gradients of the first layer's input weights (and of `x`) sum over the steps before the
+    /// product, so they agree with the repeated sequence's to rounding.
+    pub fn forward_repeated(&self, x: Tensor<2>, steps: usize, state: Option<LstmState>) -> (Tensor<3>, LstmState) {
+        self.forward_repeated_with(x, steps, state, RecurrentPath::Fused)
+    }
+
+    /// [`Self::forward_repeated`] computed the way `path` says (the unfused path repeats `x`).
+    pub fn forward_repeated_with(
+        &self,
+        x: Tensor<2>,
+        steps: usize,
+        state: Option<LstmState>,
+        path: RecurrentPath,
+    ) -> (Tensor<3>, LstmState) {
+        self.run(LayerInput::Repeated(x, steps), state, path)
+    }
+
+    fn run(&self, x: LayerInput, state: Option<LstmState>, path: RecurrentPath) -> (Tensor<3>, LstmState) {
         let [b, t, _] = x.dims();
         let h = self.hidden();
-        let device = x.device();
+        let device = match &x {
+            LayerInput::Sequence(x) => x.device(),
+            LayerInput::Repeated(x, _) => x.device(),
+        };
         let (mut hs, mut cs) = (Vec::new(), Vec::new());
-        let mut seq = x;
+        let mut input = x;
         for (l, layer) in self.layers.iter().enumerate() {
             let (h0, c0) = match &state {
                 Some(s) => (layer_state(&s.h, l), layer_state(&s.c, l)),
                 None => (Tensor::zeros([b, h], &device), Tensor::zeros([b, h], &device)),
             };
-            let fast = path.kernel().and_then(|k| lstm_layer_fused(&seq, layer, &h0, &c0, k));
+            let fast = path.kernel().and_then(|k| lstm_layer_fused(&input, layer, &h0, &c0, k));
             let (out, hn, cn) = match fast {
                 Some(ext) => {
                     // `ext` is `[batch * time + batch, H]`: the outputs (batch-major), then the
@@ -52,12 +81,13 @@ impl Lstm {
                     let cn = ext.narrow(0, b * t, b);
                     (out, hn, cn)
                 }
-                None => lstm_steps(project(seq, layer, true), layer.weight_hh.val(), h0, c0),
+                None => lstm_steps(project(input.into_sequence(), layer, true), layer.weight_hh.val(), h0, c0),
             };
             hs.push(hn);
             cs.push(cn);
-            seq = out;
+            input = LayerInput::Sequence(out);
         }
+        let LayerInput::Sequence(seq) = input else { unreachable!("a stack has at least one layer") };
         (seq, LstmState { h: Tensor::stack(hs, 0), c: Tensor::stack(cs, 0) })
     }
 }
@@ -129,11 +159,12 @@ fn lstm_cell_back(act: &[f32], c_prev: &[f32], tc: &[f32], dh: &[f32], dc: &mut 
 /// One LSTM layer over time. Returns `[B T + B, H]` (the hidden states, then the final cell
 /// state) and, if `save`, what the backward needs.
 fn lstm_forward(a: LayerArgs, d: Dims, save: bool) -> (Vec<f32>, Option<LstmSaved>) {
-    let Dims { batch: nb, time: nt, inputs: nin, hidden: nh } = d;
+    let Dims { batch: nb, time: nt, inputs: nin, hidden: nh, .. } = d;
     let (g, bh, rows) = (4 * nh, nb * nh, nt * nb);
-    let x_tm = batch_to_time_major(a.x, nb, nt, nin);
+    let x_tm = saved_input(a.x, d);
     // Each step's input projection is multiplied inside the recurrence, beside the recurrent
-    // product, while its rows are hot (measured faster than one product over all steps first).
+    // product, while its rows are hot (measured faster than one product over all steps first);
+    // a repeated input's once per batch range.
     let mut acts = scratch(rows * g);
     let wi = Packed::new(View::transposed(a.w_ih, nin, g));
     let bias: Vec<f32> = a.b_ih.iter().zip(a.b_hh).map(|(x, y)| x + y).collect();
@@ -152,12 +183,13 @@ fn lstm_forward(a: LayerArgs, d: Dims, save: bool) -> (Vec<f32>, Option<LstmSave
         .zip(split(&mut hiddens, nb, nh, &ch).into_iter().zip(split(&mut tanh_cells, nb, nh, &ch)))
         .collect();
     each_chunk(parts, |((((b0, nr), mut gs), mut cs), (mut hs, mut tcs))| {
+        let xp = InputProjection::new(&x_tm, &wi, g, d, a.kernel, (b0, nr));
         for t in 0..nt {
             let (hp, hn) = hs.split_at_mut(t + 1);
             let (cp, cn) = cs.split_at_mut(t + 1);
             let (h_prev, h_new, c_prev, c_new) = (&*hp[t], &mut *hn[0], &*cp[t], &mut *cn[0]);
             let (gt, tc) = (&mut *gs[t], &mut *tcs[t]);
-            gemm(a.kernel, View::rows(&x_tm[(t * nb + b0) * nin..], nr, nin), Rhs::Packed(&wi), gt, false, false);
+            xp.write(t, gt);
             gemm(a.kernel, View::rows(h_prev, nr, nh), Rhs::Packed(&wt), gt, true, false);
             with_simd(|| {
                 for b in 0..nr {
@@ -266,7 +298,7 @@ impl Backward<Flex, 7> for LstmBackward {
 /// The fused LSTM layer (see the module notes) on `kernel`: `[B T + B, H]` (the outputs, then
 /// the final cell state), or `None` off flex.
 fn lstm_layer_fused(
-    x: &Tensor<3>,
+    x: &LayerInput,
     layer: &RecurrentLayer,
     h0: &Tensor<2>,
     c0: &Tensor<2>,

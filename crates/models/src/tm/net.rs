@@ -89,13 +89,12 @@ impl TmNet {
     /// Each head's standardised output `[batch, L, group size]` for standardised inputs
     /// `[batch, 2 state_dim]`.
     pub(crate) fn forward_heads(&self, x: Tensor<2>) -> Vec<Tensor<3>> {
-        let [b, d] = x.dims();
+        let [b, _] = x.dims();
         let l = self.steps;
-        let seq = x.unsqueeze_dim::<3>(1).repeat_dim(1, l);
-        debug_assert_eq!(seq.dims(), [b, l, d]);
+        // The input is the same at every step: the stack multiplies it once per sequence.
         let h = match (&self.lstm, &self.gru) {
-            (Some(lstm), _) => lstm.forward(seq, None).0,
-            (None, Some(gru)) => gru.forward(seq, None).0,
+            (Some(lstm), _) => lstm.forward_repeated(x, l, None).0,
+            (None, Some(gru)) => gru.forward_repeated(x, l, None).0,
             (None, None) => unreachable!("a trajectory network has a recurrent stack"),
         };
         let units = h.dims()[2];
