@@ -7,18 +7,18 @@ use causarm::experiment3::TmPlanner;
 use causarm::{Experiment, ExperimentPlan, Preset, Stage, run};
 use causarm_models::TrajectoryModel;
 use causarm_plan::{ExecConfig, Executor, Start};
-use std::path::PathBuf;
+use tempfile::TempDir;
 
-fn out(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("causarm-e3-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
+/// A new, empty directory under the system temp dir, named after `name`; removed on drop.
+fn out(name: &str) -> TempDir {
+    tempfile::Builder::new().prefix(&format!("causarm-e3-{name}-")).tempdir().unwrap()
 }
 
 #[test]
 fn smoke_experiment_3_end_to_end() {
-    let root = out("smoke");
-    let plan = ExperimentPlan::new(Experiment::Three, Preset::Smoke, 0, Stage::All, &root).unwrap();
+    let tmp = out("smoke");
+    let root = tmp.path();
+    let plan = ExperimentPlan::new(Experiment::Three, Preset::Smoke, 0, Stage::All, root).unwrap();
     let t = std::time::Instant::now();
     run(&plan, &causarm::no_progress).unwrap();
     eprintln!("smoke experiment 3: {:.1} s", t.elapsed().as_secs_f64());
@@ -40,10 +40,24 @@ fn smoke_experiment_3_end_to_end() {
         "models/jobs/command_model.json",
         "figures/tm_loss_curves.png",
         "figures/tm_loss_curves.svg",
+        "figures/tm_test_curves.png",
         "figures/aided_loss_curves.svg",
         "figures/success_by_length.png",
     ] {
         assert!(d.join(f).exists(), "{f} missing");
+    }
+    // Each trajectory model watched the test split after every epoch: its last watched loss is the
+    // test loss of the record (the same L_TM^(I) of the same weights on the same episodes).
+    for name in ["v1", "v5", "v1-aided-0.5"] {
+        let r: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(d.join(format!("models/jobs/tm-{name}.json"))).unwrap())
+                .unwrap();
+        let (train, watched) =
+            (r["report"]["epoch_losses"].as_array().unwrap(), r["report"]["watched_losses"].as_array());
+        let watched = watched.unwrap_or_else(|| panic!("tm-{name}: no watched losses"));
+        assert_eq!(watched.len(), train.len(), "tm-{name}: one watched loss per epoch");
+        let (last, test) = (watched.last().unwrap().as_f64().unwrap(), r["test"]["padded"]["loss"].as_f64().unwrap());
+        assert!((last - test).abs() <= 1e-3 * test, "tm-{name}: last watched loss {last}, test loss {test}");
     }
     let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("metrics.json")).unwrap()).unwrap();
     let v = |k: &str| m["metrics"][k]["value"].as_f64().unwrap_or_else(|| panic!("{k} missing"));
@@ -189,5 +203,4 @@ fn smoke_experiment_3_end_to_end() {
     assert!(err.contains("planner"), "{err}");
     let short = causarm_plan::PlanRequest { start: &[0.0; 3], goal: &[0.0; 3], step: 0, remaining: 40 };
     assert!(causarm_plan::Planner::plan(&planner, &short).is_err());
-    std::fs::remove_dir_all(&root).unwrap();
 }

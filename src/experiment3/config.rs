@@ -85,11 +85,33 @@ pub struct TmSettings {
     pub std_floor: f64,
     /// Training of every variant (thesis: 1,000 epochs of Adam 1e-3, batch 256).
     pub train: TrainConfig,
+    /// Variants trained for another number of epochs than `train.epochs` (each variant at most
+    /// once), e.g. `[[models.tm.epochs_of]]` `variant = 8`, `epochs = 400`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub epochs_of: Vec<VariantEpochs>,
     /// Share of the episodes held out for testing: the last ones by id (thesis: 0.2).
     pub test_share: f64,
 }
 
+/// A variant's own number of training epochs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VariantEpochs {
+    /// Table 5.5's variant number.
+    pub variant: usize,
+    /// Its epochs (at least 1).
+    pub epochs: usize,
+}
+
 impl TmSettings {
+    /// The training of variant `number`: `train`, with the variant's own epochs from `epochs_of`.
+    pub fn train_of(&self, number: usize) -> TrainConfig {
+        match self.epochs_of.iter().find(|e| e.variant == number) {
+            Some(e) => TrainConfig { epochs: e.epochs, ..self.train.clone() },
+            None => self.train.clone(),
+        }
+    }
+
     /// The architecture of Table 5.5's variant `number`.
     pub fn variant(&self, number: usize) -> Result<TmConfig> {
         let base = TmConfig::variant(number)
@@ -172,6 +194,7 @@ impl Exp3Models {
                 predict_delta: base.predict_delta,
                 std_floor: base.std_floor,
                 train: tm_train.clone(),
+                epochs_of: Vec::new(),
                 test_share: 0.2,
             },
             aided: AidedSettings {
@@ -217,6 +240,29 @@ impl ModelsConfig for Exp3Models {
             tm.variant(v)?.validate().context("in models.tm")?;
         }
         tm.train.validate().context("in models.tm.train")?;
+        for (i, e) in tm.epochs_of.iter().enumerate() {
+            ensure!(
+                tm.variants.contains(&e.variant),
+                "models.tm.epochs_of names variant #{}, which models.tm.variants does not train",
+                e.variant
+            );
+            ensure!(
+                !tm.epochs_of[..i].iter().any(|o| o.variant == e.variant),
+                "models.tm.epochs_of names variant #{} twice",
+                e.variant
+            );
+            ensure!(e.epochs >= 1, "models.tm.epochs_of: variant #{} must train at least 1 epoch", e.variant);
+        }
+        // The trajectory models watch the test split after each epoch (the report's test curves):
+        // stopping on it would choose the weights by the test data.
+        for (key, train) in [("models.tm.train", &tm.train), ("models.aided.train", &self.aided.train)] {
+            ensure!(
+                train.early_stopping.is_none(),
+                "{key}.early_stopping: experiment 3's trajectory models watch the test split after every epoch, \
+                 and stopping on it would choose their weights by the test data; remove the key (early stopping \
+                 on a validation split is `TrajectoryModel::train_watched` with `TrainConfig::early_stopping`)"
+            );
+        }
         ensure!(
             tm.test_share.is_finite() && tm.test_share > 0.0 && tm.test_share < 1.0,
             "models.tm.test_share must be in (0, 1), is {}",
@@ -246,5 +292,33 @@ impl ModelsConfig for Exp3Models {
             p.figure_episodes
         );
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use causarm_models::EarlyStopping;
+
+    #[test]
+    fn a_variant_trains_its_own_epochs_and_stopping_on_the_test_split_is_refused() {
+        let mut m = Exp3Models::for_preset(Preset::Quick);
+        m.tm.epochs_of = vec![VariantEpochs { variant: 8, epochs: 400 }];
+        m.validate().unwrap();
+        assert_eq!(m.tm.train_of(8).epochs, 400);
+        assert_eq!(m.tm.train_of(7), m.tm.train);
+        let refused = |m: &Exp3Models, words: &str| {
+            let e = format!("{:#}", m.validate().unwrap_err());
+            assert!(e.contains(words), "{e}");
+        };
+        let mut twice = m.clone();
+        twice.tm.epochs_of.push(VariantEpochs { variant: 8, epochs: 10 });
+        refused(&twice, "names variant #8 twice");
+        let mut untrained = m.clone();
+        untrained.tm.variants = vec![1, 2];
+        refused(&untrained, "models.tm.epochs_of names variant #8");
+        let mut stopping = m.clone();
+        stopping.aided.train.early_stopping = Some(EarlyStopping { patience: 5 });
+        refused(&stopping, "models.aided.train.early_stopping");
     }
 }

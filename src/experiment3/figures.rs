@@ -30,38 +30,50 @@ fn curve(name: String, losses: &[f64]) -> Series {
 }
 
 /// The variants' training loss per epoch (L_TM^(I), standardised targets), one panel per cell
-/// (four variants each); each legend entry ends with the variant's test loss.
+/// (four variants each); each legend entry ends with the variant's test loss. Then, where the
+/// records hold them, the test split's L_TM^(I) after each epoch (`tm_test_curves`).
 pub(super) fn tm_curves(figures: &Path, variants: &[TmRun]) -> Result<()> {
-    let mut panels = Vec::new();
-    for cell in ["LSTM", "GRU"] {
-        let series: Vec<Series> = variants
-            .iter()
-            .filter(|v| v.config.cell.name() == cell)
-            .map(|v| {
-                let name = format!(
-                    "#{} n_r {} d_r {} (test {:.3})",
-                    v.variant,
-                    v.config.layers,
-                    v.config.units,
-                    v.test.loss()
-                );
-                curve(name, &v.report.epoch_losses)
-            })
-            .collect();
-        if !series.is_empty() {
-            panels.push(LinePanel {
-                title: format!("{cell} trajectory models: training L_TM^(I)"),
-                x_label: "epoch".into(),
-                y_label: "L_TM^(I), standardised".into(),
-                series,
-            });
+    let panels = |what: &str, losses: &dyn Fn(&TmRun) -> &[f64]| -> Vec<LinePanel> {
+        let mut panels = Vec::new();
+        for cell in ["LSTM", "GRU"] {
+            let series: Vec<Series> = variants
+                .iter()
+                .filter(|v| v.config.cell.name() == cell && !losses(v).is_empty())
+                .map(|v| {
+                    let name = format!(
+                        "#{} n_r {} d_r {} (test {:.3})",
+                        v.variant,
+                        v.config.layers,
+                        v.config.units,
+                        v.test.loss()
+                    );
+                    curve(name, losses(v))
+                })
+                .collect();
+            if !series.is_empty() {
+                panels.push(LinePanel {
+                    title: format!("{cell} trajectory models: {what} L_TM^(I)"),
+                    x_label: "epoch".into(),
+                    y_label: "L_TM^(I), standardised".into(),
+                    series,
+                });
+            }
         }
+        panels
+    };
+    let training = panels("training", &|v| &v.report.epoch_losses);
+    if !training.is_empty() {
+        both(figures, "tm_loss_curves", &training, (620, 420))?;
     }
-    if panels.is_empty() {
-        return Ok(());
+    let test = panels("test", &|v| &v.report.watched_losses);
+    if !test.is_empty() {
+        both(figures, TM_TEST_CURVES, &test, (620, 420))?;
     }
-    both(figures, "tm_loss_curves", &panels, (620, 420))
+    Ok(())
 }
+
+/// The stem of the figure of the variants' test loss per epoch.
+pub(super) const TM_TEST_CURVES: &str = "tm_test_curves";
 
 /// The aided study's training curves: one panel per share of the training split, L_TM^(I) and
 /// L_TM^(II) (its first epoch is L_TM^(I)).

@@ -22,7 +22,7 @@ mod stages;
 mod timed;
 mod tm;
 
-pub use config::{AidedSettings, Exp3Models, PlanSettings, PolicySettings, TmSettings};
+pub use config::{AidedSettings, Exp3Models, PlanSettings, PolicySettings, TmSettings, VariantEpochs};
 pub use planning::TmPlanner;
 pub use policy::FRESH_FIRST_INDEX;
 

@@ -188,18 +188,14 @@ pub(super) fn train_tms(
         let ckpt = tm_path(env, &job.name)?;
         let subset = data.train.select(&(0..job.episodes.min(data.train.len())).collect::<Vec<_>>())?;
         let on_epoch = |_: usize, _: f64| tick();
-        let (tm, report) = match job.loss {
-            TmLoss::Elementwise => TrajectoryModel::train(&subset, &job.config, &job.train, env.device, &on_epoch)?,
-            TmLoss::Aided => TrajectoryModel::train_aided(
-                &subset,
-                &job.config,
-                &job.train,
-                helpers.fm,
-                helpers.im,
-                env.device,
-                &on_epoch,
-            )?,
+        let aid = match job.loss {
+            TmLoss::Elementwise => None,
+            TmLoss::Aided => Some((helpers.fm, helpers.im)),
         };
+        // The test split is watched after every epoch (the report's test curves), never trained
+        // or stopped on.
+        let (tm, report) =
+            TrajectoryModel::train_watched(&subset, &data.test, &job.config, &job.train, aid, env.device, &on_epoch)?;
         tm.save(&ckpt)?;
         tm.export_safetensors(ckpt.with_extension("safetensors"))?;
         let run = TmRun {
@@ -236,7 +232,7 @@ pub(super) fn variant_jobs(cx: &Context, data: &TmData) -> Result<Vec<TmJob>> {
                 name: format!("v{v}"),
                 variant: v,
                 config: s.variant(v)?,
-                train: s.train.clone(),
+                train: s.train_of(v),
                 loss: TmLoss::Elementwise,
                 episodes: data.train.len(),
             })
@@ -270,8 +266,10 @@ pub(super) fn aided_names(config: &Exp3Config) -> Vec<(f64, TmLoss, String)> {
     let mut names = Vec::new();
     for &f in &a.fractions {
         for loss in [TmLoss::Elementwise, TmLoss::Aided] {
-            let same_as_table =
-                loss == TmLoss::Elementwise && f >= 1.0 && a.train == s.train && s.variants.contains(&a.variant);
+            let same_as_table = loss == TmLoss::Elementwise
+                && f >= 1.0
+                && a.train == s.train_of(a.variant)
+                && s.variants.contains(&a.variant);
             let name = if same_as_table {
                 format!("v{}", a.variant)
             } else {
@@ -308,7 +306,7 @@ pub(super) fn graph(g: &mut Graph, config: &Exp3Config, train_episodes: usize, a
     let jobs = s
         .variants
         .iter()
-        .map(|&v| Job::new(tm_job(&format!("v{v}")), &files(&format!("v{v}")), cost(v, s.train.epochs, 1.0)));
+        .map(|&v| Job::new(tm_job(&format!("v{v}")), &files(&format!("v{v}")), cost(v, s.train_of(v).epochs, 1.0)));
     let mut ids = g.add("tm", jobs.collect(), after);
     let aided = aided_names(config)
         .into_iter()

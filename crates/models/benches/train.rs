@@ -160,6 +160,7 @@ fn reference_mlp() -> (FmConfig, TrainConfig) {
         optimizer: OptimizerConfig::adam(1e-3),
         schedule: LrSchedule::Constant,
         seed: 0,
+        early_stopping: None,
     };
     (reference, train)
 }

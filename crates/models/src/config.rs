@@ -144,6 +144,9 @@ pub struct TrainConfig {
     pub schedule: LrSchedule,
     /// Seeds the initial weights and the shuffling.
     pub seed: u64,
+    /// Stop on the loss of watched data (off: every epoch runs).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub early_stopping: Option<crate::EarlyStopping>,
 }
 
 impl Default for TrainConfig {
@@ -156,6 +159,7 @@ impl Default for TrainConfig {
             optimizer: OptimizerConfig::adam(3e-3),
             schedule: LrSchedule::Cosine { final_fraction: 0.01 },
             seed: 0,
+            early_stopping: None,
         }
     }
 }
@@ -176,6 +180,7 @@ impl TrainConfig {
             optimizer: OptimizerConfig::adam(1e-3),
             schedule: LrSchedule::Constant,
             seed: 0,
+            early_stopping: None,
         }
     }
 
@@ -188,6 +193,7 @@ impl TrainConfig {
             optimizer: OptimizerConfig::adamw(1e-3, 0.004),
             schedule: LrSchedule::Constant,
             seed: 0,
+            early_stopping: None,
         }
     }
 
@@ -214,6 +220,9 @@ impl TrainConfig {
         }
         if self.batch_size == 0 {
             return Err(invalid("train.batch_size", "must be at least 1"));
+        }
+        if self.early_stopping.is_some_and(|e| e.patience == 0) {
+            return Err(invalid("train.early_stopping.patience", "must be at least 1"));
         }
         if let LrSchedule::Cosine { final_fraction } = self.schedule
             && !(final_fraction.is_finite() && (0.0..=1.0).contains(&final_fraction))

@@ -166,7 +166,7 @@ pub use metrics::{GroupError, Metrics};
 pub use model::{Model, ModelSpec};
 pub use policy::{EFFECTOR_OUTPUTS, Policy, PolicyData, PolicyOutput, PolicySpec};
 pub use tm::{TmMetrics, TrajectoryModel, TrajectorySet, edge_pad};
-pub use trainer::TrainReport;
+pub use trainer::{EarlyStopping, TrainReport};
 // Issue 11: fused recurrent layers.
 pub use recurrent::{
     Gru, Lstm, LstmState, NamedTensor, RecurrentConfig, RecurrentLayer, RecurrentPath, write_safetensors,

@@ -31,8 +31,11 @@ use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
 mod loss;
+mod watch;
 
 pub(crate) use loss::mean_head_mse;
+pub use watch::EarlyStopping;
+use watch::Watch;
 
 /// What a training run did.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -49,6 +52,14 @@ pub struct TrainReport {
     pub samples_per_s: f64,
     /// The CPU threads available to the backend.
     pub threads: usize,
+    /// Mean loss of each epoch on the watched data (never trained on), when a training watched
+    /// some ([`Objective::monitor`]: for the trajectory models L_TM^(I)); empty otherwise.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub watched_losses: Vec<f64>,
+    /// With [`TrainConfig::early_stopping`]: the epoch (0-based) whose weights were kept, the one
+    /// of the lowest watched loss.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub best_epoch: Option<usize>,
 }
 
 impl TrainReport {
@@ -193,6 +204,12 @@ pub(crate) trait Objective: Module {
         let _ = epoch;
         self.loss(batch)
     }
+
+    /// The loss reported on watched data after each epoch, the same in every epoch (so that
+    /// epochs and trainings compare): [`Objective::loss`] unless the objective says otherwise.
+    fn monitor(&self, batch: Self::Batch) -> Tensor<1> {
+        self.loss(batch)
+    }
 }
 
 /// Normalised inputs and one block of normalised targets per head, rank `D` per batch (2: rows,
@@ -285,7 +302,20 @@ impl<'a> Trainer<'a> {
     /// batch. The epoch's loss is the sample-weighted mean of its batches' losses; a non-finite one
     /// stops training with [`ModelError::Diverged`]. Returns the trained module, still on the
     /// autodiff device (call `valid()` for inference).
-    pub(crate) fn fit<M, B>(mut self, model: M, data: &B) -> Result<(M, TrainReport)>
+    pub(crate) fn fit<M, B>(self, model: M, data: &B) -> Result<(M, TrainReport)>
+    where
+        M: Objective,
+        B: Batcher<Batch = M::Batch>,
+    {
+        self.fit_watched(model, data, None)
+    }
+
+    /// [`Trainer::fit`], and after each epoch the model's [`Objective::monitor`] loss on
+    /// `watched` (never trained on; the report's `watched_losses`). With
+    /// [`TrainConfig::early_stopping`] training stops once that loss has not improved for its
+    /// patience, and the weights of the best epoch are returned; early stopping without watched
+    /// data is an error.
+    pub(crate) fn fit_watched<M, B>(mut self, model: M, data: &B, watched: Option<&B>) -> Result<(M, TrainReport)>
     where
         M: Objective,
         B: Batcher<Batch = M::Batch>,
@@ -295,6 +325,7 @@ impl<'a> Trainer<'a> {
             return Err(ModelError::Empty("no samples to train on".into()));
         }
         let train = self.config;
+        let mut watch = Watch::new(train.early_stopping, watched, train.batch_size)?;
         let mut optim = train.optimizer.build();
         let batch = train.batch_size.min(n);
         let total_steps = n.div_ceil(batch) * train.epochs;
@@ -324,17 +355,24 @@ impl<'a> Trainer<'a> {
             tracing::debug!(epoch, loss = epoch_loss, "epoch done");
             (self.progress)(epoch, epoch_loss);
             losses.push(epoch_loss);
+            if watch.after_epoch(&model, epoch, &self.device) {
+                break;
+            }
         }
         let wall_s = started.elapsed().as_secs_f64();
+        let epochs_run = losses.len();
+        let (model, watched_losses, best_epoch) = watch.finish(model);
         let report = TrainReport {
             epoch_losses: losses,
             samples: n,
-            steps: total_steps,
+            steps: n.div_ceil(batch) * epochs_run,
             wall_s,
-            samples_per_s: (n * train.epochs) as f64 / wall_s.max(1e-9),
+            samples_per_s: (n * epochs_run) as f64 / wall_s.max(1e-9),
             threads: rayon::current_num_threads(),
+            watched_losses,
+            best_epoch,
         };
-        tracing::info!(samples = n, epochs = train.epochs, wall_s, final_loss = report.final_loss(), "trained");
+        tracing::info!(samples = n, epochs = epochs_run, wall_s, final_loss = report.final_loss(), "trained");
         Ok((model, report))
     }
 }
@@ -435,6 +473,77 @@ mod tests {
         // Seeded: the same seed gives the same weights, another seed others.
         assert_eq!(weights(&model), weights(&train(1).0));
         assert_ne!(weights(&model), weights(&train(2).0));
+    }
+
+    /// The toy data with every target negated: a model fitting the toy data gets worse on them.
+    fn contrary(data: &HeadData<3>) -> HeadData<3> {
+        let mut c = data.clone();
+        for t in &mut c.targets {
+            t.values.iter_mut().for_each(|v| *v = -*v);
+        }
+        c
+    }
+
+    fn fit_watched(config: &TrainConfig, data: &HeadData<3>, watched: &HeadData<3>) -> (ToySequenceModel, TrainReport) {
+        let mut trainer = Trainer::new(config, &crate::default_device(), &|_, _| {}).unwrap();
+        let device = trainer.device().clone();
+        let rng = trainer.rng();
+        let model = ToySequenceModel {
+            shared: linear(rng, 2, 16, &device),
+            heads: vec![linear(rng, 16, 1, &device), linear(rng, 16, 2, &device)],
+        };
+        trainer.fit_watched(model, data, Some(watched)).unwrap()
+    }
+
+    /// The mean loss of `model` on `data` in one batch.
+    fn loss_on(model: &ToySequenceModel, data: &HeadData<3>) -> f64 {
+        let rows: Vec<usize> = (0..data.len()).collect();
+        model.loss(data.batch(&rows, &crate::default_device())).into_scalar::<f32>() as f64
+    }
+
+    #[test]
+    fn watching_records_each_epochs_loss_and_changes_no_weight() {
+        let config = TrainConfig { epochs: 40, batch_size: 8, seed: 1, ..TrainConfig::default() };
+        let (data, held) = (toy_data(40, 6), toy_data(12, 6));
+        let (model, report) = fit_watched(&config, &data, &held);
+        assert_eq!(report.watched_losses.len(), 40);
+        assert_eq!(report.best_epoch, None);
+        let last = *report.watched_losses.last().unwrap();
+        assert!(last < 0.1 * report.watched_losses[0], "{:?}", report.watched_losses);
+        // The last entry is the returned model's loss on the watched data (batches of 8 there).
+        assert!((loss_on(&model, &held) - last).abs() < 1e-5 * last.max(1e-3), "{} vs {last}", loss_on(&model, &held));
+        assert_eq!(weights(&model), weights(&train(1).0), "watching changed the training");
+    }
+
+    #[test]
+    fn early_stopping_keeps_the_best_epochs_weights() {
+        let stopping = Some(EarlyStopping { patience: 3 });
+        let config =
+            TrainConfig { epochs: 40, batch_size: 8, seed: 1, early_stopping: stopping, ..TrainConfig::default() };
+        let data = toy_data(40, 6);
+        let held = contrary(&data);
+        let (model, report) = fit_watched(&config, &data, &held);
+        let best = report.best_epoch.expect("a best epoch");
+        let w = &report.watched_losses;
+        assert!(report.epoch_losses.len() < 40, "never stopped: {w:?}");
+        assert_eq!(report.epoch_losses.len(), best + 3 + 1, "stopped {} epochs after the best", w.len() - 1 - best);
+        assert!(w.iter().enumerate().all(|(e, &l)| e == best || l >= w[best]), "{best}: {w:?}");
+        assert!(
+            (loss_on(&model, &held) - w[best]).abs() < 1e-5 * w[best],
+            "the best epoch's weights are not the ones returned"
+        );
+        // Without data to watch, early stopping is refused by name.
+        let mut trainer = Trainer::new(&config, &crate::default_device(), &|_, _| {}).unwrap();
+        let device = trainer.device().clone();
+        let rng = trainer.rng();
+        let model = ToySequenceModel {
+            shared: linear(rng, 2, 4, &device),
+            heads: vec![linear(rng, 4, 1, &device), linear(rng, 4, 2, &device)],
+        };
+        let err = trainer.fit_watched(model, &data, None).unwrap_err();
+        assert!(err.to_string().contains("train.early_stopping"), "{err}");
+        let zero = TrainConfig { early_stopping: Some(EarlyStopping { patience: 0 }), ..TrainConfig::default() };
+        assert!(zero.validate().unwrap_err().to_string().contains("patience"));
     }
 
     #[test]

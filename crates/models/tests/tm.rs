@@ -78,6 +78,7 @@ fn quick_train(epochs: usize, seed: u64) -> TrainConfig {
         optimizer: OptimizerConfig::adam(1e-2),
         schedule: LrSchedule::Cosine { final_fraction: 0.05 },
         seed,
+        early_stopping: None,
     }
 }
 
@@ -163,7 +164,8 @@ fn the_tm_learns_straight_line_trajectories() {
 
 #[test]
 fn checkpoints_round_trip_bit_exactly_and_refuse_another_layout_or_length() {
-    let dir = common::tmp_dir("tm-checkpoint");
+    let tmp = common::tmp_dir("tm-checkpoint");
+    let dir = tmp.path();
     let device = default_device();
     let data = set(&straight_lines(16, 5, 4), 8);
     let (tm, _) =
@@ -253,7 +255,6 @@ fn checkpoints_round_trip_bit_exactly_and_refuse_another_layout_or_length() {
     assert_eq!(h["rnn.weight_ih_l0"]["shape"], serde_json::json!([72, 8]));
     assert_eq!(h["heads.1.layers.0.weight"]["shape"], serde_json::json!([16, 24]));
     assert!(h["__metadata__"]["causarm.header"].as_str().unwrap().contains("trajectory_model"));
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]

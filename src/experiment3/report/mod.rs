@@ -250,11 +250,18 @@ fn tm_section(md: &mut Markdown, results: &Results, t: &Tables) {
     md.grid(&header.iter().map(String::as_str).collect::<Vec<_>>(), &head_grid)
         .paragraph("Our best variant per head beside the thesis's best per head (its bold figures in Table 5.6):")
         .rows(&t.best_heads)
-        .figure("training curves", "figures/tm_loss_curves.png")
-        .paragraph(
-            "The curves are the training loss per epoch; the models API records no test loss per epoch, so \
-             each legend gives the variant's final test loss instead.",
+        .figure("training curves", "figures/tm_loss_curves.png");
+    if tm.variants.iter().any(|v| !v.report.watched_losses.is_empty()) {
+        md.figure("test loss per epoch", &format!("figures/{}.png", super::figures::TM_TEST_CURVES)).paragraph(
+            "The first figure is each variant's training loss per epoch, the second its loss on the test split \
+             after each epoch (watched, never trained on, never stopped on); each legend gives the final test loss.",
         );
+    } else {
+        md.paragraph(
+            "The curves are the training loss per epoch; these records hold no test loss per epoch, so each \
+             legend gives the variant's final test loss.",
+        );
+    }
 }
 
 /// The planners compared as a robot runs them, beside the anchors' published figures.

@@ -247,4 +247,9 @@ impl Objective for AidedTm {
     fn loss_at(&self, batch: TmBatch, epoch: usize) -> Tensor<1> {
         if epoch == 0 { self.tm.loss(batch) } else { self.aided_loss(batch) }
     }
+
+    /// L_TM^(I), whichever loss trains: the aided trainings' watched losses compare with the plain ones'.
+    fn monitor(&self, batch: TmBatch) -> Tensor<1> {
+        self.tm.loss(batch)
+    }
 }

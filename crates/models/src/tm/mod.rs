@@ -209,7 +209,26 @@ impl TrajectoryModel {
         device: &Device,
         progress: &dyn Fn(usize, f64),
     ) -> Result<(TrajectoryModel, TrainReport)> {
-        Self::fit(data, config, train, None, device, progress)
+        Self::fit(data, None, config, train, None, device, progress)
+    }
+
+    /// [`TrajectoryModel::train`] (or, with `aid`, [`TrajectoryModel::train_aided`]) watching
+    /// `watched` after every epoch: its L_TM^(I), standardised with the training set's
+    /// normalisation, is the report's `watched_losses`, and with
+    /// [`TrainConfig::early_stopping`] the loss training stops on. Watching changes nothing in
+    /// the training itself: without early stopping the weights are those of the unwatched
+    /// training, bit for bit.
+    pub fn train_watched(
+        data: &TrajectorySet,
+        watched: &TrajectorySet,
+        config: &TmConfig,
+        train: &TrainConfig,
+        aid: Option<(&ForwardModel, &InverseModel)>,
+        device: &Device,
+        progress: &dyn Fn(usize, f64),
+    ) -> Result<(TrajectoryModel, TrainReport)> {
+        watched.check(data.layout(), config.steps)?;
+        Self::fit(data, Some(watched), config, train, aid, device, progress)
     }
 
     /// Trains a TM with the FM/IM-aided scheme (Alg. 4.2): the first epoch on L_TM^(I), every
@@ -230,11 +249,12 @@ impl TrajectoryModel {
         device: &Device,
         progress: &dyn Fn(usize, f64),
     ) -> Result<(TrajectoryModel, TrainReport)> {
-        Self::fit(data, config, train, Some((fm, im)), device, progress)
+        Self::fit(data, None, config, train, Some((fm, im)), device, progress)
     }
 
     fn fit(
         data: &TrajectorySet,
+        watched: Option<&TrajectorySet>,
         config: &TmConfig,
         train: &TrainConfig,
         aid: Option<(&ForwardModel, &InverseModel)>,
@@ -242,17 +262,18 @@ impl TrajectoryModel {
         progress: &dyn Fn(usize, f64),
     ) -> Result<(TrajectoryModel, TrainReport)> {
         let prepared = Prepared::new(data, config)?;
+        let watched = watched.map(|w| samples(&prepared.meta, w, config.predict_delta));
         let mut trainer = Trainer::new(train, device, progress)?;
         let net = Self::init(config, &prepared.meta, &mut trainer)?;
         let (net, report) = match aid {
             None => {
-                let (net, report) = trainer.fit(net, &prepared.samples)?;
+                let (net, report) = trainer.fit_watched(net, &prepared.samples, watched.as_ref())?;
                 (net.valid(), report)
             }
             Some((fm, im)) => {
                 let aid = Self::aid(&prepared.meta, data.layout(), config, fm, im, trainer.device())?;
                 let model = AidedTm { tm: net, aid: Arc::new(aid), scheme: config.aided.clone() };
-                let (model, report) = trainer.fit(model, &prepared.samples)?;
+                let (model, report) = trainer.fit_watched(model, &prepared.samples, watched.as_ref())?;
                 (model.tm.valid(), report)
             }
         };
