@@ -180,19 +180,22 @@ fn gru_forward(a: LayerArgs, d: Dims, save: bool) -> (Vec<f32>, Option<GruSaved>
             let (gt, hn_t) = (&mut *gs[t], &mut *hns[t]);
             xp.write(t, gt);
             gemm(a.kernel, View::rows(h_prev, nr, nh), Rhs::Packed(&wt), &mut hp, false, false);
-            with_simd(|| {
-                for b in 0..nr {
-                    gru_cell(
-                        &mut gt[b * g..(b + 1) * g],
-                        &hp[b * g..(b + 1) * g],
-                        a.b_ih,
-                        a.b_hh,
-                        &h_prev[b * nh..(b + 1) * nh],
-                        &mut hn_t[b * nh..(b + 1) * nh],
-                        &mut h_new[b * nh..(b + 1) * nh],
-                    );
-                }
-            });
+            with_simd(
+                #[inline(always)]
+                || {
+                    for b in 0..nr {
+                        gru_cell(
+                            &mut gt[b * g..(b + 1) * g],
+                            &hp[b * g..(b + 1) * g],
+                            a.b_ih,
+                            a.b_hh,
+                            &h_prev[b * nh..(b + 1) * nh],
+                            &mut hn_t[b * nh..(b + 1) * nh],
+                            &mut h_new[b * nh..(b + 1) * nh],
+                        );
+                    }
+                },
+            );
         }
     });
     let mut out = scratch(nb * nt * nh);
@@ -231,19 +234,22 @@ fn gru_backward(s: &GruSaved, grad: &[f32], want: Wanted) -> LayerGrads {
             }
             let (dx_t, dh_t) = (&mut *dxs[t], &mut *dhs[t]);
             let (acts, hn, hid) = (&s.acts[t * nb * g..], &s.hn[t * bh..], &s.common.hiddens[t * bh..]);
-            with_simd(|| {
-                for b in 0..nr {
-                    let (r, q) = ((b0 + b) * g, (b0 + b) * nh);
-                    gru_cell_back(
-                        &acts[r..r + g],
-                        &hn[q..q + nh],
-                        &hid[q..q + nh],
-                        &mut dh[b * nh..(b + 1) * nh],
-                        &mut dx_t[b * g..(b + 1) * g],
-                        &mut dh_t[b * g..(b + 1) * g],
-                    );
-                }
-            });
+            with_simd(
+                #[inline(always)]
+                || {
+                    for b in 0..nr {
+                        let (r, q) = ((b0 + b) * g, (b0 + b) * nh);
+                        gru_cell_back(
+                            &acts[r..r + g],
+                            &hn[q..q + nh],
+                            &hid[q..q + nh],
+                            &mut dh[b * nh..(b + 1) * nh],
+                            &mut dx_t[b * g..(b + 1) * g],
+                            &mut dh_t[b * g..(b + 1) * g],
+                        );
+                    }
+                },
+            );
             gemm(s.common.kernel, View::rows(dh_t, nr, g), Rhs::Packed(&w), &mut dh, true, false);
         }
         dh_out[0].copy_from_slice(&dh);

@@ -191,18 +191,21 @@ fn lstm_forward(a: LayerArgs, d: Dims, save: bool) -> (Vec<f32>, Option<LstmSave
             let (gt, tc) = (&mut *gs[t], &mut *tcs[t]);
             xp.write(t, gt);
             gemm(a.kernel, View::rows(h_prev, nr, nh), Rhs::Packed(&wt), gt, true, false);
-            with_simd(|| {
-                for b in 0..nr {
-                    lstm_cell(
-                        &mut gt[b * g..(b + 1) * g],
-                        &bias,
-                        &c_prev[b * nh..(b + 1) * nh],
-                        &mut c_new[b * nh..(b + 1) * nh],
-                        &mut tc[b * nh..(b + 1) * nh],
-                        &mut h_new[b * nh..(b + 1) * nh],
-                    );
-                }
-            });
+            with_simd(
+                #[inline(always)]
+                || {
+                    for b in 0..nr {
+                        lstm_cell(
+                            &mut gt[b * g..(b + 1) * g],
+                            &bias,
+                            &c_prev[b * nh..(b + 1) * nh],
+                            &mut c_new[b * nh..(b + 1) * nh],
+                            &mut tc[b * nh..(b + 1) * nh],
+                            &mut h_new[b * nh..(b + 1) * nh],
+                        );
+                    }
+                },
+            );
         }
     });
     let mut out = scratch(nb * (nt + 1) * nh);
@@ -250,19 +253,22 @@ fn lstm_backward(s: &LstmSaved, grad: &[f32], want: Wanted) -> LayerGrads {
             }
             let da_t = &mut *das[t];
             let (acts, cells, tcs) = (&s.acts[t * nb * g..], &s.cells[t * bh..], &s.tanh_cells[t * bh..]);
-            with_simd(|| {
-                for b in 0..nr {
-                    let (r, q) = ((b0 + b) * g, (b0 + b) * nh);
-                    lstm_cell_back(
-                        &acts[r..r + g],
-                        &cells[q..q + nh],
-                        &tcs[q..q + nh],
-                        &dh[b * nh..(b + 1) * nh],
-                        &mut dc[b * nh..(b + 1) * nh],
-                        &mut da_t[b * g..(b + 1) * g],
-                    );
-                }
-            });
+            with_simd(
+                #[inline(always)]
+                || {
+                    for b in 0..nr {
+                        let (r, q) = ((b0 + b) * g, (b0 + b) * nh);
+                        lstm_cell_back(
+                            &acts[r..r + g],
+                            &cells[q..q + nh],
+                            &tcs[q..q + nh],
+                            &dh[b * nh..(b + 1) * nh],
+                            &mut dc[b * nh..(b + 1) * nh],
+                            &mut da_t[b * g..(b + 1) * g],
+                        );
+                    }
+                },
+            );
             gemm(s.common.kernel, View::rows(da_t, nr, g), Rhs::Packed(&w), &mut dh, false, false);
         }
         dh_out[0].copy_from_slice(&dh);
