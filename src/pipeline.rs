@@ -157,10 +157,12 @@ where
 
 /// One training job of a run: a model saved as `<dir>/<name>.ckpt` and its record (what training
 /// reported) as `<dir>/<name>.json`. The record is written last, after the checkpoint, so it marks
-/// the job done: [`Job::run`] reuses a job whose record and checkpoint both load, trains one that
-/// has no record (an interrupted job leaves at most a checkpoint, which is overwritten), and
-/// refuses, naming the file, one whose record or checkpoint is present but unusable. A job is
-/// thus what a scheduler outside the process can run, one at a time, idempotently.
+/// the job done: a job is done when its record and its checkpoint are both there
+/// ([`Job::is_done`]); [`Job::run`] reuses a done job, trains one that is not (an interrupted
+/// job leaves at most a checkpoint, which is overwritten), and refuses, naming the file, one
+/// whose record or checkpoint is present but unusable. Stages that train several jobs side by
+/// side use the parts: [`Job::is_done`] to choose, [`Job::finish`] in each worker, [`Job::load`]
+/// after. A job is thus what a scheduler outside the process can run, one at a time, idempotently.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Job {
     /// The job's name (the stem of its files).
@@ -181,9 +183,37 @@ impl Job {
         }
     }
 
-    /// Whether the job is done (its record exists).
+    /// Whether the job is done: its record and its checkpoint both exist (a checkpoint without
+    /// a record is an interrupted job; a record without a checkpoint, a lost model: both train
+    /// again).
     pub fn is_done(&self) -> bool {
-        self.record.exists()
+        self.record.exists() && self.checkpoint.exists()
+    }
+
+    /// A path beside the checkpoint with another extension (e.g. the `.safetensors` export).
+    pub fn beside(&self, extension: &str) -> PathBuf {
+        self.checkpoint.with_extension(extension)
+    }
+
+    /// Ends a job: `save` writes the trained model to the checkpoint path, then the record is
+    /// written (atomically), which marks the job done. Returns the record.
+    pub fn finish<R: Serialize>(&self, save: impl FnOnce(&Path) -> Result<()>, record: R) -> Result<R> {
+        save(&self.checkpoint)?;
+        save_json(&self.record, record)
+    }
+
+    /// The model and record of a done job; an error naming the file when either is missing or
+    /// unusable, and saying how to redo the job.
+    pub fn load<M, R, E>(&self, load: impl FnOnce(&Path) -> Result<M, E>) -> Result<(M, R)>
+    where
+        R: DeserializeOwned,
+        E: std::error::Error + Send + Sync + 'static,
+    {
+        let missing =
+            |path: &Path| format!("job {}: {} is missing; {}", self.name, path.display(), redo_hint(&self.record));
+        let record = load_json::<R>(&self.record)?.with_context(|| missing(&self.record))?;
+        let model = load_model(&self.checkpoint, load)?.with_context(|| missing(&self.checkpoint))?;
+        Ok((model, record))
     }
 
     /// The job's model and record: loaded by `load` when the job is done, else made by `train`,
@@ -198,21 +228,11 @@ impl Job {
         R: Serialize + DeserializeOwned,
         E: std::error::Error + Send + Sync + 'static,
     {
-        if let Some(record) = load_json::<R>(&self.record)? {
-            let model = load_model(&self.checkpoint, load)?.with_context(|| {
-                format!(
-                    "job {}: its record {} exists but its checkpoint {} is missing; {}",
-                    self.name,
-                    self.record.display(),
-                    self.checkpoint.display(),
-                    redo_hint(&self.record)
-                )
-            })?;
-            return Ok((model, record));
+        if self.is_done() {
+            return self.load(load);
         }
         let (model, record) = train()?;
-        save(&model, &self.checkpoint)?;
-        let record = save_json(&self.record, record)?;
+        let record = self.finish(|path| save(&model, path), record)?;
         Ok((model, record))
     }
 }
@@ -327,7 +347,7 @@ pub struct FmResults {
 
 /// The checkpoint of the FM trained on fold `index`'s training split.
 pub fn fold_fm_path(run: &RunDir, index: usize) -> Result<PathBuf> {
-    Ok(run.jobs()?.join(format!("fm-fold{index}.ckpt")))
+    Ok(Job::new(&run.jobs()?, &format!("fm-fold{index}")).checkpoint)
 }
 
 /// The job id of the FM of fold `index`.
@@ -374,17 +394,13 @@ pub fn fm_stage(cx: &StageContext, fm_config: &FmConfig, fm_train: &TrainConfig)
     let models = cx.run.models()?;
     let jobs_dir = cx.run.jobs()?;
     let cv_path = models.join("fm_cv.json");
-    let (fm_path, fm_record) = (models.join("fm.ckpt"), models.join("fm.json"));
+    let all = Job::new(&models, "fm");
     let cached_cv = cv_path.exists();
-    let record = |i: usize| jobs_dir.join(format!("fm-fold{i}.json"));
+    let fold_job = |i: usize| Job::new(&jobs_dir, &format!("fm-fold{i}"));
     let n = cx.folds.len();
     let ids: Vec<String> = cx.folds.iter().map(|f| fm_fold_job(f.index)).chain([FM_ALL_JOB.to_owned()]).collect();
-    let done: Vec<bool> = cx
-        .folds
-        .iter()
-        .map(|f| cached_cv || (record(f.index).exists() && record(f.index).with_extension("ckpt").exists()))
-        .chain([fm_record.exists() && fm_path.exists()])
-        .collect();
+    let done: Vec<bool> =
+        cx.folds.iter().map(|f| cached_cv || fold_job(f.index).is_done()).chain([all.is_done()]).collect();
     let todo = cx.scope.select(&ids, &done)?;
     let epochs = fm_train.epochs;
     let tick = counter((cx.progress)(&Task::new("FM", (todo.len() * epochs) as u64, "epochs")));
@@ -394,31 +410,28 @@ pub fn fm_stage(cx: &StageContext, fm_config: &FmConfig, fm_train: &TrainConfig)
             let (tr, te) = fold_data(cx.data, fold)?;
             let train = TrainConfig { seed: fold_seed(fm_train.seed, fold.index), ..fm_train.clone() };
             let (fm, report) = ForwardModel::train(&tr, fm_config, &train, cx.device, &on_epoch)?;
-            fm.save(fold_fm_path(cx.run, fold.index)?)?;
-            save_json(&record(fold.index), (fm.evaluate(&te)?, report))?;
+            fold_job(fold.index).finish(|p| Ok(fm.save(p)?), (fm.evaluate(&te)?, report))?;
         } else {
             let (fm, report) = ForwardModel::train(cx.data, fm_config, fm_train, cx.device, &on_epoch)?;
-            fm.save(&fm_path)?;
-            fm.export_safetensors(models.join("fm.safetensors"))?;
-            save_json(&fm_record, report)?;
+            let save = |p: &Path| -> Result<()> {
+                fm.save(p)?;
+                Ok(fm.export_safetensors(all.beside("safetensors"))?)
+            };
+            all.finish(save, report)?;
         }
         Ok(())
     })?;
     cx.scope.finished(todo.iter().map(|&j| ids[j].as_str()))?;
-    let fm = load_model(&fm_path, |p| ForwardModel::load_for(p, &cx.data.layout, cx.device))?
-        .with_context(|| format!("{} is missing; {}", fm_path.display(), redo_hint(&fm_record)))?;
+    let (fm, _): (ForwardModel, TrainReport) = all.load(|p| ForwardModel::load_for(p, &cx.data.layout, cx.device))?;
+    let fm_record = all.record.clone();
     let cv = cached_job(cx.scope, FM_JOB, &cv_path, || {
         let mut wall_s = load_json::<TrainReport>(&fm_record)?.map_or(0.0, |r| r.wall_s);
         let (mut metrics, mut reports) = (Vec::with_capacity(n), Vec::with_capacity(n));
         for fold in cx.folds {
-            let (m, r): (causarm_models::Metrics, TrainReport) =
-                load_json(&record(fold.index))?.with_context(|| {
-                    format!(
-                        "{} is missing: the job {} has not run",
-                        record(fold.index).display(),
-                        fm_fold_job(fold.index)
-                    )
-                })?;
+            let record = fold_job(fold.index).record;
+            let (m, r): (causarm_models::Metrics, TrainReport) = load_json(&record)?.with_context(|| {
+                format!("{} is missing: the job {} has not run", record.display(), fm_fold_job(fold.index))
+            })?;
             wall_s += r.wall_s;
             metrics.push(m);
             reports.push(r);
@@ -469,14 +482,13 @@ pub fn im_fold_jobs(
     let n = variants.len();
     let jobs_dir = cx.run.jobs()?;
     let pairs: Vec<(&Fold, &ImVariant)> = cx.folds.iter().flat_map(|f| variants.iter().map(move |v| (f, v))).collect();
-    let ckpt = |(fold, v): (&Fold, &ImVariant)| jobs_dir.join(format!("im-{}-fold{}.ckpt", v.name, fold.index));
+    let job = |(fold, v): (&Fold, &ImVariant)| Job::new(&jobs_dir, &format!("im-{}-fold{}", v.name, fold.index));
     let ids: Vec<String> = pairs.iter().map(|(f, v)| im_fold_job(stage, v.name, f.index)).collect();
     if !cx.scope.wants_any(&ids) {
         // One job of the run, which needs none of these.
         return Ok(Vec::new());
     }
-    // Done: the record and the model are both there (a lost model is trained again).
-    let done: Vec<bool> = pairs.iter().map(|&p| ckpt(p).exists() && ckpt(p).with_extension("json").exists()).collect();
+    let done: Vec<bool> = pairs.iter().map(|&p| job(p).is_done()).collect();
     let todo = cx.scope.select(&ids, &done)?;
     let total: usize = todo.iter().map(|&j| pairs[j].1.train.epochs).sum();
     let tick = counter((cx.progress)(&Task::new("IMs", total as u64, "epochs")));
@@ -485,26 +497,12 @@ pub fn im_fold_jobs(
         let (tr, _) = fold_data(cx.data, fold)?;
         let train = TrainConfig { seed: fold_seed(v.train.seed, fold.index), ..v.train.clone() };
         let (im, report) = InverseModel::train(v.kind, &tr, v.config, &train, cx.device, &|_, _| tick())?;
-        let path = ckpt((fold, v));
-        im.save(&path)?;
-        save_json(&path.with_extension("json"), report)?;
+        job((fold, v)).finish(|p| Ok(im.save(p)?), report)?;
         Ok(())
     })?;
     cx.scope.finished(todo.iter().map(|&j| ids[j].as_str()))?;
     debug_assert_eq!(pairs.len(), cx.folds.len() * n);
-    pairs
-        .iter()
-        .map(|&p| {
-            let path = ckpt(p);
-            let im =
-                load_model(&path, |q| InverseModel::load_for(q, &cx.data.layout, cx.device))?.with_context(|| {
-                    format!("{} is missing; {}", path.display(), redo_hint(&path.with_extension("json")))
-                })?;
-            let report = load_json::<TrainReport>(&path.with_extension("json"))?
-                .with_context(|| format!("{} is missing", path.with_extension("json").display()))?;
-            Ok((im, report))
-        })
-        .collect()
+    pairs.iter().map(|&p| job(p).load(|q| InverseModel::load_for(q, &cx.data.layout, cx.device))).collect()
 }
 
 /// The job id of the IM stage (`models/im_cv.json`), which holds the IMs of the folds.
@@ -571,5 +569,43 @@ mod tests {
         let err = load_model(&p, |_| Err::<u8, _>(std::io::Error::other("another layout"))).unwrap_err();
         let err = format!("{err:#}");
         assert!(err.contains("fm.ckpt") && err.contains("another layout"), "{err}");
+    }
+
+    #[test]
+    fn a_job_is_done_by_its_record_and_checkpoint_and_reused_or_redone() {
+        let d = dir("job");
+        let job = Job::new(d.path(), "fm-fold0");
+        assert_eq!(
+            (job.checkpoint.file_name().unwrap(), job.beside("safetensors").file_name().unwrap()),
+            ("fm-fold0.ckpt".as_ref(), "fm-fold0.safetensors".as_ref())
+        );
+        let load = |p: &Path| std::fs::read_to_string(p);
+        let save = |m: &String, p: &Path| Ok(std::fs::write(p, m)?);
+        // Not done: trained, the checkpoint written before the record.
+        assert!(!job.is_done());
+        let (m, r) = job.run(load, || Ok(("weights".to_owned(), 7u32)), save).unwrap();
+        assert_eq!((m.as_str(), r), ("weights", 7));
+        assert!(job.is_done());
+        assert!(
+            std::fs::metadata(&job.checkpoint).unwrap().modified().unwrap()
+                <= std::fs::metadata(&job.record).unwrap().modified().unwrap()
+        );
+        // Done: reused, never trained again.
+        let (m, r): (String, u32) = job.run(load, || panic!("a done job is not retrained"), save).unwrap();
+        assert_eq!((m.as_str(), r), ("weights", 7));
+        // A lost model makes the job not done, and it trains again.
+        std::fs::remove_file(&job.checkpoint).unwrap();
+        assert!(!job.is_done());
+        let err = format!("{:#}", job.load::<String, u32, _>(load).unwrap_err());
+        assert!(err.contains("fm-fold0.ckpt is missing") && err.contains("fm-fold0.json"), "{err}");
+        let (_, r) = job.run(load, || Ok(("again".to_owned(), 8u32)), save).unwrap();
+        assert_eq!(r, 8);
+        // An interrupted job (a checkpoint, no record) is not done either.
+        std::fs::remove_file(&job.record).unwrap();
+        assert!(!job.is_done());
+        // A damaged record is refused by name, not overwritten.
+        std::fs::write(&job.record, "{ half").unwrap();
+        let err = format!("{:#}", job.load::<String, u32, _>(load).unwrap_err());
+        assert!(err.contains("fm-fold0.json"), "{err}");
     }
 }

@@ -10,9 +10,9 @@ use crate::intervention::{
 };
 use crate::jobs::{self, Cost, Graph, Job, entered};
 use crate::pipeline::{
-    ExperimentContext, FM_JOB, IM_JOB, ImResults, ImVariant, StageContext, Task, counter, fm_fold_job, fm_graph,
-    fm_stage, fold_fm_path, im_cv, im_fold_job, im_fold_jobs, im_graph, im_graph_jobs, load_json, load_model,
-    save_json, wanted_job, write_atomic,
+    ExperimentContext, FM_JOB, IM_JOB, ImResults, ImVariant, Job as ModelJob, StageContext, Task, counter, fm_fold_job,
+    fm_graph, fm_stage, fold_fm_path, im_cv, im_fold_job, im_fold_jobs, im_graph, im_graph_jobs, load_json, load_model,
+    wanted_job, write_atomic,
 };
 use crate::shap::{deep_shap, kernel_shap};
 use anyhow::{Context as _, Result, bail, ensure};
@@ -391,10 +391,9 @@ fn reduction_stage(
     let ims = im_fold_jobs(&rcx, REDUCTION_JOB, &[variant])?;
     let jobs = cx.run.jobs()?;
     let (folds, device) = (cx.folds, cx.device);
-    let record = |i: usize| jobs.join(format!("fm_reduced-fold{i}.json"));
+    let job = |i: usize| ModelJob::new(&jobs, &format!("fm_reduced-fold{i}"));
     let ids: Vec<String> = folds.iter().map(|f| reduced_fm_job(f.index)).collect();
-    let done: Vec<bool> =
-        folds.iter().map(|f| record(f.index).exists() && record(f.index).with_extension("ckpt").exists()).collect();
+    let done: Vec<bool> = folds.iter().map(|f| job(f.index).is_done()).collect();
     let todo = cx.scope.select(&ids, &done)?;
     let tick = counter((cx.progress)(&Task::new("reduced FM", (todo.len() * m.fm_train.epochs) as u64, "epochs")));
     run_jobs(todo.len(), cpu_threads(), |k| -> Result<()> {
@@ -402,8 +401,7 @@ fn reduction_stage(
         let (tr, te) = fold_data(&data, fold)?;
         let train = TrainConfig { seed: fold_seed(m.fm_train.seed, fold.index), ..m.fm_train.clone() };
         let (fm, report) = ForwardModel::train(&tr, &m.fm, &train, device, &|_, _| tick())?;
-        fm.save(jobs.join(format!("fm_reduced-fold{}.ckpt", fold.index)))?;
-        save_json(&record(fold.index), (fm.evaluate(&te)?, report, fm.flat_weights().len()))?;
+        job(fold.index).finish(|p| Ok(fm.save(p)?), (fm.evaluate(&te)?, report, fm.flat_weights().len()))?;
         Ok(())
     })?;
     cx.scope.finished(todo.iter().map(|&j| ids[j].as_str()))?;
@@ -411,8 +409,10 @@ fn reduction_stage(
     let fms = folds
         .iter()
         .map(|f| {
-            load_json::<(Metrics, TrainReport, usize)>(&record(f.index))?
-                .with_context(|| format!("{} is missing: job {} has not run", record(f.index).display(), ids[0]))
+            let record = job(f.index).record;
+            load_json::<(Metrics, TrainReport, usize)>(&record)?.with_context(|| {
+                format!("{} is missing: job {} has not run", record.display(), reduced_fm_job(f.index))
+            })
         })
         .collect::<Result<Vec<_>>>()?;
     let wall_s = fms.iter().map(|f| f.1.wall_s).chain(ims.iter().map(|(_, r)| r.wall_s)).sum();

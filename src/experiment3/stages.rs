@@ -12,10 +12,10 @@ use super::tm::{
 };
 use crate::jobs::{self, Cost, Graph, Job, entered};
 use crate::pipeline::{
-    FM_JOB, FmResults, IM_JOB, ImResults, ImVariant, Task, cached_job, counter, fm_graph, fm_stage, im_cv, im_graph,
-    load_json, load_model, save_json, wanted_job,
+    FM_JOB, FmResults, IM_JOB, ImResults, ImVariant, Job as ModelJob, Task, cached_job, counter, fm_graph, fm_stage,
+    im_cv, im_graph, wanted_job,
 };
-use anyhow::{Context as _, Result};
+use anyhow::Result;
 use causarm_layout::groups::{JOINTS, MAGNET};
 use causarm_models::{ForwardModel, ImKind, InverseModel, Metrics, TrainReport, cpu_threads, run_jobs};
 use serde::{Deserialize, Serialize};
@@ -135,10 +135,10 @@ pub(super) fn graph(g: &mut Graph, config: &super::Exp3Config) {
 fn split_models(cx: &Context, data: &TmData) -> Result<(SplitModels, ForwardModel, InverseModel)> {
     let m = &cx.config.models;
     let jobs = cx.run.jobs()?;
-    let (fm_path, im_path) = (jobs.join("fm-tm_split.ckpt"), jobs.join("im-tm_split.ckpt"));
+    let (fm_job, im_job) = (ModelJob::new(&jobs, "fm-tm_split"), ModelJob::new(&jobs, "im-tm_split"));
     let train = episode_transitions(cx.data, data.train.episodes());
     let ids = SPLIT_JOBS.map(str::to_owned);
-    let done = [&fm_path, &im_path].map(|p| p.exists() && p.with_extension("json").exists());
+    let done = [fm_job.is_done(), im_job.is_done()];
     let todo = cx.scope.select(&ids, &done)?;
     let epochs: usize = todo.iter().map(|&j| if j == 0 { m.fm_train.epochs } else { m.im_train.epochs }).sum();
     let tick = counter((cx.progress)(&Task::new("split FM, IM", epochs as u64, "epochs")));
@@ -147,33 +147,25 @@ fn split_models(cx: &Context, data: &TmData) -> Result<(SplitModels, ForwardMode
     run_jobs(todo.len(), cpu_threads(), |k| -> Result<()> {
         if todo[k] == 0 {
             let (fm, r) = ForwardModel::train(&train, &m.fm, &m.fm_train, device, &on_epoch)?;
-            fm.save(&fm_path)?;
-            save_json(&fm_path.with_extension("json"), r)?;
+            fm_job.finish(|p| Ok(fm.save(p)?), r)?;
         } else {
             let (im, r) = InverseModel::train(ImKind::Monolithic, &train, &m.im, &m.im_train, device, &on_epoch)?;
-            im.save(&im_path)?;
-            save_json(&im_path.with_extension("json"), r)?;
+            im_job.finish(|p| Ok(im.save(p)?), r)?;
         }
         Ok(())
     })?;
     cx.scope.finished(todo.iter().map(|&j| ids[j].as_str()))?;
-    let missing = |p: &std::path::Path| {
-        format!("{} is missing; delete {} to retrain it", p.display(), p.with_extension("json").display())
-    };
-    let fm = load_model(&fm_path, |p| ForwardModel::load_for(p, layout, device))?.with_context(|| missing(&fm_path))?;
-    let im = load_model(&im_path, |p| InverseModel::load_for(p, layout, device))?.with_context(|| missing(&im_path))?;
+    let (fm, fm_report): (ForwardModel, TrainReport) = fm_job.load(|p| ForwardModel::load_for(p, layout, device))?;
+    let (im, im_report): (InverseModel, TrainReport) = im_job.load(|p| InverseModel::load_for(p, layout, device))?;
     let split = cached_job(cx.scope, SPLIT_JOB, &cx.run.models()?.join("split_models.json"), || {
-        let report = |p: &std::path::Path| -> Result<TrainReport> {
-            load_json(&p.with_extension("json"))?.with_context(|| missing(p))
-        };
         let test = episode_transitions(cx.data, data.test.episodes());
         Ok(SplitModels {
             train_transitions: train.len(),
             test_transitions: test.len(),
             fm: fm.evaluate(&test)?,
             im: im.evaluate(&test)?,
-            fm_report: report(&fm_path)?,
-            im_report: report(&im_path)?,
+            fm_report,
+            im_report,
         })
     })?;
     Ok((split, fm, im))

@@ -6,7 +6,7 @@
 use super::Exp3Config;
 use super::config::Context;
 use crate::jobs::{Cost, Graph, Job};
-use crate::pipeline::{RunDir, Task, counter, load_json, load_model, save_json};
+use crate::pipeline::{Job as ModelJob, RunDir, Task, counter};
 use anyhow::{Context as _, Result, ensure};
 use causarm_dataset::{Dataset, Transitions};
 use causarm_models::{
@@ -14,7 +14,6 @@ use causarm_models::{
     cpu_threads, run_jobs,
 };
 use serde::{Deserialize, Serialize};
-use std::path::PathBuf;
 
 /// The episodes of the trajectory models: the first `1 - test_share` by id train, the rest test
 /// (the thesis's code split them so); episodes longer than `L` are left out of both.
@@ -137,18 +136,17 @@ impl<'a> Env<'a> {
     }
 }
 
-/// The checkpoint of a trajectory model job.
-pub(super) fn tm_path(env: Env, name: &str) -> Result<PathBuf> {
-    Ok(env.run.jobs()?.join(format!("tm-{name}.ckpt")))
+/// The files of a trajectory model job: `models/jobs/tm-<name>.ckpt` and its record.
+fn tm_job_files(env: Env, name: &str) -> Result<ModelJob> {
+    Ok(ModelJob::new(&env.run.jobs()?, &format!("tm-{name}")))
 }
 
 /// A trajectory model trained before, checked against the run's layout and `L`.
 pub(super) fn load_tm(env: Env, name: &str) -> Result<TrajectoryModel> {
-    let path = tm_path(env, name)?;
     let steps = env.config.models.tm.steps;
-    load_model(&path, |p| TrajectoryModel::load_for(p, &env.data.layout, steps, env.device))?.with_context(|| {
-        format!("{} is missing; delete {} to retrain it", path.display(), path.with_extension("json").display())
-    })
+    let (tm, _): (TrajectoryModel, serde_json::Value) =
+        tm_job_files(env, name)?.load(|p| TrajectoryModel::load_for(p, &env.data.layout, steps, env.device))?;
+    Ok(tm)
 }
 
 /// The FM and IM the aided loss and the planner use (trained on the training split).
@@ -167,16 +165,13 @@ pub(super) fn train_tms(
     helpers: &Helpers,
 ) -> Result<Vec<TmRun>> {
     let env = Env::new(cx);
-    let record = |job: &TmJob| -> Result<PathBuf> { Ok(tm_path(env, &job.name)?.with_extension("json")) };
+    let files = |job: &TmJob| -> Result<ModelJob> { tm_job_files(env, &job.name) };
     let ids: Vec<String> = jobs.iter().map(|j| tm_job(&j.name)).collect();
     if !cx.scope.wants_any(&ids) {
         // One job of the run, which needs none of these.
         return Ok(Vec::new());
     }
-    let done = jobs
-        .iter()
-        .map(|j| Ok(record(j)?.exists() && tm_path(env, &j.name)?.exists()))
-        .collect::<Result<Vec<bool>>>()?;
+    let done = jobs.iter().map(|j| Ok(files(j)?.is_done())).collect::<Result<Vec<bool>>>()?;
     let mut todo = cx.scope.select(&ids, &done)?;
     let total: usize = todo.iter().map(|&j| jobs[j].train.epochs).sum();
     let tick = counter((cx.progress)(&Task::new(task, total as u64, "epochs")));
@@ -185,7 +180,6 @@ pub(super) fn train_tms(
     todo.sort_by_key(|&i| std::cmp::Reverse(cost(&jobs[i])));
     run_jobs(todo.len(), cpu_threads(), |k| -> Result<()> {
         let job = &jobs[todo[k]];
-        let ckpt = tm_path(env, &job.name)?;
         let subset = data.train.select(&(0..job.episodes.min(data.train.len())).collect::<Vec<_>>())?;
         let on_epoch = |_: usize, _: f64| tick();
         let aid = match job.loss {
@@ -196,8 +190,6 @@ pub(super) fn train_tms(
         // or stopped on.
         let (tm, report) =
             TrajectoryModel::train_watched(&subset, &data.test, &job.config, &job.train, aid, env.device, &on_epoch)?;
-        tm.save(&ckpt)?;
-        tm.export_safetensors(ckpt.with_extension("safetensors"))?;
         let run = TmRun {
             name: job.name.clone(),
             variant: job.variant,
@@ -209,15 +201,21 @@ pub(super) fn train_tms(
             test_aided_loss: tm.aided_loss(&data.test, helpers.fm, helpers.im)?,
             params: tm.flat_weights().len(),
         };
-        save_json(&ckpt.with_extension("json"), run)?;
+        let job = files(job)?;
+        let save = |p: &std::path::Path| -> Result<()> {
+            tm.save(p)?;
+            Ok(tm.export_safetensors(job.beside("safetensors"))?)
+        };
+        job.finish(save, run)?;
         Ok(())
     })?;
     cx.scope.finished(todo.iter().map(|&j| ids[j].as_str()))?;
+    let steps = env.config.models.tm.steps;
     jobs.iter()
         .map(|job| {
-            load_tm(env, &job.name)?;
-            let path = record(job)?;
-            load_json::<TmRun>(&path)?.with_context(|| format!("{} is missing", path.display()))
+            let (_, run): (TrajectoryModel, TmRun) =
+                files(job)?.load(|p| TrajectoryModel::load_for(p, &env.data.layout, steps, env.device))?;
+            Ok(run)
         })
         .collect()
 }
