@@ -224,27 +224,25 @@ mod tests {
 
     #[test]
     fn a_corrupt_install_is_not_taken_for_a_good_one() {
-        let dir = std::env::temp_dir().join(format!("causarm-xtask-test-{}", std::process::id()));
-        let lib = dir.join("lib");
+        let dir = tempfile::tempdir().unwrap();
+        let lib = dir.path().join("lib");
         fs::create_dir_all(&lib).unwrap();
         assert!(!installed_here(&lib).unwrap(), "empty dir");
         fs::write(lib.join(LIB_FILE), b"not a library").unwrap();
         std::os::unix::fs::symlink(LIB_FILE, lib.join(LINK_NAME)).unwrap();
         assert!(!installed_here(&lib).unwrap(), "wrong checksum must not pass");
-        fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
     fn publish_replaces_atomically() {
-        let dir = std::env::temp_dir().join(format!("causarm-xtask-pub-{}", std::process::id()));
-        let fin = dir.join("lib");
+        let dir = tempfile::tempdir().unwrap();
+        let fin = dir.path().join("lib");
         fs::create_dir_all(&fin).unwrap();
         fs::write(fin.join("old"), b"x").unwrap();
         let staging = staging_dir(&fin).unwrap();
         fs::write(staging.join("new"), b"y").unwrap();
         publish(&staging, &fin).unwrap();
         assert!(fin.join("new").exists() && !fin.join("old").exists() && !staging.exists());
-        fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -53,9 +53,10 @@ pub fn fold_seed(seed: u64, fold: usize) -> u64 {
 /// Runs `f(0..n)` as `n` independent jobs, `workers` at a time, and returns the results in job
 /// order (the first error, if any, in job order too).
 ///
-/// Each worker is a thread with its own one-thread rayon pool, so the backend's kernels inside a job
-/// run on that thread alone: at this crate's sizes one thread trains as fast as two, and jobs side
-/// by side scale with the cores. A job's result does not depend on `workers` (training is
+/// Each worker is a thread with its own rayon pool: of one thread when there are at least as many
+/// jobs as workers (jobs side by side scale with the cores better than one job's kernels split
+/// over them), and of the spare threads shared out when there are fewer jobs (one job alone on two
+/// workers runs its kernels on both). A job's result does not depend on its threads (training is
 /// deterministic whatever the thread count), so neither does the output.
 pub fn run_jobs<T: Send, E: Send>(
     n: usize,
@@ -64,14 +65,17 @@ pub fn run_jobs<T: Send, E: Send>(
 ) -> std::result::Result<Vec<T>, E> {
     use std::sync::Mutex;
     use std::sync::atomic::{AtomicUsize, Ordering};
-    let workers = workers.clamp(1, n.max(1));
+    let threads = workers.max(1);
+    let workers = threads.min(n.max(1));
+    let per_worker = threads / workers;
     let next = AtomicUsize::new(0);
     let failed = std::sync::atomic::AtomicBool::new(false);
     let slots: Mutex<Vec<Option<std::result::Result<T, E>>>> = Mutex::new((0..n).map(|_| None).collect());
     std::thread::scope(|scope| {
         for _ in 0..workers {
             scope.spawn(|| {
-                let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("a one-thread rayon pool");
+                let pool =
+                    rayon::ThreadPoolBuilder::new().num_threads(per_worker).build().expect("a worker's rayon pool");
                 loop {
                     // After a failure no new job starts; those running finish.
                     if failed.load(Ordering::Relaxed) {

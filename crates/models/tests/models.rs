@@ -371,6 +371,12 @@ fn jobs_come_back_in_order_and_the_first_error_wins() {
         assert!(err.to_string().contains("job 2"), "{err}");
     }
     assert!(run_jobs(0, 2, Ok::<usize, ModelError>).unwrap().is_empty());
+    // Jobs side by side run on one thread each; fewer jobs than workers share the spare threads.
+    let threads =
+        |n: usize, workers: usize| run_jobs(n, workers, |_| Ok::<_, ModelError>(rayon::current_num_threads()));
+    assert_eq!(threads(3, 2).unwrap(), vec![1, 1, 1]);
+    assert_eq!(threads(1, 2).unwrap(), vec![2]);
+    assert_eq!(threads(2, 5).unwrap(), vec![2, 2]);
 }
 
 #[test]
