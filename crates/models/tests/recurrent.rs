@@ -552,6 +552,18 @@ fn tanh_variants_match_burns_tanh() {
     }
 }
 
+/// Every layer's weight and bias gradients, in the order `weight_ih, weight_hh, bias_ih, bias_hh`.
+fn layer_grads(layers: &[causarm_models::RecurrentLayer], grads: &burn::tensor::Gradients) -> Vec<Vec<f32>> {
+    let mut all = Vec::new();
+    for layer in layers {
+        all.push(values(layer.weight_ih.val().grad(grads).unwrap()));
+        all.push(values(layer.weight_hh.val().grad(grads).unwrap()));
+        all.push(values(layer.bias_ih.val().grad(grads).unwrap()));
+        all.push(values(layer.bias_hh.val().grad(grads).unwrap()));
+    }
+    all
+}
+
 /// Fused against unfused at a batch that splits over threads (20 rows: chunks of 16 and 4 on two
 /// threads) with sizes off the kernels' blocks (9 units: panels of 32 padded, rows of 8 split):
 /// outputs, final states and every gradient, the fused ones computed the way `fused_path` says.
@@ -591,12 +603,7 @@ fn fused_matches_unfused_at_batch_20(fused_path: RecurrentPath) -> Vec<Vec<Vec<f
             };
             let grads = loss.backward();
             let mut all = out;
-            for layer in &layers {
-                all.push(values(layer.weight_ih.val().grad(&grads).unwrap()));
-                all.push(values(layer.weight_hh.val().grad(&grads).unwrap()));
-                all.push(values(layer.bias_ih.val().grad(&grads).unwrap()));
-                all.push(values(layer.bias_hh.val().grad(&grads).unwrap()));
-            }
+            all.extend(layer_grads(&layers, &grads));
             all.push(values(xt.grad(&grads).unwrap()));
             all.push(values(h0t.grad(&grads).unwrap()));
             if cell == "lstm" {
@@ -664,12 +671,7 @@ fn a_repeated_input_is_the_repeated_sequence() {
         };
         let grads = loss.backward();
         let mut all = out;
-        for layer in &layers {
-            all.push(values(layer.weight_ih.val().grad(&grads).unwrap()));
-            all.push(values(layer.weight_hh.val().grad(&grads).unwrap()));
-            all.push(values(layer.bias_ih.val().grad(&grads).unwrap()));
-            all.push(values(layer.bias_hh.val().grad(&grads).unwrap()));
-        }
+        all.extend(layer_grads(&layers, &grads));
         all.push(values(xt.grad(&grads).unwrap()));
         all
     };
